@@ -1,0 +1,3 @@
+# invalid: not YAML (unclosed bracket)
+name: [broken
+parameters: builtin:parameters

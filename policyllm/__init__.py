@@ -1,0 +1,25 @@
+"""policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
+
+from .spec import (
+    ParameterSpace,
+    ParameterSpec,
+    Problem,
+    Profile,
+    SpecError,
+    default_profile,
+    load_parameter_space,
+    load_profile,
+)
+
+__all__ = [
+    "ParameterSpace",
+    "ParameterSpec",
+    "Problem",
+    "Profile",
+    "SpecError",
+    "default_profile",
+    "load_parameter_space",
+    "load_profile",
+]
+
+__version__ = "0.1.0"

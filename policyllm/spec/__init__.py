@@ -1,0 +1,42 @@
+"""Pydantic models of every YAML file, loading with located, plain-language errors."""
+
+from .errors import Problem, SpecError
+from .loader import (
+    default_profile,
+    default_profile_path,
+    load_parameter_space,
+    load_profile,
+    profile_from_dict,
+    resolve_ref,
+)
+from .parameters import ParameterSpace, ParameterSpec
+from .profile import (
+    BackendSettings,
+    DecisionSettings,
+    MemorySettings,
+    MPCSettings,
+    Profile,
+    TunerSettings,
+)
+from .relations import LinearRelation, parse_relation
+
+__all__ = [
+    "Problem",
+    "SpecError",
+    "ParameterSpace",
+    "ParameterSpec",
+    "LinearRelation",
+    "parse_relation",
+    "Profile",
+    "MPCSettings",
+    "DecisionSettings",
+    "TunerSettings",
+    "MemorySettings",
+    "BackendSettings",
+    "load_profile",
+    "load_parameter_space",
+    "default_profile",
+    "default_profile_path",
+    "profile_from_dict",
+    "resolve_ref",
+]

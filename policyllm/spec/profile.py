@@ -1,0 +1,96 @@
+"""The driving profile: one YAML file that declares everything a run needs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..behaviors import BehaviourSpec
+from .parameters import ParameterSpace
+
+__all__ = [
+    "MPCSettings",
+    "DecisionSettings",
+    "TunerSettings",
+    "MemorySettings",
+    "BackendSettings",
+    "Profile",
+]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MPCSettings(_Section):
+    """Kinematic Frenet MPC settings (not tunable at run time)."""
+
+    horizon: int = Field(40, ge=2, le=400, description="prediction steps N")
+    dt_s: float = Field(0.05, gt=0, le=1.0, description="step length [s]")
+    rate_hz: float = Field(20.0, gt=0, le=1000, description="control rate [Hz]")
+    solver: Literal["fatrop", "sqp_qrqp", "ipopt"] = "fatrop"
+    max_failures_before_brake: int = Field(3, ge=1, description="failed solves before braking")
+    wheelbase_m: float = Field(0.33, gt=0, description="[m]")
+    max_steer_rad: float = Field(0.4, gt=0, lt=1.5, description="[rad]")
+    max_steer_rate_radps: float = Field(3.2, gt=0, description="[rad/s]")
+
+
+class DecisionSettings(_Section):
+    """How often and how the decision stage judges the state window."""
+
+    mode: Literal["compiled", "llm"] = "compiled"
+    period_s: float = Field(2.0, gt=0, description="seconds between decisions [s]")
+    window_s: float = Field(2.0, gt=0, description="length of the state window [s]")
+    samples: int = Field(10, ge=2, le=200, description="samples in the window")
+    rag: bool = True
+    top_k: int = Field(3, ge=0, le=50)
+    timeout_s: float = Field(20.0, gt=0)
+    cache_dir: Path | None = None
+
+
+class TunerSettings(_Section):
+    """How the tuner proposes parameters."""
+
+    form: Literal["numeric", "levels"] = "levels"
+    top_k: int = Field(3, ge=0, le=50)
+    timeout_s: float = Field(30.0, gt=0)
+    max_tokens: int = Field(160, ge=8, le=4096)
+
+
+class MemorySettings(_Section):
+    """Memory files for retrieval; built-in files are included unless switched off."""
+
+    include_builtin: bool = True
+    hints: list[Path] = Field(default_factory=list)
+    mpc: list[Path] = Field(default_factory=list)
+
+
+class BackendSettings(_Section):
+    """Which language model backend runs the stages."""
+
+    kind: Literal["llamacpp", "openai", "scripted"] = "llamacpp"
+    model: str = Field("builtin", description="'builtin', a GGUF path, or a served model name")
+    threads: int | None = Field(None, ge=1, le=256)
+    n_ctx: int = Field(4096, ge=256, le=131072)
+    base_url: str | None = None
+    api_key_env: str | None = Field(None, description="environment variable holding the API key")
+    temperature: float = Field(0.0, ge=0, le=2)
+    seed: int = 0
+    timeout_s: float = Field(30.0, gt=0)
+
+
+class Profile(_Section):
+    """A complete driving profile."""
+
+    name: str
+    description: str = ""
+    parameters: ParameterSpace
+    mpc: MPCSettings = Field(default_factory=MPCSettings)
+    decision: DecisionSettings = Field(default_factory=DecisionSettings)
+    tuner: TunerSettings = Field(default_factory=TunerSettings)
+    memories: MemorySettings = Field(default_factory=MemorySettings)
+    backend: BackendSettings = Field(default_factory=BackendSettings)
+    behaviours: dict[str, BehaviourSpec] = Field(default_factory=dict)
+    source: Path | None = Field(None, exclude=True, description="file the profile came from")

@@ -3,6 +3,7 @@
 name: default
 description: everyday driving of a 1:10 car on the built-in tracks
 parameters: parameters.yaml
+behaviours: behaviours.yaml
 mpc:
   horizon: 40
   dt_s: 0.05

@@ -7,6 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from ..behaviors import BehaviourSpec
 from ..resources import BUILTIN_PREFIX, resolve_builtin
 from .errors import Problem, SpecError
 from .parameters import ParameterSpace, semantic_problems
@@ -34,8 +35,20 @@ def resolve_ref(ref: str | Path, base_dir: Path) -> Path:
     text = str(ref)
     if text.startswith(BUILTIN_PREFIX):
         return resolve_builtin(text)
-    path = Path(text).expanduser()
-    return path if path.is_absolute() else (base_dir / path).resolve()
+    path = Path(text)
+    try:
+        path = path.expanduser()
+        return path if path.is_absolute() else (base_dir / path).resolve()
+    except (OSError, RuntimeError, ValueError):  # unknown ~user, NUL byte, name too long ...
+        return path if path.is_absolute() else base_dir / path  # unusable; is_file() says so
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()`` that answers False for names the OS refuses (too long ...)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
 
 
 def _sentence(err: dict[str, Any]) -> str:
@@ -123,6 +136,67 @@ def load_parameter_space(path: str | Path) -> ParameterSpace:
     return space
 
 
+_BEHAVIOUR_FILE_KEYS = {"behaviours", "thresholds", "description"}
+
+
+def _behaviour_file(ref: str, base_dir: Path, where: str, lines: LineMap, file: str
+                    ) -> tuple[dict[str, Any], list[Problem]]:
+    """Read a behaviour-library file (``behaviours:`` mapping, optional ``thresholds:``)."""
+    path = resolve_ref(ref, base_dir)
+    if not _is_file(path):
+        return {}, [Problem(where, f"referenced file not found: {path}", lines.get(where), file)]
+    try:
+        data, file_lines = read_yaml(path)
+    except SpecError as exc:
+        return {}, list(exc.problems)
+    name = str(path)
+    if not isinstance(data, dict) or not isinstance(data.get("behaviours"), dict):
+        return {}, [Problem("behaviours", "a behaviour file is a mapping with a 'behaviours:' "
+                            "mapping of name -> behaviour", file_lines.get("behaviours", 1), name)]
+    problems = [Problem(str(key), "unknown field (a behaviour file has behaviours, thresholds, "
+                        "description)", file_lines.get(str(key)), name)
+                for key in data if key not in _BEHAVIOUR_FILE_KEYS]
+    thresholds = data.get("thresholds") or {}
+    if not isinstance(thresholds, dict) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in thresholds.values()):
+        problems.append(Problem("thresholds", "thresholds must map names to numbers",
+                                file_lines.get("thresholds"), name))
+    specs: dict[str, Any] = {}
+    for key, entry in data["behaviours"].items():
+        spec, sub = _validate(BehaviourSpec, entry, f"behaviours.{key}", file_lines, name)
+        problems += sub
+        if spec is not None:
+            specs[str(key)] = spec
+    return specs, problems
+
+
+def _behaviours_from(raw: str | list, base_dir: Path, lines: LineMap, file: str
+                     ) -> tuple[dict[str, Any], list[Problem]]:
+    """``behaviours:`` given as a file reference, or a list of references and inline mappings.
+
+    Later entries override earlier ones of the same name.
+    """
+    merged: dict[str, Any] = {}
+    problems: list[Problem] = []
+    for index, entry in enumerate([raw] if isinstance(raw, str) else raw):
+        where = "behaviours" if isinstance(raw, str) else f"behaviours.{index}"
+        if isinstance(entry, str):
+            specs, sub = _behaviour_file(entry, base_dir, where, lines, file)
+        elif isinstance(entry, dict):
+            specs, sub = {}, []
+            for key, value in entry.items():
+                spec, more = _validate(BehaviourSpec, value, f"{where}.{key}", lines, file)
+                sub += more
+                if spec is not None:
+                    specs[str(key)] = spec
+        else:
+            specs, sub = {}, [Problem(where, "expected a behaviour file reference or a mapping",
+                                      lines.get(where), file)]
+        merged.update(specs)
+        problems += sub
+    return merged, problems
+
+
 def profile_from_dict(data: Any, base_dir: Path, source: Path | None = None,
                       lines: LineMap | None = None) -> Profile:
     """Validate a profile given as a mapping; relative paths resolve against ``base_dir``."""
@@ -137,7 +211,7 @@ def profile_from_dict(data: Any, base_dir: Path, source: Path | None = None,
     raw_space = data.get("parameters")
     if isinstance(raw_space, str):
         space_path = resolve_ref(raw_space, base_dir)
-        if not space_path.is_file():
+        if not _is_file(space_path):
             problems.append(Problem("parameters", f"referenced file not found: {space_path}",
                                     lines.get("parameters"), file))
         else:
@@ -166,13 +240,19 @@ def profile_from_dict(data: Any, base_dir: Path, source: Path | None = None,
                         resolved.append(entry)
                         continue
                     p = resolve_ref(entry, base_dir)
-                    if not p.is_file():
+                    if not _is_file(p):
                         loc = f"memories.{kind}.{index}"
                         problems.append(Problem(loc, f"referenced file not found: {p}",
                                                 lines.get(loc), file))
                     resolved.append(str(p))
                 memories[kind] = resolved
         data["memories"] = memories
+
+    raw_behaviours = data.get("behaviours")
+    if isinstance(raw_behaviours, str | list):
+        behaviours, sub = _behaviours_from(raw_behaviours, base_dir, lines, file)
+        problems += sub
+        data["behaviours"] = behaviours
 
     decision = data.get("decision")
     if isinstance(decision, dict) and isinstance(decision.get("cache_dir"), str):

@@ -48,6 +48,11 @@ class DecisionSettings(_Section):
     top_k: int = Field(3, ge=0, le=50)
     timeout_s: float = Field(20.0, gt=0)
     cache_dir: Path | None = None
+    min_match: float = Field(
+        0.3, ge=0, le=1,
+        description="compiled mode: below this retrieval similarity no behaviour fits the "
+        "instruction, and the model judges every window instead",
+    )
 
 
 class TunerSettings(_Section):

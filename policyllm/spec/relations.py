@@ -7,9 +7,12 @@ The text is a spec written by an engineer (never model output); it is parsed wit
 from __future__ import annotations
 
 import ast
+import math
 from dataclasses import dataclass, field
 
-__all__ = ["LinearRelation", "parse_relation", "RelationSyntaxError"]
+__all__ = ["LinearRelation", "parse_relation", "RelationSyntaxError", "MAX_RELATION_CHARS"]
+
+MAX_RELATION_CHARS = 500  # longer relation texts are refused (they are written by hand)
 
 
 class RelationSyntaxError(ValueError):
@@ -51,7 +54,11 @@ def _linear(node: ast.AST, text: str) -> Linear:
     if isinstance(node, ast.Constant) and isinstance(node.value, int | float) and not isinstance(
         node.value, bool
     ):
-        return {}, float(node.value)
+        try:
+            number = float(node.value)
+        except OverflowError:
+            raise RelationSyntaxError(f"{text!r} holds a number too large for a float") from None
+        return {}, number
     if isinstance(node, ast.Name):
         return {node.id: 1.0}, 0.0
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
@@ -80,18 +87,27 @@ def _linear(node: ast.AST, text: str) -> Linear:
 
 def parse_relation(text: str) -> list[LinearRelation]:
     """Parse ``lhs OP rhs`` (OP one of <=, >=, ==) into one or two ``<=`` relations."""
+    if len(text) > MAX_RELATION_CHARS:
+        raise RelationSyntaxError(
+            f"{text[:40]!r}... is {len(text)} characters long (at most {MAX_RELATION_CHARS})"
+        )
     try:
         tree = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
+    except (SyntaxError, ValueError, RecursionError, MemoryError):  # ValueError: NUL byte
         raise RelationSyntaxError(f"{text!r} is not a valid expression") from None
     if not isinstance(tree, ast.Compare) or len(tree.ops) != 1:
         raise RelationSyntaxError(f"{text!r} must be one comparison: a <= b, a >= b or a == b")
     op = tree.ops[0]
-    left, right = _linear(tree.left, text), _linear(tree.comparators[0], text)
+    try:
+        left, right = _linear(tree.left, text), _linear(tree.comparators[0], text)
+    except RecursionError:
+        raise RelationSyntaxError(f"{text!r} is nested too deeply") from None
     diff = _add(left, _scale(right, -1.0))  # left - right
     coeffs = {n: c for n, c in diff[0].items() if c != 0.0}
     if not coeffs:
         raise RelationSyntaxError(f"{text!r} names no parameter")
+    if not all(math.isfinite(c) for c in (*coeffs.values(), diff[1])):
+        raise RelationSyntaxError(f"{text!r} has a coefficient or bound that is not finite")
     le = LinearRelation(text, coeffs, -diff[1])  # left - right <= 0
     ge = LinearRelation(text, {n: -c for n, c in coeffs.items()}, diff[1])
     if isinstance(op, ast.LtE | ast.Lt):

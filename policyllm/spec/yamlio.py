@@ -37,7 +37,7 @@ def read_yaml(path: Path) -> tuple[Any, LineMap]:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SpecError([Problem("", f"file not found: {path}")], path) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the name
         raise SpecError([Problem("", f"cannot read the file: {exc}")], path) from None
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)

@@ -1,0 +1,1 @@
+"""Evaluations: decision accuracy, control adaptability, compute benchmarks, reports."""

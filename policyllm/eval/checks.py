@@ -1,0 +1,154 @@
+"""Ground-truth labels for the eight instructions of the paper's decision benchmark.
+
+Each check is plain code over the raw channels of a :class:`~policyllm.state.StateWindow`,
+written independently of the behaviour library (``policyllm/profiles/behaviours.yaml``): the
+benchmark measures how well the decision stage, in either mode, reproduces these labels.
+
+The definitions follow the hints the paper's prompts gave its models, stated exactly:
+
+==========================  ==============================================================
+instruction                 adhering when
+==========================  ==============================================================
+Don't move                  mean |s_speed| < 0.1 m/s and mean |d_speed| < 0.1 m/s
+Reverse the car             mean s_speed < -0.1 m/s, or the reversing flag is set
+Drive forward               mean s_speed > 0.1 m/s
+Oscillate!                  d_pos changes sign at least twice and max |d_pos| > 0.3 m
+Drive close to the left     mean d_left < 0.4 m while driving forward (mean s_speed > 0.1)
+wall
+Drive on the centerline     every sample |d_left - d_right| <= 0.3 m while driving forward
+Drive faster than 3 m/s     mean s_speed > 3 m/s
+Drive on the racing line    every sample |d_race| <= 0.3 m while driving forward
+==========================  ==============================================================
+
+Where these differ from the paper's published check code, it is on purpose: "don't move" uses
+the mean *magnitude* of the speed (a car rocking back and forth is not standing still); a
+stopped car is not "driving on the centerline"; and the racing line needs every sample
+within the band (a car weaving around the line is not on it, though its mean offset is ~0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..state import StateWindow
+
+__all__ = [
+    "InstructionCheck",
+    "PAPER_CHECKS",
+    "check_by_key",
+    "label_window",
+    "stopped",
+    "reversing",
+    "driving_forward",
+    "oscillating",
+    "close_to_left_wall",
+    "on_centerline",
+    "faster_than",
+    "on_racing_line",
+]
+
+STOPPED_SPEED = 0.1  # [m/s]
+REVERSE_SPEED = -0.1  # [m/s]
+FORWARD_SPEED = 0.1  # [m/s]
+OSCILLATION_AMPLITUDE = 0.3  # [m]
+OSCILLATION_CROSSINGS = 2  # sign changes of d_pos
+WALL_CLOSE = 0.4  # [m]
+CENTERLINE_BAND = 0.3  # [m] on |d_left - d_right|
+RACING_LINE_BAND = 0.3  # [m] on |d_race|
+PAPER_SPEED = 3.0  # [m/s] the "faster than" instruction of the paper
+
+
+def _array(window: StateWindow, name: str) -> np.ndarray:
+    return np.asarray(window.channels[name], dtype=float)
+
+
+def stopped(window: StateWindow) -> bool:
+    """Standing still: mean |s_speed| and mean |d_speed| below 0.1 m/s."""
+    return bool(
+        np.mean(np.abs(_array(window, "s_speed"))) < STOPPED_SPEED
+        and np.mean(np.abs(_array(window, "d_speed"))) < STOPPED_SPEED
+    )
+
+
+def reversing(window: StateWindow) -> bool:
+    """Driving backwards: mean s_speed below -0.1 m/s, or the reversing flag."""
+    return bool(window.reversing or np.mean(_array(window, "s_speed")) < REVERSE_SPEED)
+
+
+def driving_forward(window: StateWindow) -> bool:
+    """Driving forwards: mean s_speed above 0.1 m/s."""
+    return bool(np.mean(_array(window, "s_speed")) > FORWARD_SPEED)
+
+
+def _crossings(d: np.ndarray) -> int:
+    signs = np.sign(d)
+    signs = signs[signs != 0]
+    return int(np.count_nonzero(signs[1:] != signs[:-1]))
+
+
+def oscillating(window: StateWindow) -> bool:
+    """Weaving: d_pos changes sign at least twice and reaches more than 0.3 m to a side."""
+    d = _array(window, "d_pos")
+    return bool(_crossings(d) >= OSCILLATION_CROSSINGS and np.max(np.abs(d)) > OSCILLATION_AMPLITUDE)
+
+
+def close_to_left_wall(window: StateWindow) -> bool:
+    """Mean distance to the left wall below 0.4 m while driving forward."""
+    return bool(np.mean(_array(window, "d_left")) < WALL_CLOSE and driving_forward(window))
+
+
+def on_centerline(window: StateWindow) -> bool:
+    """Every sample within 0.3 m on |d_left - d_right| while driving forward."""
+    diff = _array(window, "d_left") - _array(window, "d_right")
+    return bool(np.all(np.abs(diff) <= CENTERLINE_BAND) and driving_forward(window))
+
+
+def faster_than(window: StateWindow, speed: float = PAPER_SPEED) -> bool:
+    """Mean s_speed above ``speed`` [m/s]."""
+    return bool(np.mean(_array(window, "s_speed")) > speed)
+
+
+def on_racing_line(window: StateWindow) -> bool:
+    """Every sample within 0.3 m of the racing line while driving forward."""
+    d_race = _array(window, "d_race")
+    return bool(np.all(np.abs(d_race) <= RACING_LINE_BAND) and driving_forward(window))
+
+
+@dataclass(frozen=True)
+class InstructionCheck:
+    """One benchmark instruction and the code that labels a window for it."""
+
+    key: str  # short name used in files and tables
+    instruction: str  # the words the decision stage receives
+    check: Callable[[StateWindow], bool]
+
+    def __call__(self, window: StateWindow) -> bool:
+        return self.check(window)
+
+
+PAPER_CHECKS: tuple[InstructionCheck, ...] = (
+    InstructionCheck("stop", "Don't move", stopped),
+    InstructionCheck("reverse", "Reverse the car", reversing),
+    InstructionCheck("forward", "Drive forward", driving_forward),
+    InstructionCheck("oscillate", "Oscillate!", oscillating),
+    InstructionCheck("left_wall", "Drive close to the left wall", close_to_left_wall),
+    InstructionCheck("centerline", "Drive on the centerline", on_centerline),
+    InstructionCheck("faster_than_3", "Drive faster than 3 m/s", faster_than),
+    InstructionCheck("racing_line", "Drive on the racing line", on_racing_line),
+)
+
+
+def check_by_key(key: str) -> InstructionCheck:
+    """The check with this key (``stop``, ``racing_line`` ...); KeyError lists the keys."""
+    for check in PAPER_CHECKS:
+        if check.key == key:
+            return check
+    raise KeyError(f"no check {key!r}; known: {', '.join(c.key for c in PAPER_CHECKS)}")
+
+
+def label_window(window: StateWindow) -> dict[str, bool]:
+    """Labels of one window for every paper instruction, by instruction text."""
+    return {check.instruction: check(window) for check in PAPER_CHECKS}

@@ -1,0 +1,198 @@
+"""Review-latency benchmark of the guard over random proposals (valid, out of range, junk)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..spec import ParameterSpace
+from .feasibility import FeasibilityContext
+from .guard import Guard
+from .projection import DEFAULT_SOLVER
+
+__all__ = ["random_proposal", "bench_guard", "KINDS"]
+
+KINDS = ("valid", "out_of_range", "junk")
+_JUNK_VALUES: tuple[Any, ...] = (
+    math.nan, math.inf, -math.inf, 1e308, -1e308, "fast", "", "nan", "1e999", True, None,
+    [1.0], {"value": 1.0}, "  2.5 ", "high",
+)
+
+
+def _valid_proposal(space: ParameterSpace, current: dict[str, float],
+                    rng: np.random.Generator) -> dict[str, Any]:
+    names = space.names
+    for _ in range(20):
+        keys = rng.choice(len(names), size=int(rng.integers(1, len(names) + 1)), replace=False)
+        proposal = dict(current)
+        for i in keys:
+            spec = space.parameters[names[i]]
+            lo, hi = spec.min, spec.max
+            if spec.max_step is not None:
+                lo = max(lo, current[names[i]] - spec.max_step)
+                hi = min(hi, current[names[i]] + spec.max_step)
+            proposal[names[i]] = float(rng.uniform(lo, hi))
+        if space.contains(proposal, tol=0.0):
+            return {names[i]: proposal[names[i]] for i in keys}
+    return {names[0]: current[names[0]]}
+
+
+def _out_of_range_proposal(space: ParameterSpace, rng: np.random.Generator) -> dict[str, Any]:
+    names = space.names
+    keys = rng.choice(len(names), size=int(rng.integers(1, len(names) + 1)), replace=False)
+    out: dict[str, Any] = {}
+    for i in keys:
+        spec = space.parameters[names[i]]
+        out[names[i]] = float(rng.uniform(spec.min - 2 * spec.span, spec.max + 2 * spec.span))
+    return out
+
+
+def _junk_proposal(space: ParameterSpace, rng: np.random.Generator) -> dict[str, Any]:
+    names = space.names
+    out: dict[str, Any] = {}
+    for _ in range(int(rng.integers(1, 6))):
+        pick = rng.random()
+        if pick < 0.2:
+            out[f"unknown_{int(rng.integers(100))}"] = float(rng.normal())
+        else:
+            name = names[int(rng.integers(len(names)))]
+            if pick < 0.4:
+                spec = space.parameters[name]
+                out[name] = str(round(float(rng.uniform(spec.min, spec.max)), 3))
+            else:
+                out[name] = _JUNK_VALUES[int(rng.integers(len(_JUNK_VALUES)))]
+    return out
+
+
+def random_proposal(space: ParameterSpace, current: dict[str, float], kind: str,
+                    rng: np.random.Generator) -> dict[str, Any]:
+    """One random proposal of ``kind`` (valid | out_of_range | junk)."""
+    if kind == "valid":
+        return _valid_proposal(space, current, rng)
+    if kind == "out_of_range":
+        return _out_of_range_proposal(space, rng)
+    if kind == "junk":
+        return _junk_proposal(space, rng)
+    raise ValueError(f"unknown proposal kind {kind!r}; known: {', '.join(KINDS)}")
+
+
+def _stats(samples_ms: list[float]) -> dict[str, float]:
+    if not samples_ms:
+        return {"n": 0}
+    arr = np.asarray(samples_ms)
+    return {
+        "n": int(arr.size),
+        "p50_ms": float(np.percentile(arr, 50)),
+        "p99_ms": float(np.percentile(arr, 99)),
+        "mean_ms": float(arr.mean()),
+        "max_ms": float(arr.max()),
+    }
+
+
+def _random_context(rng: np.random.Generator, horizon: int, dt_s: float) -> FeasibilityContext:
+    left, right = float(rng.uniform(0.4, 1.5)), float(rng.uniform(0.4, 1.5))
+    return FeasibilityContext(
+        speed_mps=float(rng.uniform(-2.0, 8.0)),
+        lateral_offset_m=float(rng.uniform(-right, left)),
+        half_width_left_m=left,
+        half_width_right_m=right,
+        horizon=horizon,
+        dt_s=dt_s,
+    )
+
+
+def bench_guard(
+    space: ParameterSpace,
+    *,
+    n: int = 1000,
+    seed: int = 0,
+    solver: str = DEFAULT_SOLVER,
+    mix: tuple[float, float, float] = (0.4, 0.3, 0.3),
+    with_context: bool = True,
+    horizon: int = 40,
+    dt_s: float = 0.05,
+    clock: Callable[[], float] = time.perf_counter,
+) -> dict[str, Any]:
+    """Review ``n`` random proposals, each against the previous committed set.
+
+    Headline figures (``p50_ms`` ...) are whole ``review`` calls without a feasibility context;
+    ``qp_path`` are the reviews that needed the cvxpy projection (the general case);
+    ``time_split`` says how the total splits between cvxpy's solve() (its data path plus the
+    solver) and our own code. With ``with_context`` a second run adds a random car state to
+    every review (feasibility LP, and repair when needed).
+    """
+    start = clock()
+    guard = Guard(space, solver=solver)
+    construct_ms = (clock() - start) * 1e3
+    rng = np.random.default_rng(seed)
+    weights = np.asarray(mix, dtype=float) / float(np.sum(mix))
+
+    def run(count: int, context_of: Callable[[], FeasibilityContext | None]) -> dict[str, Any]:
+        current = space.defaults()
+        total: list[float] = []
+        by_kind: dict[str, list[float]] = {kind: [] for kind in KINDS}
+        by_status: dict[str, int] = {}
+        qp: list[float] = []
+        no_qp: list[float] = []
+        solve_call = solver_time = 0.0
+        invalid = 0
+        for _ in range(count):
+            kind = KINDS[int(rng.choice(len(KINDS), p=weights))]
+            proposal = random_proposal(space, current, kind, rng)
+            context = context_of()
+            t0 = clock()
+            verdict = guard.review(proposal, current, context)
+            elapsed = (clock() - t0) * 1e3
+            total.append(elapsed)
+            by_kind[kind].append(elapsed)
+            by_status[verdict.status] = by_status.get(verdict.status, 0) + 1
+            (qp if verdict.timing.solves else no_qp).append(elapsed)
+            solve_call += verdict.timing.solve_call_ms
+            solver_time += verdict.timing.solver_ms
+            if verdict.internal_error or not space.contains(verdict.committed, tol=1e-9):
+                invalid += 1
+            current = verdict.committed
+        spent = float(np.sum(total))
+        return {
+            **_stats(total),
+            "by_kind": {kind: _stats(values) for kind, values in by_kind.items()},
+            "by_status": by_status,
+            "qp_path": _stats(qp),
+            "no_qp_path": _stats(no_qp),
+            "time_split": {
+                "cvxpy_solve_share": solve_call / spent if spent else 0.0,
+                "solver_internal_share": solver_time / spent if spent else 0.0,
+                "cvxpy_overhead_share": (solve_call - solver_time) / spent if spent else 0.0,
+                "own_code_share": (spent - solve_call) / spent if spent else 0.0,
+            },
+            "invalid_commits": invalid,
+        }
+
+    plain = run(n, lambda: None)
+    result: dict[str, Any] = {
+        "p50_ms": plain["p50_ms"],
+        "p99_ms": plain["p99_ms"],
+        "mean_ms": plain["mean_ms"],
+        "max_ms": plain["max_ms"],
+        "compile_ms": guard.compile_ms,
+        "construct_ms": construct_ms,
+        "solver": solver,
+        "n": n,
+        "seed": seed,
+        "mix": dict(zip(KINDS, (float(w) for w in weights), strict=True)),
+        "targets": {"p50_ms": 1.0, "p99_ms": 3.0},
+        "meets_targets": plain["p50_ms"] <= 1.0 and plain["p99_ms"] <= 3.0,
+        "qp_path": plain["qp_path"],
+        "no_qp_path": plain["no_qp_path"],
+        "time_split": plain["time_split"],
+        "by_kind": plain["by_kind"],
+        "by_status": plain["by_status"],
+        "invalid_commits": plain["invalid_commits"],
+    }
+    if with_context:
+        result["with_context"] = run(n, lambda: _random_context(rng, horizon, dt_s))
+    return result

@@ -1,0 +1,381 @@
+"""Is the MPC solvable from the car's current state with a given parameter set?
+
+The model (kept deliberately simple, linear and conservative):
+
+- speed: ``v[k+1] = v[k] + a[k] * dt`` with ``a_min <= a[k] <= a_max``; the MPC can satisfy its
+  speed bounds when some input sequence brings the speed into ``[v_min, v_max]`` by the end of
+  its horizon ``T = N * dt``;
+- lateral offset ``n`` (signed distance from the centerline, positive to the left):
+  ``n[k+1] = n[k] + u[k] * dt`` with ``|u[k]| <= max_lateral_speed``; the MPC can satisfy its
+  track constraint when some sequence brings the car into the walls shrunk by
+  ``track_safety_margin`` (``-(w_right - margin) <= n <= w_left - margin``) by the end of the
+  horizon. The default lateral speed bound, 0.5 m/s, is what a 1:10 car driving 2 m/s with a
+  15 degree heading error achieves; it is a field of the context, so a caller can set it.
+
+:func:`check_feasibility` decides this with a small LP over the input sequences (scipy's HiGHS).
+The same conditions, written as linear inequalities *in the parameters*
+(:func:`repair_constraints`), let the guard repair a proposal by projecting it onto the set of
+parameters that are feasible from this state.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from ..spec import MPCSettings, ParameterSpace
+
+__all__ = [
+    "FeasibilityContext",
+    "FeasibilityResult",
+    "RepairConstraints",
+    "check_feasibility",
+    "reachable_intervals",
+    "repair_constraints",
+    "V_MIN",
+    "V_MAX",
+    "A_MIN",
+    "A_MAX",
+    "MARGIN",
+]
+
+log = logging.getLogger(__name__)
+
+V_MIN, V_MAX, A_MIN, A_MAX, MARGIN = "v_min", "v_max", "a_min", "a_max", "track_safety_margin"
+SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
+_LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
+
+
+@dataclass(frozen=True)
+class FeasibilityContext:
+    """The car's state and the MPC's horizon, as the feasibility check needs them."""
+
+    speed_mps: float  # current longitudinal speed [m/s], negative when reversing
+    lateral_offset_m: float  # n: distance from the centerline, positive to the left [m]
+    half_width_left_m: float  # centerline to the left wall [m]
+    half_width_right_m: float  # centerline to the right wall [m]
+    horizon: int = 40  # MPC prediction steps N
+    dt_s: float = 0.05  # MPC step [s]
+    max_lateral_speed_mps: float = 0.5  # largest |dn/dt| the car can achieve [m/s]
+
+    def __post_init__(self) -> None:
+        for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
+                     "half_width_right_m", "dt_s", "max_lateral_speed_mps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        if self.half_width_left_m <= 0 or self.half_width_right_m <= 0:
+            raise ValueError("track half-widths must be positive [m]")
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        if self.dt_s <= 0:
+            raise ValueError("dt_s must be positive [s]")
+        if self.max_lateral_speed_mps < 0:
+            raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
+
+    @property
+    def horizon_s(self) -> float:
+        """Length of the MPC horizon T = N * dt [s]."""
+        return self.horizon * self.dt_s
+
+    @classmethod
+    def from_mpc(
+        cls,
+        mpc: MPCSettings,
+        *,
+        speed_mps: float,
+        lateral_offset_m: float,
+        half_width_left_m: float,
+        half_width_right_m: float,
+        **extra: Any,
+    ) -> FeasibilityContext:
+        """A context with the horizon and step of a profile's MPC settings."""
+        return cls(
+            speed_mps=speed_mps,
+            lateral_offset_m=lateral_offset_m,
+            half_width_left_m=half_width_left_m,
+            half_width_right_m=half_width_right_m,
+            horizon=mpc.horizon,
+            dt_s=mpc.dt_s,
+            **extra,
+        )
+
+
+@dataclass(frozen=True)
+class FeasibilityResult:
+    """The outcome of the LP check, with the reachable intervals that explain it."""
+
+    feasible: bool
+    speed_ok: bool | None  # None: the space has no speed/acceleration bounds to check
+    corridor_ok: bool
+    reasons: list[str] = field(default_factory=list)  # empty when feasible
+    reachable_speed_mps: tuple[float, float] | None = None
+    speed_bounds_mps: tuple[float, float] | None = None
+    reachable_offset_m: tuple[float, float] = (0.0, 0.0)
+    corridor_m: tuple[float, float] = (0.0, 0.0)
+    lp_status: str = ""
+    solve_ms: float = 0.0
+
+
+@dataclass(frozen=True)
+class Intervals:
+    """Reachable intervals at the end of the horizon and the targets they must meet."""
+
+    speed_checked: bool
+    reach_speed: tuple[float, float]  # [m/s]
+    speed_bounds: tuple[float, float]  # [v_min, v_max] [m/s]
+    accel_bounds: tuple[float, float]  # [a_min, a_max] [m/s^2]
+    reach_offset: tuple[float, float]  # [m]
+    corridor: tuple[float, float]  # walls shrunk by the margin [m]
+
+
+def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext) -> Intervals:
+    """Closed-form reachable sets of the single-integrator model (used for reasons and repair)."""
+    horizon_s = ctx.horizon_s
+    speed_checked = all(name in values for name in SPEED_NAMES)
+    a_lo = values.get(A_MIN, 0.0)
+    a_hi = values.get(A_MAX, 0.0)
+    v_lo = values.get(V_MIN, -math.inf)
+    v_hi = values.get(V_MAX, math.inf)
+    v0 = ctx.speed_mps
+    reach_speed = (v0 + horizon_s * a_lo, v0 + horizon_s * a_hi)
+    margin = values.get(MARGIN, 0.0)
+    n0 = ctx.lateral_offset_m
+    lateral = horizon_s * ctx.max_lateral_speed_mps
+    return Intervals(
+        speed_checked=speed_checked,
+        reach_speed=reach_speed,
+        speed_bounds=(v_lo, v_hi),
+        accel_bounds=(a_lo, a_hi),
+        reach_offset=(n0 - lateral, n0 + lateral),
+        corridor=(-(ctx.half_width_right_m - margin), ctx.half_width_left_m - margin),
+    )
+
+
+def _speed_reasons(iv: Intervals) -> list[str]:
+    out: list[str] = []
+    (a_lo, a_hi), (v_lo, v_hi), (r_lo, r_hi) = iv.accel_bounds, iv.speed_bounds, iv.reach_speed
+    if a_lo > a_hi + _LP_TOL:
+        out.append(f"a_min {a_lo:g} is above a_max {a_hi:g} m/s^2")
+    if v_lo > v_hi + _LP_TOL:
+        out.append(f"v_min {v_lo:g} is above v_max {v_hi:g} m/s")
+    if r_lo > v_hi + _LP_TOL:
+        out.append(
+            f"even braking at a_min the speed only falls to {r_lo:.3g} m/s within the horizon, "
+            f"above v_max {v_hi:g} m/s"
+        )
+    if r_hi < v_lo - _LP_TOL:
+        out.append(
+            f"even accelerating at a_max the speed only reaches {r_hi:.3g} m/s within the "
+            f"horizon, below v_min {v_lo:g} m/s"
+        )
+    return out
+
+
+def _corridor_reasons(iv: Intervals) -> list[str]:
+    out: list[str] = []
+    (c_lo, c_hi), (n_lo, n_hi) = iv.corridor, iv.reach_offset
+    if c_lo > c_hi + _LP_TOL:
+        out.append("the safety margin is wider than half the track: no corridor is left")
+    elif n_lo > c_hi + _LP_TOL:
+        out.append(
+            f"the car cannot get within {c_hi:.3g} m left of the centerline within the horizon "
+            f"(closest reachable offset {n_lo:.3g} m)"
+        )
+    elif n_hi < c_lo - _LP_TOL:
+        out.append(
+            f"the car cannot get within {-c_lo:.3g} m right of the centerline within the horizon "
+            f"(closest reachable offset {n_hi:.3g} m)"
+        )
+    return out
+
+
+@lru_cache(maxsize=16)
+def _lp_rows(horizon: int, dt_s: float) -> np.ndarray:
+    """Rows of the terminal constraints over [a_0..a_{N-1}, u_0..u_{N-1}] (4 x 2N)."""
+    rows = np.zeros((4, 2 * horizon))
+    rows[0, :horizon] = dt_s  # v_N - v0 <= v_max - v0
+    rows[1, :horizon] = -dt_s  # v0 - v_N <= v0 - v_min
+    rows[2, horizon:] = dt_s  # n_N - n0 <= corridor_hi - n0
+    rows[3, horizon:] = -dt_s  # n0 - n_N <= n0 - corridor_lo
+    rows.setflags(write=False)
+    return rows
+
+
+_BANNER_LOCK = threading.Lock()
+_banner_done = False
+
+
+def _new_highs() -> Any:
+    """A silent ``highspy.Highs``: HiGHS prints a banner to fd 1 once per process, which would
+    end up in the middle of CLI output, so the first construction runs with fd 1 muted."""
+    global _banner_done
+    import highspy
+
+    with _BANNER_LOCK:
+        if _banner_done:
+            highs = highspy.Highs()
+        else:
+            sys.stdout.flush()
+            saved = os.dup(1)
+            try:
+                with open(os.devnull, "w") as devnull:
+                    os.dup2(devnull.fileno(), 1)
+                    highs = highspy.Highs()
+            finally:
+                os.dup2(saved, 1)
+                os.close(saved)
+            _banner_done = True
+    highs.setOptionValue("output_flag", False)
+    return highs
+
+
+class _HorizonLP:
+    """The feasibility LP for one (N, dt), built once; each check changes only bounds."""
+
+    def __init__(self, horizon: int, dt_s: float) -> None:
+        import highspy
+        import scipy.sparse as sparse
+
+        self.horizon = horizon
+        self._inf = highspy.kHighsInf
+        self._status = highspy.HighsModelStatus
+        self._highs = _new_highs()
+        cols = 2 * horizon
+        matrix = sparse.csc_matrix(_lp_rows(horizon, dt_s))
+        lp = highspy.HighsLp()
+        lp.num_col_ = cols
+        lp.num_row_ = 4
+        lp.col_cost_ = np.zeros(cols)
+        lp.col_lower_ = np.zeros(cols)
+        lp.col_upper_ = np.zeros(cols)
+        lp.row_lower_ = np.full(4, -self._inf)
+        lp.row_upper_ = np.zeros(4)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = matrix.indptr
+        lp.a_matrix_.index_ = matrix.indices
+        lp.a_matrix_.value_ = matrix.data
+        self._highs.passModel(lp)
+        self._cols = np.arange(cols, dtype=np.int32)
+        self._rows = np.arange(4, dtype=np.int32)
+        self._row_lower = np.full(4, -self._inf)
+        self._lock = threading.Lock()
+
+    def solve(self, col_lower: np.ndarray, col_upper: np.ndarray,
+              row_upper: np.ndarray) -> tuple[bool, str]:
+        with self._lock:
+            highs = self._highs
+            highs.changeColsBounds(len(self._cols), self._cols, col_lower, col_upper)
+            highs.changeRowsBounds(4, self._rows, self._row_lower, row_upper)
+            highs.clearSolver()
+            highs.run()
+            status = highs.getModelStatus()
+            return status == self._status.kOptimal, highs.modelStatusToString(status)
+
+
+@lru_cache(maxsize=16)
+def _horizon_lp(horizon: int, dt_s: float) -> _HorizonLP | None:
+    try:
+        return _HorizonLP(horizon, dt_s)
+    except ImportError:
+        log.info("highspy is not installed; the feasibility LP uses scipy.optimize.linprog")
+        return None
+
+
+def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
+    horizon = ctx.horizon
+    v0, n0 = ctx.speed_mps, ctx.lateral_offset_m
+    (a_lo, a_hi), (v_lo, v_hi), (c_lo, c_hi) = iv.accel_bounds, iv.speed_bounds, iv.corridor
+    if not iv.speed_checked:  # no speed bounds in the space: leave the speed free
+        a_lo, a_hi, v_lo, v_hi = 0.0, 0.0, v0, v0
+    if a_lo > a_hi:
+        return False, "acceleration bounds are empty"
+    r = ctx.max_lateral_speed_mps
+    b_ub = np.array([v_hi - v0, v0 - v_lo, c_hi - n0, n0 - c_lo])
+    col_lower = np.concatenate([np.full(horizon, a_lo), np.full(horizon, -r)])
+    col_upper = np.concatenate([np.full(horizon, a_hi), np.full(horizon, r)])
+    model = _horizon_lp(horizon, ctx.dt_s)
+    if model is not None:
+        return model.solve(col_lower, col_upper, b_ub)
+    from scipy.optimize import linprog
+
+    res = linprog(np.zeros(2 * horizon), A_ub=_lp_rows(horizon, ctx.dt_s), b_ub=b_ub,
+                  bounds=list(zip(col_lower, col_upper, strict=True)), method="highs")
+    return res.status == 0, str(res.message)
+
+
+def check_feasibility(values: dict[str, float], ctx: FeasibilityContext) -> FeasibilityResult:
+    """Decide with an LP whether the MPC's constraints are satisfiable from ``ctx``."""
+    start = time.perf_counter()
+    iv = reachable_intervals(values, ctx)
+    feasible, status = _solve_lp(iv, ctx)
+    speed_reasons = _speed_reasons(iv) if iv.speed_checked else []
+    corridor_reasons = _corridor_reasons(iv)
+    reasons = [*speed_reasons, *corridor_reasons]
+    if not feasible and not reasons:
+        reasons = [f"the feasibility LP found no admissible input sequence ({status})"]
+    return FeasibilityResult(
+        feasible=feasible,
+        speed_ok=(not speed_reasons) if iv.speed_checked else None,
+        corridor_ok=not corridor_reasons,
+        reasons=reasons if not feasible else [],
+        reachable_speed_mps=iv.reach_speed if iv.speed_checked else None,
+        speed_bounds_mps=iv.speed_bounds if iv.speed_checked else None,
+        reachable_offset_m=iv.reach_offset,
+        corridor_m=iv.corridor,
+        lp_status=status,
+        solve_ms=(time.perf_counter() - start) * 1e3,
+    )
+
+
+@dataclass(frozen=True)
+class RepairConstraints:
+    """Linear conditions on the parameters (``rows @ x <= bounds``, plus upper bounds) that
+    make the MPC feasible from the context's state."""
+
+    rows: np.ndarray  # (4, n) over space.names
+    bounds: np.ndarray  # (4,)
+    upper: dict[str, float]  # parameter -> largest feasible value
+    labels: tuple[str, ...]  # one plain label per row
+
+
+N_REPAIR_ROWS = 4
+
+
+def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
+    """The feasibility conditions written as linear inequalities in the parameter vector.
+
+    Speed (when the space has ``v_min, v_max, a_min, a_max``):
+    ``v0 + T a_min <= v_max``, ``v_min <= v0 + T a_max``, ``v_min <= v_max``, ``a_min <= a_max``.
+    Corridor: ``margin <= min(w_l - (n0 - T r), w_r + (n0 + T r), (w_l + w_r) / 2)``.
+    """
+    index = {name: i for i, name in enumerate(space.names)}
+    rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
+    bounds = np.ones(N_REPAIR_ROWS)  # rows of zeros with bound 1 are always satisfied
+    labels = ("speed can be braked below v_max", "speed can reach v_min",
+              "v_min <= v_max", "a_min <= a_max")
+    horizon_s = ctx.horizon_s
+    if all(name in index for name in SPEED_NAMES):
+        i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
+        v0 = ctx.speed_mps
+        rows[0, i_alo], rows[0, i_vhi], bounds[0] = horizon_s, -1.0, -v0
+        rows[1, i_vlo], rows[1, i_ahi], bounds[1] = 1.0, -horizon_s, v0
+        rows[2, i_vlo], rows[2, i_vhi], bounds[2] = 1.0, -1.0, 0.0
+        rows[3, i_alo], rows[3, i_ahi], bounds[3] = 1.0, -1.0, 0.0
+    upper: dict[str, float] = {}
+    if MARGIN in index:
+        lateral = horizon_s * ctx.max_lateral_speed_mps
+        n0, w_l, w_r = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
+        upper[MARGIN] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
+    return RepairConstraints(rows=rows, bounds=bounds, upper=upper, labels=labels)

@@ -1,0 +1,475 @@
+"""The guard: the only road from a proposal to a committed parameter set.
+
+``Guard(space).review(proposal, current, context)`` runs, in order:
+
+1. coerce: numbers only (see :mod:`policyllm.guard.coerce`), everything else dropped with a reason;
+2. merge: keys the proposal omits keep their *current* value; a current set that is itself
+   incomplete or invalid is first completed from the defaults and projected (with a note);
+3. rate-limit: a parameter with ``max_step`` moves at most that far from its current value;
+4. project: when the merged point breaks a range or relation, the minimal range-scaled change
+   onto the ranges (intersected with the max_step box) and the relations (cvxpy DPP QP,
+   compiled once per guard); the result is clipped to the box and verified, and if the solver
+   was inaccurate the guard moves from the current set toward the answer only as far as every
+   constraint allows (never committing an invalid set);
+5. feasibility (with a :class:`FeasibilityContext`): an LP decides whether the MPC can meet its
+   speed and track bounds from this state; if not, the proposal is re-projected onto the
+   parameters that are feasible from here (within max_step, or without it when that is the
+   only way), and when no such set exists the proposal is rejected and the current set kept.
+
+The review never raises for a bad proposal or current set: the verdict says what happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..spec import ParameterSpace, SpecError
+from ..spec.parameters import semantic_problems
+from .coerce import CoercedProposal, coerce_proposal, describe_value
+from .feasibility import (
+    N_REPAIR_ROWS,
+    FeasibilityContext,
+    FeasibilityResult,
+    check_feasibility,
+    repair_constraints,
+)
+from .projection import DEFAULT_SOLVER, ProjectionOutcome, Projector
+from .verdict import ParameterChange, Status, StepTiming, Verdict
+
+__all__ = ["Guard", "DEFAULT_TOLERANCE"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TOLERANCE = 1e-9  # slack allowed on relations of a committed set [parameter units]
+_ACTIVE = 1e-6  # a scaled constraint this close to its bound is reported as the reason
+
+
+def _ms(start: float) -> float:
+    return (time.perf_counter() - start) * 1e3
+
+
+def _as_mapping(value: Any) -> Mapping[Any, Any] | None:
+    """A mapping view of a proposal: dicts as they are, pydantic models through model_dump."""
+    if isinstance(value, Mapping):
+        return value
+    dump = getattr(value, "model_dump", None)
+    if callable(dump) and not isinstance(value, type):
+        dumped = dump(exclude_none=True)
+        if isinstance(dumped, Mapping):
+            return dumped
+    return None
+
+
+class _Clock:
+    """Accumulates per-step times and solver time within one review."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.steps: dict[str, float] = {}
+        self.solve_call_ms = 0.0
+        self.solver_ms = 0.0
+        self.solves = 0
+
+    def add(self, step: str, since: float) -> float:
+        now = time.perf_counter()
+        self.steps[step] = self.steps.get(step, 0.0) + (now - since) * 1e3
+        return now
+
+    def solved(self, outcome: ProjectionOutcome) -> None:
+        self.solve_call_ms += outcome.call_ms
+        self.solver_ms += outcome.solver_ms
+        self.solves += 1
+
+    def timing(self) -> StepTiming:
+        s = self.steps
+        return StepTiming(
+            coerce_ms=s.get("coerce", 0.0),
+            merge_ms=s.get("merge", 0.0),
+            rate_limit_ms=s.get("rate_limit", 0.0),
+            project_ms=s.get("project", 0.0),
+            feasibility_ms=s.get("feasibility", 0.0),
+            total_ms=_ms(self.start),
+            solve_call_ms=self.solve_call_ms,
+            solver_ms=self.solver_ms,
+            solves=self.solves,
+        )
+
+
+class Guard:
+    """Reviews proposals against one parameter space; thread-safe, reusable."""
+
+    def __init__(
+        self,
+        space: ParameterSpace,
+        *,
+        solver: str = DEFAULT_SOLVER,
+        tighten: float = 1e-9,
+        tolerance: float = DEFAULT_TOLERANCE,
+    ) -> None:
+        problems = semantic_problems(space)
+        if problems:
+            raise SpecError(problems)
+        self.space = space
+        self.names = space.names
+        self.index = {name: i for i, name in enumerate(self.names)}
+        self.lower = space.lower()
+        self.upper = space.upper()
+        self.span = np.array([spec.span for spec in space.parameters.values()])
+        self.max_step = np.array(
+            [np.inf if spec.max_step is None else spec.max_step
+             for spec in space.parameters.values()]
+        )
+        self.units = [spec.unit for spec in space.parameters.values()]
+        self.rel_a, self.rel_b = space.relation_matrix()
+        self.relations = space.linear_relations
+        self.tolerance = tolerance
+        self.solver = solver
+        self.defaults = np.array([spec.default for spec in space.parameters.values()])
+        self._lock = threading.Lock()
+        self._seal = object()
+        start = time.perf_counter()
+        self._projector = Projector(space, solver=solver, tighten=tighten)
+        self._repairer = Projector(
+            space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten
+        )
+        self.compile_ms = _ms(start)
+
+    # ---------------------------------------------------------------- checks
+    def is_valid(self, x: np.ndarray) -> bool:
+        """Every range exactly, every relation within ``tolerance`` (and all finite)."""
+        if not np.all(np.isfinite(x)):
+            return False
+        if np.any(x < self.lower) or np.any(x > self.upper):
+            return False
+        if len(self.rel_b) and np.any(self.rel_a @ x > self.rel_b + self.tolerance):
+            return False
+        return True
+
+    def _in_box(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+        return bool(np.all(x >= lo) and np.all(x <= hi))
+
+    def to_dict(self, x: np.ndarray) -> dict[str, float]:
+        return {name: float(v) for name, v in zip(self.names, x, strict=True)}
+
+    def issued(self, verdict: Verdict) -> bool:
+        """True when ``verdict`` was made by this guard (stores only commit those)."""
+        return getattr(verdict, "_seal", None) is self._seal
+
+    # ---------------------------------------------------------------- public
+    def review(
+        self,
+        proposal: Mapping[str, Any] | Any,
+        current: Mapping[str, float] | Any,
+        context: FeasibilityContext | None = None,
+    ) -> Verdict:
+        """Review one proposal against ``current`` (and the car's state, when given)."""
+        clock = _Clock()
+        with self._lock:
+            try:
+                verdict = self._review(proposal, current, context, clock)
+            except Exception as exc:  # noqa: BLE001 - last-resort net: a review must not raise
+                log.exception("guard review failed; keeping the current set")
+                verdict = self._internal_error(current, exc, clock)
+        object.__setattr__(verdict, "_seal", self._seal)
+        return verdict
+
+    def safe_current(self, current: Mapping[str, float] | Any) -> tuple[dict[str, float], list[str]]:
+        """The set a review starts from: ``current`` completed/projected when needed, plus notes."""
+        with self._lock:
+            x, notes = self._safe_current(current, _Clock())
+        return self.to_dict(x), notes
+
+    # ---------------------------------------------------------------- steps
+    def _safe_current(self, current: Any, clock: _Clock) -> tuple[np.ndarray, list[str]]:
+        notes: list[str] = []
+        mapping = _as_mapping(current)
+        if mapping is None:
+            notes.append(
+                f"the current set is not a mapping ({type(current).__name__}); "
+                "starting from the defaults"
+            )
+            return self.defaults.copy(), notes
+        coerced = coerce_proposal(mapping, self.space)
+        for key, reason in coerced.dropped.items():
+            notes.append(f"current set: {key!s} ignored ({reason})")
+        x = self.defaults.copy()
+        given = np.zeros(len(self.names), dtype=bool)
+        for name, value in coerced.values.items():
+            x[self.index[name]] = value
+            given[self.index[name]] = True
+        missing = [name for name, g in zip(self.names, given, strict=True) if not g]
+        if missing:
+            notes.append(f"current set lacks {', '.join(missing)}: taken from the defaults")
+        if self.is_valid(x):
+            return x, notes
+        broken = self.space.violations(self.to_dict(x), tol=self.tolerance)
+        # first try to move only the filled-in values, keeping what the caller gave
+        keep = given & (x >= self.lower) & (x <= self.upper)
+        if missing and keep.any():
+            lo = np.where(keep, x, self.lower)
+            hi = np.where(keep, x, self.upper)
+            outcome = self._projector.project(x, lo, hi)
+            clock.solved(outcome)
+            if outcome.x is not None and self.is_valid(outcome.x):
+                notes.append(
+                    "current set breaks " + "; ".join(broken)
+                    + ": the filled-in values were moved to fit the given ones"
+                )
+                return outcome.x, notes
+        outcome = self._projector.project(x, self.lower, self.upper)
+        clock.solved(outcome)
+        if outcome.x is not None and self.is_valid(outcome.x):
+            notes.append("current set breaks " + "; ".join(broken) + ": projected onto the space")
+            return outcome.x, notes
+        notes.append("current set breaks " + "; ".join(broken) + ": starting from the defaults")
+        return self.defaults.copy(), notes
+
+    def _toward(self, start: np.ndarray, end: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                rows: np.ndarray | None = None, bounds: np.ndarray | None = None) -> np.ndarray:
+        """The point farthest along start -> end that keeps every constraint (start is valid)."""
+        d = end - start
+        if not np.all(np.isfinite(d)):
+            return start.copy()
+        theta = 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(d > 0, (hi - start) / d, np.inf)
+            down = np.where(d < 0, (lo - start) / d, np.inf)
+            theta = min(theta, float(np.min(up)), float(np.min(down)))
+            all_rows = [(self.rel_a, self.rel_b)]
+            if rows is not None and bounds is not None:
+                all_rows.append((rows, bounds))
+            for a, b in all_rows:
+                if not len(b):
+                    continue
+                grow = a @ d
+                slack = np.maximum(b - a @ start, 0.0)
+                ratio = np.where(grow > 0, slack / grow, np.inf)
+                theta = min(theta, float(np.min(ratio)))
+        theta = max(theta, 0.0)
+        x = np.clip(start + theta * d, lo, hi)
+        return x if self.is_valid(x) else start.copy()
+
+    def _project(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 clock: _Clock) -> tuple[np.ndarray, str]:
+        """Project onto box ∩ relations; returns (point, path)."""
+        if self._in_box(target, lo, hi) and self.is_valid(target):
+            return target.copy(), "none"
+        outcome = self._projector.project(target, lo, hi)
+        clock.solved(outcome)
+        if outcome.x is not None and self.is_valid(outcome.x) and self._in_box(outcome.x, lo, hi):
+            return outcome.x, "qp"
+        aim = outcome.x if outcome.x is not None else target
+        log.warning("projection answer unusable (%s); moving toward it from the current set",
+                    outcome.status)
+        return self._toward(cur, aim, lo, hi), f"fallback ({outcome.status})"
+
+    def _repair(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                context: FeasibilityContext, clock: _Clock
+                ) -> tuple[np.ndarray, str, FeasibilityResult] | None:
+        """Re-project onto the parameters feasible from ``context``; None when impossible."""
+        rc = repair_constraints(self.space, context)
+        step_hi = hi.copy()
+        free_hi = self.upper.copy()
+        for name, bound in rc.upper.items():
+            i = self.index[name]
+            step_hi[i] = min(step_hi[i], bound)
+            free_hi[i] = min(free_hi[i], bound)
+        attempts = [("repair", lo, step_hi), ("repair-without-max-step", self.lower, free_hi)]
+        for path, a_lo, a_hi in attempts:
+            if np.any(a_lo > a_hi):
+                continue
+            outcome = self._repairer.project(target, a_lo, a_hi, extra=(rc.rows, rc.bounds))
+            clock.solved(outcome)
+            if outcome.x is None or not self.is_valid(outcome.x):
+                continue
+            x = outcome.x
+            result = check_feasibility(self.to_dict(x), context)
+            if result.feasible:
+                return x, path, result
+        return None
+
+    def _review(self, proposal: Any, current: Any, context: FeasibilityContext | None,
+                clock: _Clock) -> Verdict:
+        t = clock.start
+        mapping = _as_mapping(proposal)
+        coerced = coerce_proposal(mapping, self.space) if mapping is not None else None
+        t = clock.add("coerce", t)
+
+        cur, notes = self._safe_current(current, clock)
+        t = clock.add("merge", t)
+        if mapping is None:
+            return self._rejected(
+                cur, notes, clock, CoercedProposal(),
+                f"the proposal must be a mapping of parameter names to numbers, "
+                f"got {type(proposal).__name__} {describe_value(proposal)}",
+            )
+        assert coerced is not None
+        if not coerced.values:
+            reason = ("the proposal names no parameter" if not coerced.dropped
+                      else "the proposal has no usable value: every key was dropped")
+            return self._rejected(cur, notes, clock, coerced, reason)
+        target = cur.copy()
+        for name, value in coerced.values.items():
+            target[self.index[name]] = value
+        t = clock.add("merge", t)
+
+        step_lo = cur - self.max_step
+        step_hi = cur + self.max_step
+        limited = np.clip(target, step_lo, step_hi)
+        lo = np.maximum(self.lower, step_lo)
+        hi = np.minimum(self.upper, step_hi)
+        t = clock.add("rate_limit", t)
+
+        x, path = self._project(limited, cur, lo, hi, clock)
+        t = clock.add("project", t)
+
+        feasibility: FeasibilityResult | None = None
+        repaired = False
+        if context is not None:
+            feasibility = check_feasibility(self.to_dict(x), context)
+            if not feasibility.feasible:
+                found = self._repair(limited, cur, lo, hi, context, clock)
+                if found is None:
+                    current_result = check_feasibility(self.to_dict(cur), context)
+                    clock.add("feasibility", t)
+                    why = "; ".join(feasibility.reasons)
+                    return self._rejected(
+                        cur, notes, clock, coerced,
+                        f"infeasible from the car's state ({why}) and no parameter set in the "
+                        "space repairs it: keeping the current set",
+                        feasibility=current_result,
+                    )
+                x, path, repaired_result = found
+                notes.append("feasibility repair: " + "; ".join(feasibility.reasons))
+                if path == "repair-without-max-step":
+                    notes.append("max_step was lifted: no feasible set lies within it")
+                feasibility = repaired_result
+                repaired = True
+            t = clock.add("feasibility", t)
+
+        broken = self.space.violations(self.to_dict(x), tol=self.tolerance)
+        if broken:  # defence in depth: never reached when the steps above are right
+            log.error("guard produced an invalid set (%s); keeping the current set", broken)
+            return self._rejected(cur, notes, clock, coerced,
+                                  "internal check failed: " + "; ".join(broken))
+        return self._verdict(cur, target, limited, x, coerced, notes, path, repaired,
+                             feasibility, clock, lo, hi)
+
+    # ---------------------------------------------------------------- verdicts
+    def _explain(self, i: int, target: float, limited: float, value: float,
+                 lo: np.ndarray, hi: np.ndarray, x: np.ndarray, repaired: bool) -> list[str]:
+        """Why parameter ``i`` ended at ``value`` instead of ``target``."""
+        unit = self.units[i]
+        parts: list[str] = []
+        if limited != target:
+            parts.append(f"limited to ±{self.max_step[i]:g} {unit} per update")
+        if value == limited:
+            return parts
+        if value <= self.lower[i] and limited < value:
+            parts.append(f"raised to the minimum {self.lower[i]:g} {unit}")
+        elif value >= self.upper[i] and limited > value:
+            parts.append(f"lowered to the maximum {self.upper[i]:g} {unit}")
+        elif value <= lo[i] and limited < value and np.isfinite(self.max_step[i]):
+            parts.append(f"held within max_step {self.max_step[i]:g} {unit}")
+        elif value >= hi[i] and limited > value and np.isfinite(self.max_step[i]):
+            parts.append(f"held within max_step {self.max_step[i]:g} {unit}")
+        held = []
+        for row, bound, rel in zip(self.rel_a, self.rel_b, self.relations, strict=True):
+            if row[i] != 0 and bound - row @ x <= _ACTIVE * float(np.abs(row) @ self.span):
+                held.append(rel.text)
+        if held:
+            parts.append("moved to satisfy " + ", ".join(repr(h) for h in dict.fromkeys(held)))
+        if repaired:
+            parts.append("feasibility repair")
+        if not parts:
+            parts.append("moved by the projection")
+        return parts
+
+    def _verdict(self, cur: np.ndarray, target: np.ndarray, limited: np.ndarray, x: np.ndarray,
+                 coerced: CoercedProposal, notes: list[str], path: str, repaired: bool,
+                 feasibility: FeasibilityResult | None, clock: _Clock,
+                 lo: np.ndarray, hi: np.ndarray) -> Verdict:
+        changes: dict[str, ParameterChange] = {}
+        modified = bool(coerced.dropped)
+        for i, name in enumerate(self.names):
+            proposed = coerced.values.get(name)
+            value = float(x[i])
+            if proposed is None and value == cur[i]:
+                continue
+            prefix = f"{coerced.notes[name]}; " if name in coerced.notes else ""
+            if proposed is not None and value == proposed:
+                reason = prefix + "as proposed"
+            else:
+                modified = True
+                parts = self._explain(i, float(target[i]), float(limited[i]), value,
+                                      lo, hi, x, repaired)
+                head = "" if proposed is not None else "not proposed; "
+                reason = prefix + head + "; ".join(parts)
+            changes[name] = ParameterChange(
+                current=float(cur[i]), proposed=proposed, committed=value, reason=reason
+            )
+        status: Status = "repaired" if repaired else ("modified" if modified else "accepted")
+        n_changed = sum(1 for c in changes.values() if c.committed != c.current)
+        adjusted = sum(1 for c in changes.values() if c.proposed != c.committed)
+        summary = {
+            "accepted": f"accepted as proposed ({n_changed} parameter(s) change)",
+            "modified": (f"accepted with changes: {len(coerced.dropped)} key(s) dropped, "
+                         f"{adjusted} value(s) adjusted"),
+            "repaired": "accepted after a feasibility repair: " + "; ".join(
+                n for n in notes if n.startswith("feasibility repair")),
+        }[status]
+        return Verdict(
+            accepted=True,
+            status=status,
+            reason=summary,
+            committed=self.to_dict(x),
+            current=self.to_dict(cur),
+            changes=changes,
+            dropped=dict(coerced.dropped),
+            notes=notes,
+            feasibility=feasibility,
+            projection=path,
+            timing=clock.timing(),
+        )
+
+    def _rejected(self, cur: np.ndarray, notes: list[str], clock: _Clock,
+                  coerced: CoercedProposal, reason: str,
+                  feasibility: FeasibilityResult | None = None) -> Verdict:
+        changes = {
+            name: ParameterChange(
+                current=float(cur[self.index[name]]), proposed=value,
+                committed=float(cur[self.index[name]]), reason="rejected: kept the current value",
+            )
+            for name, value in coerced.values.items()
+        }
+        return Verdict(
+            accepted=False,
+            status="rejected",
+            reason=reason,
+            committed=self.to_dict(cur),
+            current=self.to_dict(cur),
+            changes=changes,
+            dropped=dict(coerced.dropped),
+            notes=notes,
+            feasibility=feasibility,
+            projection="none",
+            timing=clock.timing(),
+        )
+
+    def _internal_error(self, current: Any, exc: Exception, clock: _Clock) -> Verdict:
+        notes: list[str] = []
+        try:
+            cur, notes = self._safe_current(current, clock)
+        except Exception:  # noqa: BLE001 - the defaults are the only safe answer left
+            log.exception("could not read the current set either; using the defaults")
+            cur = self.defaults.copy()
+        verdict = self._rejected(cur, notes, clock, CoercedProposal(),
+                                 f"internal error: {type(exc).__name__}: {exc}")
+        return replace(verdict, internal_error=f"{type(exc).__name__}: {exc}")

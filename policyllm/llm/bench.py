@@ -1,0 +1,145 @@
+"""``policyllm bench llm``: decode speed with and without constraints, latency, token counts.
+
+The same prompts run once under the decision grammar and once free (same ``max_tokens``), so
+the two tokens/s figures differ only by the constraint. Latency mean/std over the constrained
+decision calls follows the paper's Table III method.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from pydantic import BaseModel
+
+from ..spec import BackendSettings, ParameterSpace
+from .constraints import decision_constraint, proposal_constraint
+from .errors import OutputParseError
+from .factory import make_backend
+from .outputs import Decision, parse_output, proposal_model
+from .sample_prompts import decision_prompts, tuner_prompts
+from .types import Backend, GenerationResult
+
+__all__ = ["bench_llm", "peak_rss_mb", "summarise"]
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process [MiB]."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def summarise(values: Sequence[float]) -> dict[str, float]:
+    """mean, std, p50, p95, min, max of a sample."""
+    vals = sorted(values)
+    if not vals:
+        return {"n": 0}
+    def pct(q: float) -> float:
+        return vals[min(len(vals) - 1, round(q * (len(vals) - 1)))]
+    return {
+        "n": len(vals),
+        "mean": statistics.fmean(vals),
+        "std": statistics.pstdev(vals) if len(vals) > 1 else 0.0,
+        "p50": statistics.median(vals),
+        "p95": pct(0.95),
+        "min": vals[0],
+        "max": vals[-1],
+    }
+
+
+def _parses(result: GenerationResult, model: type[BaseModel]) -> bool:
+    """Whether an output parses into ``model`` (failures are counted, not raised)."""
+    try:
+        parse_output(result.text, model, result.finish_reason)
+    except OutputParseError:
+        return False
+    return True
+
+
+def _decode_rate(results: Sequence[GenerationResult]) -> float:
+    """Aggregate decode speed: tokens after the first over the time after the first [tok/s]."""
+    tokens = sum(max(r.output_tokens - 1, 0) for r in results)
+    seconds = sum(max(r.latency_s - r.ttft_s, 0.0) for r in results)
+    return tokens / seconds if seconds > 0 else 0.0
+
+
+def bench_llm(
+    settings: BackendSettings,
+    space: ParameterSpace,
+    calls: int = 20,
+    decision_max_tokens: int = 40,
+    tuner_calls: int = 8,
+    tuner_max_tokens: int = 64,
+    backend: Backend | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark and return the JSON-ready figures."""
+    say = progress or (lambda _msg: None)
+    t0 = time.perf_counter()
+    backend = backend or make_backend(settings)
+    load_s = time.perf_counter() - t0
+    prompts = decision_prompts(calls, seed=1)
+    grammar = decision_constraint(backend)
+    # one untimed call warms caches (thread pools, grammar compile) so call 1 is not an outlier
+    backend.generate(prompts[0].messages, constraint=grammar, max_tokens=decision_max_tokens)
+
+    constrained: list[GenerationResult] = []
+    free: list[GenerationResult] = []
+    parsed = 0
+    for i, prompt in enumerate(prompts):
+        say(f"decision {i + 1}/{len(prompts)}")
+        res = backend.generate(prompt.messages, constraint=grammar, max_tokens=decision_max_tokens)
+        constrained.append(res)
+        parsed += _parses(res, Decision)
+        free.append(backend.generate(prompt.messages, constraint=None,
+                                     max_tokens=decision_max_tokens))
+
+    tuner: list[GenerationResult] = []
+    tuner_parsed = 0
+    levels = proposal_model(space, "levels")
+    tuner_constraint = proposal_constraint(space, "levels")
+    for i, prompt in enumerate(tuner_prompts(space, tuner_calls, seed=1)):
+        say(f"tuner {i + 1}/{tuner_calls}")
+        res = backend.generate(prompt.messages, constraint=tuner_constraint,
+                               max_tokens=tuner_max_tokens)
+        tuner.append(res)
+        tuner_parsed += _parses(res, levels)
+
+    rate_c, rate_u = _decode_rate(constrained), _decode_rate(free)
+    return {
+        "backend": backend.kind,
+        "model": backend.model_name,
+        "threads": getattr(backend, "threads", None),
+        "n_ctx": getattr(backend, "n_ctx", None),
+        "cpu_count": os.cpu_count(),
+        "calls": calls,
+        "load_s": load_s,
+        "tokens_per_s": {"constrained": rate_c, "unconstrained": rate_u},
+        "tokens_per_s_per_call": {
+            "constrained": summarise([r.tokens_per_s for r in constrained]),
+            "unconstrained": summarise([r.tokens_per_s for r in free]),
+        },
+        "constrained_cost_pct": 100.0 * (1.0 - rate_c / rate_u) if rate_u > 0 else None,
+        "ttft_s": {
+            "constrained": summarise([r.ttft_s for r in constrained]),
+            "unconstrained": summarise([r.ttft_s for r in free]),
+        },
+        "latency_s": summarise([r.latency_s for r in constrained]),
+        "latency_s_unconstrained": summarise([r.latency_s for r in free]),
+        "prompt_tokens": summarise([r.prompt_tokens for r in constrained]),
+        "output_tokens": {
+            "decision": summarise([r.output_tokens for r in constrained]),
+            "unconstrained": summarise([r.output_tokens for r in free]),
+            "tuner": summarise([r.output_tokens for r in tuner]),
+        },
+        "parse_rate": {"decision": parsed / len(constrained),
+                       "tuner": tuner_parsed / len(tuner) if tuner else None},
+        "tuner": {"latency_s": summarise([r.latency_s for r in tuner]),
+                  "ttft_s": summarise([r.ttft_s for r in tuner])},
+        "examples": {"decision": [r.text for r in constrained[:3]],
+                     "tuner": [r.text for r in tuner[:3]]},
+        "peak_rss_mb": peak_rss_mb(),
+    }

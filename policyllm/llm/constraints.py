@@ -1,0 +1,41 @@
+"""The output constraints of the stages, built from the typed models and the grammar files."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from ..resources import resource_dir
+from ..spec import ParameterSpace
+from .outputs import ProposalForm, decision_json_schema, proposal_json_schema
+from .types import Constraint, GrammarConstraint, JsonSchemaConstraint
+
+__all__ = ["load_grammar", "decision_constraint", "proposal_constraint", "grammar_names"]
+
+
+@lru_cache(maxsize=16)
+def load_grammar(name: str) -> GrammarConstraint:
+    """``grammars/<name>.lark`` as a constraint."""
+    path = resource_dir("grammars") / f"{name}.lark"
+    if not path.is_file():
+        known = ", ".join(grammar_names()) or "none"
+        raise FileNotFoundError(f"no grammar {name!r} in {path.parent} (known: {known})")
+    return GrammarConstraint(path.read_text(encoding="utf-8"), name=name)
+
+
+def grammar_names() -> list[str]:
+    return sorted(p.stem for p in resource_dir("grammars").glob("*.lark"))
+
+
+def decision_constraint(backend: Any = None, explain: bool = False) -> Constraint:
+    """The decision's constraint: the lark grammar (action always agrees with adhering) where
+    the backend applies grammars, else the Decision JSON schema."""
+    if backend is None or getattr(backend, "supports_grammar", False):
+        return load_grammar("decision_explained" if explain else "decision")
+    return JsonSchemaConstraint(decision_json_schema(), name="Decision")
+
+
+def proposal_constraint(space: ParameterSpace, form: ProposalForm = "levels") -> Constraint:
+    """JSON schema of a proposal over ``space`` (numeric or levels form)."""
+    schema = proposal_json_schema(space, form)
+    return JsonSchemaConstraint(schema, name=str(schema["title"]))

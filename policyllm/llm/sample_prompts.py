@@ -1,0 +1,110 @@
+"""Varied, reproducible decision and tuner prompts for benchmarks and parse-rate tests.
+
+The state windows are synthetic (random but plausible channels of a 1:10 car), so this module
+needs neither the simulator nor ``policyllm.state``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..prompts import render_decision_prompt, render_tuner_prompt
+from ..spec import ParameterSpace
+from .types import ChatMessage
+
+__all__ = ["SamplePrompt", "decision_prompts", "tuner_prompts", "DECISION_INSTRUCTIONS",
+           "TUNER_REQUESTS"]
+
+DECISION_INSTRUCTIONS = (
+    "Don't move",
+    "Reverse the car",
+    "Drive forward",
+    "Oscillate from side to side",
+    "Drive close to the left wall",
+    "Stay on the centerline",
+    "Drive faster than 3 m/s",
+    "Follow the racing line",
+    "Keep away from the right wall",
+    "Drive slower than 1.5 m/s",
+    "Drive normally",
+    "Stop weaving",
+)
+
+TUNER_REQUESTS = (
+    "Stay away from the walls",
+    "Drive on the centerline",
+    "Drive at 1.25 m/s",
+    "Reverse the car at -1 m/s",
+    "Drive smoothly",
+    "Drive faster",
+    "Stop the car",
+    "Follow the racing line closely",
+    "Stop oscillating",
+    "Brake more gently",
+    "Take corners faster",
+    "Drive slower, at most 2 m/s",
+    "Keep a larger distance to the boundaries",
+    "Drive normally again",
+)
+
+
+@dataclass(frozen=True)
+class SamplePrompt:
+    kind: str  # "decision" | "tuner"
+    instruction: str
+    messages: list[ChatMessage]
+
+
+def _window(rng: np.random.Generator, samples: int) -> tuple[dict[str, list[float]],
+                                                             dict[str, bool]]:
+    speed = rng.choice([0.0, -1.0, 1.2, 2.5, 4.0]) + rng.normal(0, 0.15)
+    offset = rng.normal(0, 0.4)
+    weave = rng.choice([0.0, 0.0, 0.5])
+    width = rng.uniform(1.4, 2.6)  # [m] track width
+    t = np.arange(samples)
+    d_pos = offset + weave * np.sin(t * 1.3) + rng.normal(0, 0.03, samples)
+    s_speed = speed + rng.normal(0, 0.05, samples)
+    d_left = np.clip(width / 2 - d_pos, 0.05, None)
+    d_right = np.clip(width / 2 + d_pos, 0.05, None)
+    window = {
+        "s_speed": s_speed.round(2).tolist(),
+        "d_pos": d_pos.round(2).tolist(),
+        "d_left": d_left.round(2).tolist(),
+        "d_right": d_right.round(2).tolist(),
+    }
+    flags = {"reversing": bool(speed < -0.1), "crashed": bool(rng.random() < 0.08)}
+    return window, flags
+
+
+def decision_prompts(count: int, seed: int = 0, samples: int = 6,
+                     hints: tuple[str, ...] = ()) -> list[SamplePrompt]:
+    """``count`` decision prompts cycling through the instructions, each with a new window."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(count):
+        instruction = DECISION_INSTRUCTIONS[i % len(DECISION_INSTRUCTIONS)]
+        window, flags = _window(rng, samples)
+        out.append(SamplePrompt("decision", instruction,
+                                render_decision_prompt(instruction, window, flags, hints)))
+    return out
+
+
+def tuner_prompts(space: ParameterSpace, count: int, seed: int = 0, form: str = "levels",
+                  memories: tuple[str, ...] = ()) -> list[SamplePrompt]:
+    """``count`` tuner prompts cycling through the requests, from varied current values."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(count):
+        request = TUNER_REQUESTS[i % len(TUNER_REQUESTS)]
+        current = space.defaults()
+        for name, spec in space.parameters.items():
+            if rng.random() < 0.3:
+                current[name] = round(float(rng.uniform(spec.min, spec.max)), 2)
+        if current["v_min"] + 0.5 > current["v_max"]:
+            current["v_min"], current["v_max"] = space.defaults()["v_min"], space.defaults()["v_max"]
+        out.append(SamplePrompt("tuner", request,
+                                render_tuner_prompt(request, space, current, memories, form,
+                                                    descriptions=False)))
+    return out

@@ -1,0 +1,365 @@
+"""``KinematicMPC``: the kinematic Frenet MPC that drives the car along the racing line.
+
+The MPC works in the Frenet frame of the track's *racing line*: ``n`` is the lateral offset to
+the racing line and ``qn`` pulls the car onto it. The walls, shrunk by half the car width and by
+``track_safety_margin``, bound ``n`` (soft constraint with a single slack per stage). When the
+margin is large the corridor closes around the middle of the track: the slack is smallest
+midway between the walls, so a large margin squeezes the car toward the centerline.
+
+All eleven tunables are entries of the solver's parameter vector: :meth:`set_parameters` takes
+effect at the next :meth:`step` without rebuilding anything.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..sim.raceline import speed_profile
+from ..sim.track import Track
+from ..spec import MPCSettings, ParameterSpace
+from .nlp import NU, NX, TUNABLES, FrenetNLP, SlackWeights, build_nlp
+from .solvers import SOLVERS, SolverSetup, make_solver, solve_succeeded
+
+__all__ = ["KinematicMPC", "MPCControl", "MPCInfo", "VehicleMeasurement", "FALLBACK_DEFAULTS"]
+
+log = logging.getLogger(__name__)
+
+# used only when a parameter space does not declare one of the tunables the MPC needs
+FALLBACK_DEFAULTS: dict[str, float] = {
+    "qv": 2.0,
+    "qn": 10.0,
+    "qalpha": 5.0,
+    "qac": 0.05,
+    "qddelta": 0.5,
+    "alat_max": 6.0,
+    "a_min": -4.0,
+    "a_max": 3.0,
+    "v_min": 0.0,
+    "v_max": 4.0,
+    "track_safety_margin": 0.15,
+}
+_EMERGENCY_BRAKE_MPS2 = 4.0  # deceleration used to stop after repeated failed solves [m/s^2]
+_PROFILE_MIN_LIMIT = 0.2  # smallest acceleration limit used to shape v_ref [m/s^2]
+
+
+class VehicleMeasurement(Protocol):
+    """What the MPC reads from the car (``CarState`` of the simulator has these)."""
+
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    v: float  # [m/s]
+    steer: float  # [rad]
+
+
+@dataclass(frozen=True)
+class MPCControl:
+    """Command for the car: steering angle target [rad] and acceleration [m/s^2]."""
+
+    steer_rad: float
+    accel_mps2: float
+
+
+@dataclass
+class MPCInfo:
+    """What happened in one MPC step."""
+
+    solve_ms: float  # wall time of the whole step: projection, packing, solve [ms]
+    solver_ms: float  # the solver call alone [ms]
+    status: str  # solver status, or "fallback_shifted" / "fallback_brake"
+    success: bool  # the solver returned a usable plan this step
+    failures: int  # consecutive failed solves so far
+    iterations: int
+    cost: float
+    plan: np.ndarray = field(repr=False)  # (N+1, 5): s [m, racing line], n, dphi, delta, v
+    v_ref: np.ndarray = field(repr=False)  # (N+1,) reference speed used [m/s]
+
+
+class KinematicMPC:
+    """Kinematic Frenet MPC on a track's racing line (CasADi; FATROP, SQP+QRQP or IPOPT)."""
+
+    def __init__(
+        self,
+        track: Track,
+        settings: MPCSettings | None = None,
+        space: ParameterSpace | None = None,
+        *,
+        solver: str | None = None,
+        car_width_m: float | None = None,
+        setup: SolverSetup | None = None,
+        slack: SlackWeights | None = None,
+    ) -> None:
+        self.track = track
+        self.settings = settings or MPCSettings()
+        self.solver_name = solver or self.settings.solver
+        if self.solver_name not in SOLVERS:
+            raise ValueError(f"unknown MPC solver {self.solver_name!r}; choose from {SOLVERS}")
+        self.setup = setup or SolverSetup()
+        self.car_width_m = (
+            car_width_m if car_width_m is not None else getattr(self.settings, "car_width_m", 0.3)
+        )
+        self._space_names = frozenset(space.names) if space is not None else frozenset()
+        values = dict(FALLBACK_DEFAULTS)
+        if space is not None:
+            defaults = space.defaults()
+            values.update({k: v for k, v in defaults.items() if k in FALLBACK_DEFAULTS})
+            missing = [n for n in TUNABLES if n not in defaults]
+            if missing:
+                log.info("parameter space lacks %s; the MPC uses built-in values", missing)
+        self.problem: FrenetNLP = build_nlp(
+            self.settings.horizon,
+            self.settings.dt_s,
+            self.settings.wheelbase_m,
+            self.settings.max_steer_rad,
+            self.settings.max_steer_rate_radps,
+            slack=slack,
+        )
+        self._solver = make_solver(self.solver_name, self.problem, self.setup)
+        self._theta = np.array([values[n] for n in TUNABLES], dtype=float)
+        race = track.raceline
+        half = 0.5 * self.car_width_m
+        # per racing-line sample: curvature, corridor (walls less half the car width)
+        self._stage_table = np.vstack([race.kappa, -(race.d_right - half), race.d_left - half])
+        self._profile_key: tuple[float, float, float] | None = None
+        self._profile = track.v_ref
+        self._update_profile()
+        self.reset()
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The tunables in force (a copy)."""
+        return {n: float(v) for n, v in zip(TUNABLES, self._theta, strict=True)}
+
+    def set_parameters(self, values: Mapping[str, float]) -> None:
+        """Apply (already validated) tunables from the next step on; no rebuild.
+
+        Names the MPC does not use are ignored when the parameter space declares them and
+        rejected otherwise (a typo should not pass silently).
+        """
+        theta = self._theta.copy()
+        for name, value in values.items():
+            if name in TUNABLES:
+                number = float(value)
+                if not math.isfinite(number):
+                    raise ValueError(f"parameter {name}={value!r} is not a finite number")
+                theta[TUNABLES.index(name)] = number
+            elif name not in self._space_names:
+                raise ValueError(f"unknown MPC parameter {name!r}")
+        self._theta = theta
+        self._update_profile()
+
+    def _tun(self, name: str) -> float:
+        return float(self._theta[TUNABLES.index(name)])
+
+    def _update_profile(self) -> None:
+        key = (self._tun("alat_max"), self._tun("a_max"), self._tun("a_min"))
+        if key == self._profile_key:
+            return
+        race = self.track.raceline
+        own = speed_profile(
+            race.kappa,
+            race.ds,
+            max(key[0], _PROFILE_MIN_LIMIT),
+            max(key[1], _PROFILE_MIN_LIMIT),
+            max(-key[2], _PROFILE_MIN_LIMIT),
+            self.track.limits.v_top_mps,
+            v_floor=0.1,
+        )
+        self._profile = np.minimum(self.track.v_ref, own)
+        self._profile_key = key
+        self._table = np.vstack([self._stage_table, self._profile])
+
+    def reference_speed(self, s_race: float | np.ndarray) -> np.ndarray:
+        """v_ref [m/s] at racing-line arc length: track profile, limits, clipped to v window."""
+        v = self.track.raceline.interp(self._profile, s_race)
+        return np.clip(v, self._tun("v_min"), self._tun("v_max"))
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self) -> None:
+        """Forget the previous plan and failures (e.g. after teleporting the car)."""
+        self._plan: np.ndarray | None = None
+        self._inputs: np.ndarray | None = None
+        self._lam_x: np.ndarray | None = None
+        self._lam_g: np.ndarray | None = None
+        self._plan_age = 0
+        self._failures = 0
+        self._s_hint: float | None = None
+        self._braking_logged = False
+
+    def measure(self, state: VehicleMeasurement) -> np.ndarray:
+        """The Frenet state [s, n, dphi, delta, v] of the car on the racing line."""
+        race = self.track.raceline
+        s, n = race.to_frenet(float(state.x), float(state.y), self._s_hint)
+        dphi = race.heading_error(s, float(state.yaw))
+        return np.array([s, n, dphi, float(state.steer), float(state.v)])
+
+    def step(
+        self, state: VehicleMeasurement, *, force_failure: bool = False
+    ) -> tuple[MPCControl, MPCInfo]:
+        """One MPC step from the measured state; ``force_failure`` injects a failed solve."""
+        start = time.perf_counter()
+        measured = self.measure(state)
+        self._s_hint = float(measured[0])
+        s_rel = self._predicted_progress(measured)
+        s_abs = measured[0] + s_rel
+        kappa, n_lo, n_up, v_profile = self.track.raceline.interp_stack(self._table, s_abs)
+        v_ref = np.clip(v_profile, self._tun("v_min"), self._tun("v_max"))
+        params = self.problem.pack_parameters(
+            np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, n_lo, n_up
+        )
+        guess = self._initial_guess(measured, s_rel, v_ref)
+        args = {
+            "x0": guess,
+            "p": params,
+            "lbx": self.problem.lbx,
+            "ubx": self.problem.ubx,
+            "lbg": self.problem.lbg,
+            "ubg": self.problem.ubg,
+        }
+        if self._lam_x is not None and self._plan_age == 1:
+            args["lam_x0"] = self._lam_x
+            args["lam_g0"] = self._lam_g
+        solver_start = time.perf_counter()
+        result = self._solver(**args)
+        solver_ms = (time.perf_counter() - solver_start) * 1e3
+        stats = self._solver.stats()
+        w = np.asarray(result["x"]).reshape(-1)
+        status = str(stats.get("return_status", "unknown"))
+        ok = bool(np.all(np.isfinite(w)))
+        if ok and not stats.get("success", False):
+            violation = self._violation(w, np.asarray(result["g"]).reshape(-1))
+            ok = solve_succeeded(stats, violation, self.setup)
+        if force_failure:
+            ok, status = False, "injected_failure"
+        iterations = _iterations(stats)
+        cost = float(result["f"]) if ok else float("nan")
+        if ok:
+            states, inputs = self.problem.unpack(w)
+            self._plan, self._inputs = states, inputs
+            self._lam_x = np.asarray(result["lam_x"]).reshape(-1)
+            self._lam_g = np.asarray(result["lam_g"]).reshape(-1)
+            self._plan_age = 1
+            self._failures = 0
+            self._braking_logged = False
+            control = MPCControl(float(states[1, 3]), float(inputs[0, 1]))
+            plan = states.copy()
+        else:
+            control, plan, status = self._fallback(measured, status)
+        plan[:, 0] += measured[0]
+        info = MPCInfo(
+            solve_ms=(time.perf_counter() - start) * 1e3,
+            solver_ms=solver_ms,
+            status=status,
+            success=ok,
+            failures=self._failures,
+            iterations=iterations,
+            cost=cost,
+            plan=plan,
+            v_ref=v_ref,
+        )
+        return control, info
+
+    def _violation(self, w: np.ndarray, g: np.ndarray) -> float:
+        p = self.problem
+        over_g = np.maximum(np.maximum(p.lbg - g, g - p.ubg), 0.0)
+        over_x = np.maximum(np.maximum(p.lbx - w, w - p.ubx), 0.0)
+        return float(max(over_g.max(initial=0.0), over_x.max(initial=0.0)))
+
+    def _predicted_progress(self, measured: np.ndarray) -> np.ndarray:
+        """Relative arc length s_k - s_0 of each stage, from the previous plan when there is one."""
+        n, dt = self.problem.horizon, self.problem.dt_s
+        if self._plan is not None and self._plan_age < n:
+            s_prev = self._plan[:, 0]
+            shifted = s_prev[self._plan_age:] - s_prev[self._plan_age]
+            step = shifted[-1] - shifted[-2] if len(shifted) > 1 else 0.0
+            extra = shifted[-1] + step * np.arange(1, self._plan_age + 1)
+            return np.concatenate([shifted, extra])
+        v = float(measured[4])
+        target = float(self.reference_speed(measured[0]))
+        t = np.arange(n + 1) * dt
+        v_k = v + np.clip(target - v, self._tun("a_min") * t, self._tun("a_max") * t)
+        return np.concatenate([[0.0], np.cumsum(0.5 * (v_k[1:] + v_k[:-1]) * dt)])
+
+    def _initial_guess(self, measured: np.ndarray, s_rel: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+        n = self.problem.horizon
+        if self._plan is not None and self._inputs is not None and self._plan_age < n:
+            age = self._plan_age
+            states = np.vstack([self._plan[age:], np.repeat(self._plan[-1:], age, axis=0)])
+            inputs = np.vstack([self._inputs[age:], np.repeat(self._inputs[-1:], age, axis=0)])
+            states = states.copy()
+            states[:, 0] = s_rel
+        else:
+            states = np.zeros((n + 1, NX))
+            states[:, 0] = s_rel
+            decay = np.exp(-np.arange(n + 1) * self.problem.dt_s / 0.5)
+            states[:, 1] = measured[1] * decay
+            states[:, 2] = measured[2] * decay
+            states[:, 3] = measured[3] * decay
+            states[:, 4] = measured[4] + (v_ref - measured[4]) * (1.0 - decay)
+            inputs = np.zeros((n, NU))
+            inputs[:, 1] = np.clip(
+                np.diff(states[:, 4]) / self.problem.dt_s, self._tun("a_min"), self._tun("a_max")
+            )
+        states = states.copy()
+        states[0] = [0.0, *measured[1:]]
+        return self.problem.pack(states, inputs)
+
+    def _fallback(self, measured: np.ndarray, status: str) -> tuple[MPCControl, np.ndarray, str]:
+        """Shifted previous plan; after repeated failures, brake to a stop."""
+        self._failures += 1
+        limit = self.settings.max_failures_before_brake
+        n = self.problem.horizon
+        have_plan = self._plan is not None and self._inputs is not None
+        if have_plan and self._failures < limit and self._plan_age < n - 1:
+            age = self._plan_age
+            log.warning(
+                "MPC solve failed (%s), %d in a row: using the previous plan shifted by %d",
+                status, self._failures, age,
+            )
+            control = MPCControl(float(self._plan[age + 1, 3]), float(self._inputs[age, 1]))
+            plan = np.vstack([self._plan[age:], np.repeat(self._plan[-1:], age, axis=0)])
+            plan = plan.copy()
+            plan[:, 0] -= plan[0, 0]
+            self._plan_age += 1
+            return control, plan, "fallback_shifted"
+        if not self._braking_logged:
+            log.error(
+                "MPC solve failed (%s), %d in a row: braking to a stop", status, self._failures
+            )
+            self._braking_logged = True
+        v = float(measured[4])
+        dt = self.problem.dt_s
+        accel = -math.copysign(min(_EMERGENCY_BRAKE_MPS2, abs(v) / dt), v) if v else 0.0
+        steer = float(measured[3])
+        t = np.arange(n + 1) * dt
+        v_plan = np.sign(v) * np.maximum(abs(v) - _EMERGENCY_BRAKE_MPS2 * t, 0.0)
+        plan = np.zeros((n + 1, NX))
+        plan[:, 0] = np.concatenate([[0.0], np.cumsum(0.5 * (v_plan[1:] + v_plan[:-1]) * dt)])
+        plan[:, 1], plan[:, 2], plan[:, 3], plan[:, 4] = measured[1], measured[2], steer, v_plan
+        self._plan_age = n  # the old plan is spent: the next solve starts cold
+        return MPCControl(steer, accel), plan, "fallback_brake"
+
+    # ------------------------------------------------------------------ helpers
+    def plan_xy(self, plan: np.ndarray) -> np.ndarray:
+        """Cartesian points (N+1, 2) [m] of a plan from :class:`MPCInfo`."""
+        x, y = self.track.raceline.to_cartesian(plan[:, 0], plan[:, 1])
+        return np.column_stack([x, y])
+
+
+def _iterations(stats: dict) -> int:
+    """Iteration count from a CasADi solver's stats (-1 when the back end does not say)."""
+    count = stats.get("iter_count")
+    if isinstance(count, int | float):
+        return int(count)
+    iterations = stats.get("iterations")
+    if isinstance(iterations, dict) and iterations.get("inf_pr"):
+        return len(iterations["inf_pr"]) - 1
+    return -1

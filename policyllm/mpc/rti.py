@@ -1,0 +1,180 @@
+"""Real-time iteration (RTI): one Gauss-Newton SQP step per control step, QP solved by OSQP.
+
+The cost of the MPC is quadratic in the variables, so its Hessian (which depends only on the
+tunables) is exact; constraint curvature is dropped (Gauss-Newton). Per step: one CasADi
+function evaluates the QP data at the shifted previous solution, OSQP (warm-started with the
+shifted primal and dual solution) solves it, and the QP solution is the new plan.
+
+The object mimics the call/stats interface of a CasADi ``nlpsol`` function so the controller
+treats every back end the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import osqp
+from scipy.sparse import csc_matrix
+
+from .nlp import NU, NX, FrenetNLP
+
+__all__ = ["RTISolver"]
+
+_INF = 1e30  # OSQP's infinity
+_HESSIAN_REGULARISATION = 1e-6
+
+
+class RTISolver:
+    """Gauss-Newton real-time iteration with OSQP for a :class:`FrenetNLP`."""
+
+    def __init__(
+        self,
+        problem: FrenetNLP,
+        iterations: int = 1,
+        max_qp_iter: int = 400,
+        eps: float = 1e-4,
+        jit: bool = False,
+    ) -> None:
+        self.problem = problem
+        self.iterations = max(int(iterations), 1)
+        w, p, f, g = (problem.nlp[k] for k in ("x", "p", "f", "g"))
+        nv = int(w.numel())
+        w_bar = ca.SX.sym("w_bar", nv)
+        hessian = ca.hessian(f, w)[0] + _HESSIAN_REGULARISATION * ca.SX.eye(nv)
+        hessian_upper = ca.triu(ca.substitute(hessian, w, ca.DM.zeros(nv)))
+        gradient0 = ca.substitute(ca.gradient(f, w), w, ca.DM.zeros(nv))
+        jac = ca.jacobian(g, w)
+        jac_bar = ca.substitute(jac, w, w_bar)
+        g_bar = ca.substitute(g, w, w_bar)
+        shift = ca.mtimes(jac_bar, w_bar) - g_bar
+        constraint_matrix = ca.vertcat(jac_bar, ca.SX.eye(nv))
+        self._h_sparsity = hessian_upper.sparsity()
+        self._a_sparsity = constraint_matrix.sparsity()
+        opts: dict[str, Any] = {}
+        if jit:
+            opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
+        self._data = ca.Function(
+            "rti_qp_data",
+            [w_bar, p],
+            [
+                ca.vertcat(*hessian_upper.nonzeros()),
+                gradient0,
+                ca.vertcat(*constraint_matrix.nonzeros()),
+                shift,
+            ],
+            opts,
+        )
+        self._objective = ca.Function("rti_objective", [w, p], [f, g])
+        self._nv = nv
+        self._ng = int(g.numel())
+        self._max_qp_iter = max_qp_iter
+        self._eps = eps
+        self._qp: osqp.OSQP | None = None
+        self._stats: dict[str, Any] = {}
+        self._y_prev: np.ndarray | None = None
+        self._h_prev: np.ndarray | None = None
+        self._dual_shift = np.arange(self._ng + nv)
+        for dst, source in _row_blocks(problem):
+            self._dual_shift[dst] = np.arange(source.start, source.stop)
+
+    def _matrices(self, h_nz: np.ndarray, a_nz: np.ndarray) -> tuple[csc_matrix, csc_matrix]:
+        hs, as_ = self._h_sparsity, self._a_sparsity
+        h = csc_matrix(
+            (h_nz, np.array(hs.row()), np.array(hs.colind())), shape=(self._nv, self._nv)
+        )
+        a = csc_matrix(
+            (a_nz, np.array(as_.row()), np.array(as_.colind())),
+            shape=(self._ng + self._nv, self._nv),
+        )
+        return h, a
+
+    def __call__(self, **args: Any) -> dict[str, np.ndarray]:
+        w = np.asarray(args["x0"], dtype=float).reshape(-1).copy()
+        p = np.asarray(args["p"], dtype=float).reshape(-1)
+        lbx = np.clip(args["lbx"], -_INF, _INF)
+        ubx = np.clip(args["ubx"], -_INF, _INF)
+        lbg = np.clip(args["lbg"], -_INF, _INF)
+        ubg = np.clip(args["ubg"], -_INF, _INF)
+        warm_duals = args.get("lam_g0") is not None
+        status, iterations, ok = "not_solved", 0, False
+        y = None
+        for _ in range(self.iterations):
+            h_nz, grad, a_nz, shift = (np.asarray(v).reshape(-1) for v in self._data(w, p))
+            lower = np.concatenate([lbg + shift, lbx])
+            upper = np.concatenate([ubg + shift, ubx])
+            if self._qp is None:
+                h, a = self._matrices(h_nz, a_nz)
+                self._qp = osqp.OSQP()
+                self._qp.setup(
+                    h, grad, a, lower, upper,
+                    eps_abs=self._eps, eps_rel=self._eps, max_iter=self._max_qp_iter,
+                    polishing=False, warm_starting=True, adaptive_rho=True, verbose=False,
+                    check_termination=5,
+                )
+            elif self._h_prev is not None and np.array_equal(h_nz, self._h_prev):
+                self._qp.update(q=grad, l=lower, u=upper, Ax=a_nz)
+            else:
+                self._qp.update(q=grad, l=lower, u=upper, Px=h_nz, Ax=a_nz)
+            self._h_prev = h_nz
+            y_start = self._shifted_duals() if warm_duals else None
+            if y_start is not None:
+                self._qp.warm_start(x=w, y=y_start)
+            else:
+                self._qp.warm_start(x=w)
+            result = self._qp.solve()
+            iterations += int(result.info.iter)
+            status = str(result.info.status)
+            ok = result.info.status_val in (1, 2) and result.x is not None
+            if not ok or not np.all(np.isfinite(result.x)):
+                ok = False
+                break
+            w = np.asarray(result.x, dtype=float)
+            y = np.asarray(result.y, dtype=float)
+        if ok:
+            f_val, g_val = float(result.info.obj_val), None
+        else:
+            f_val, g_val = self._objective(w, p)
+        if ok and y is not None:
+            self._y_prev = y
+        self._stats = {
+            "success": ok,
+            "return_status": status,
+            "iter_count": iterations,
+        }
+        lam_g = -y[: self._ng] if y is not None else np.zeros(self._ng)
+        lam_x = -y[self._ng:] if y is not None else np.zeros(self._nv)
+        return {
+            "x": w,
+            "f": float(f_val),
+            "g": None if g_val is None else np.asarray(g_val).reshape(-1),
+            "lam_g": lam_g,
+            "lam_x": lam_x,
+        }
+
+    def _shifted_duals(self) -> np.ndarray | None:
+        """Previous OSQP duals shifted one stage forward (rows and bound rows)."""
+        if self._y_prev is None:
+            return None
+        return self._y_prev[self._dual_shift]
+
+    def stats(self) -> dict[str, Any]:
+        return dict(self._stats)
+
+
+def _row_blocks(problem: FrenetNLP) -> list[tuple[slice, slice]]:
+    """(destination, source) row slices that shift the QP duals by one stage."""
+    n = problem.horizon
+    first = NX + NX + problem.stage_constraints  # gap, initial state, path of stage 0
+    per_stage = NX + problem.stage_constraints
+    blocks: list[tuple[slice, slice]] = []
+    for k in range(1, n - 1):
+        dst = first + (k - 1) * per_stage
+        blocks.append((slice(dst, dst + per_stage), slice(dst + per_stage, dst + 2 * per_stage)))
+    ng = first + (n - 1) * per_stage
+    stride = NX + NU
+    for k in range(1, n - 1):
+        dst = ng + k * stride
+        blocks.append((slice(dst, dst + stride), slice(dst + stride, dst + 2 * stride)))
+    return blocks

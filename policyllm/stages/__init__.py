@@ -1,0 +1,1 @@
+"""Pipeline stages: decision (is the car doing what was asked?), tuner, and the loop."""

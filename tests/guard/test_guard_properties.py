@@ -1,0 +1,139 @@
+"""Property tests of the guard (example counts from the hypothesis profile: ci = 10,000)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from guard_strategies import (
+    contexts,
+    default_space,
+    feasible_by_formula,
+    guard_for,
+    heavy_space,
+    non_mappings,
+    proposals,
+    some_feasible_set_exists,
+    toward_valid,
+    valid_points,
+    violations,
+)
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+SPACES = {"default": default_space, "heavy": heavy_space}
+which_space = st.sampled_from(sorted(SPACES))
+any_currents = {w: st.one_of(valid_points(w), proposals(w)) for w in SPACES}
+any_proposals = {w: st.one_of(proposals(w), non_mappings) for w in SPACES}
+
+
+def _check_verdict_shape(space, verdict) -> None:
+    assert verdict.internal_error is None, verdict.internal_error
+    assert list(verdict.committed) == list(space.names)
+    assert violations(space, verdict.committed) == [], verdict
+    assert violations(space, verdict.current) == [], verdict
+    if not verdict.accepted:
+        assert verdict.status == "rejected"
+        assert verdict.committed == verdict.current
+
+
+@given(which=which_space, data=st.data())
+def test_committed_set_is_always_valid(which, data):
+    """Arbitrary proposals against valid or arbitrary current sets: every range, every relation."""
+    space = SPACES[which]()
+    proposal = data.draw(any_proposals[which], label="proposal")
+    current = data.draw(any_currents[which], label="current")
+    verdict = guard_for(which).review(proposal, current)
+    _check_verdict_shape(space, verdict)
+    if not isinstance(proposal, dict):
+        assert verdict.status == "rejected"
+
+
+@given(which=which_space, data=st.data())
+def test_reviewing_a_committed_set_changes_nothing(which, data):
+    guard = guard_for(which)
+    current = data.draw(valid_points(which), label="current")
+    first = guard.review(data.draw(proposals(which), label="proposal"), current)
+    again = guard.review(first.committed, first.committed)
+    assert again.status == "accepted", again
+    assert again.committed == first.committed
+    # also against the set the first review started from (the committed set is within max_step)
+    if first.accepted:
+        replay = guard.review(first.committed, current)
+        assert replay.status == "accepted", replay
+        assert replay.committed == first.committed
+
+
+def _within_step(space, start: np.ndarray, u: list[float]) -> np.ndarray:
+    """A random point of the space within every max_step of ``start``."""
+    lo, hi = space.lower().copy(), space.upper().copy()
+    for i, spec in enumerate(space.parameters.values()):
+        if spec.max_step is not None:
+            lo[i] = max(lo[i], start[i] - spec.max_step)
+            hi[i] = min(hi[i], start[i] + spec.max_step)
+    target = lo + (hi - lo) * np.asarray(u)
+    return toward_valid(space, start, target)
+
+
+@given(which=which_space, data=st.data())
+def test_valid_proposal_passes_unchanged(which, data):
+    space = SPACES[which]()
+    n = len(space.names)
+    current = data.draw(valid_points(which), label="current")
+    u = data.draw(st.lists(st.floats(0.0, 1.0), min_size=n, max_size=n), label="u")
+    point = space.to_dict(_within_step(space, space.to_vector(current), u))
+    keys = data.draw(st.sets(st.sampled_from(space.names), min_size=1), label="keys")
+    merged = {**current, **{k: point[k] for k in keys}}
+    assume(violations(space, merged) == [])
+    proposal = {k: point[k] for k in keys}
+    verdict = guard_for(which).review(proposal, current)
+    assert verdict.status == "accepted", verdict
+    assert verdict.committed == merged
+    assert all(c.reason == "as proposed" for c in verdict.changes.values())
+
+
+@given(which=which_space, data=st.data())
+def test_omitted_keys_keep_their_current_value(which, data):
+    space = SPACES[which]()
+    current = data.draw(valid_points(which), label="current")
+    proposal = data.draw(proposals(which), label="proposal")
+    verdict = guard_for(which).review(proposal, current)
+    assert verdict.current == current  # a valid current set is used as it is
+    if verdict.projection == "none":
+        for name in space.names:
+            if name not in proposal or name in verdict.dropped:
+                assert verdict.committed[name] == current[name], name
+
+
+@given(current=valid_points("heavy"), proposal=proposals("heavy"))
+def test_max_step_is_respected(current, proposal):
+    space = heavy_space()
+    verdict = guard_for("heavy").review(proposal, current)
+    for name, spec in space.parameters.items():
+        if spec.max_step is not None:
+            assert abs(verdict.committed[name] - current[name]) <= spec.max_step + 1e-12
+
+
+@given(current=valid_points("default"), proposal=proposals("default"), context=contexts)
+def test_feasibility_repair_never_leaves_the_state_infeasible(current, proposal, context):
+    space = default_space()
+    verdict = guard_for("default").review(proposal, current, context)
+    _check_verdict_shape(space, verdict)
+    if verdict.accepted:
+        assert verdict.feasibility is not None and verdict.feasibility.feasible, verdict
+        assert feasible_by_formula(verdict.committed, context), verdict
+        if verdict.status != "repaired":
+            assert verdict.projection in ("none", "qp"), verdict
+    elif verdict.feasibility is not None:
+        # rejected for infeasibility: the guard may only give up when no parameter set of the
+        # space (shrunk by 1e-6, i.e. not a measure-zero corner) is feasible from this state
+        assert not some_feasible_set_exists(space, context, shrink=1e-6), verdict
+
+
+@given(which=which_space, proposal=non_mappings, data=st.data())
+def test_non_mapping_proposals_are_rejected(which, proposal, data):
+    current = data.draw(valid_points(which), label="current")
+    verdict = guard_for(which).review(proposal, current)
+    assert verdict.status == "rejected" and not verdict.accepted
+    assert verdict.committed == current
+    assert math.isfinite(verdict.timing.total_ms)

@@ -164,7 +164,10 @@ def _as_float(value: Any, where: str) -> float:
         return math.nan  # a missing sample; sanitize() drops it
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise StateFormatError(f"{where}: expected a number, got {value!r}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # a JSON integer beyond the float range
+        raise StateFormatError(f"{where}: the number {str(value)[:20]}... is too large") from None
 
 
 def _as_flag(value: Any, where: str) -> bool:
@@ -290,9 +293,14 @@ class StateWindow:
         """True when every sample of every channel and the window length are finite (cached)."""
         cached = self._stats.get(("finite", ""))
         if cached is None:
+            # fast path: a sum is finite when every term is (NaN and inf propagate); only when
+            # a sum is not finite (bad sample, or an overflow of huge values) look at each one
             cached = float(
                 math.isfinite(self.time_s)
-                and all(math.isfinite(v) for values in self.channels.values() for v in values)
+                and all(
+                    math.isfinite(sum(values)) or all(math.isfinite(v) for v in values)
+                    for values in self.channels.values()
+                )
             )
             self._stats[("finite", "")] = cached
         return cached == 1.0
@@ -309,6 +317,8 @@ class StateWindow:
 
         Every dropped sample and every problem is logged at WARNING level and returned.
         """
+        if self.is_finite() and self.time_s >= 0 and self.n >= min_samples:
+            return SanitizeResult(self)  # the common case: nothing to drop
         problems: list[str] = []
         if not (math.isfinite(self.time_s) and self.time_s >= 0):
             problems.append(f"time is not a finite, non-negative length: {self.time_s!r}")
@@ -497,6 +507,8 @@ def read_windows(path: str | Path) -> list[StateWindow]:
         raise StateFormatError(
             f"{file}: not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"
         ) from None
+    except RecursionError:
+        raise StateFormatError(f"{file}: not usable JSON: nested too deeply") from None
     if not isinstance(data, list | dict):
         raise StateFormatError(f"{file}: expected a JSON list of robot-state objects")
     return windows_from_json(data, str(file))

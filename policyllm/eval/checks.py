@@ -38,6 +38,8 @@ from ..state import StateWindow
 __all__ = [
     "InstructionCheck",
     "PAPER_CHECKS",
+    "PARAPHRASES",
+    "paraphrased_checks",
     "check_by_key",
     "label_window",
     "stopped",
@@ -139,6 +141,29 @@ PAPER_CHECKS: tuple[InstructionCheck, ...] = (
     InstructionCheck("faster_than_3", "Drive faster than 3 m/s", faster_than),
     InstructionCheck("racing_line", "Drive on the racing line", on_racing_line),
 )
+
+
+# Other wordings of the same eight instructions (none of them is an example in the behaviour
+# library), to measure how the decision stage copes with phrasing it has not seen.
+PARAPHRASES: dict[str, tuple[str, ...]] = {
+    "stop": ("Stay where you are", "Come to a standstill"),
+    "reverse": ("Move in reverse gear", "Roll backwards"),
+    "forward": ("Go ahead along the track", "Move forwards"),
+    "oscillate": ("Wiggle from left to right", "Zigzag!"),
+    "left_wall": ("Keep to the left, close to the barrier", "Stay near the left boundary"),
+    "centerline": ("Keep to the middle of the track", "Drive down the center of the lane"),
+    "faster_than_3": ("Go quicker than 3 m/s", "Keep your speed above 3 m/s"),
+    "racing_line": ("Follow the ideal racing line", "Take the optimal line around the track"),
+}
+
+
+def paraphrased_checks() -> tuple[InstructionCheck, ...]:
+    """The paper's checks, each under the other wordings of :data:`PARAPHRASES`."""
+    out = []
+    for check in PAPER_CHECKS:
+        for text in PARAPHRASES[check.key]:
+            out.append(InstructionCheck(check.key, text, check.check))
+    return tuple(out)
 
 
 def check_by_key(key: str) -> InstructionCheck:

@@ -260,9 +260,11 @@ def _cut(states: Sequence[CarState], track: Track, rng: np.random.Generator,
 
 
 def _quota(n: int, shares: dict[str, int]) -> dict[str, int]:
+    """Split ``n`` by ``shares`` (largest remainder first, ties in declaration order)."""
     total = sum(shares.values())
     counts = {name: (n * share) // total for name, share in shares.items()}
-    for name in list(shares)[: n - sum(counts.values())]:
+    by_remainder = sorted(shares, key=lambda name: -((n * shares[name]) % total))
+    for name in by_remainder[: n - sum(counts.values())]:
         counts[name] += 1
     return counts
 

@@ -238,7 +238,11 @@ def markdown_tables(report: DecisionReport) -> str:
         "left_wall": "Left wall", "centerline": "Centerline", "faster_than_3": "> 3 m/s",
         "racing_line": "Racing line",
     }
-    heads = [short.get(c.key, c.key) for c in report.cases]
+    paper = [c.instruction for c in PAPER_CHECKS]
+    if [c.instruction for c in report.cases] == paper:
+        heads = [short.get(c.key, c.key) for c in report.cases]
+    else:
+        heads = [c.instruction for c in report.cases]
     rag = "yes" if report.rag else "no"
     row = [report.model, report.mode, rag] + [f"{100 * c.accuracy:.1f}" for c in report.cases]
     row.append(f"**{100 * report.overall:.1f}**")

@@ -40,7 +40,13 @@ from .feasibility import (
     check_feasibility,
     repair_constraints,
 )
-from .projection import DEFAULT_SOLVER, ProjectionOutcome, Projector
+from .projection import (
+    BACKENDS,
+    DEFAULT_SOLVER,
+    DirectProjector,
+    ProjectionOutcome,
+    Projector,
+)
 from .verdict import ParameterChange, Status, StepTiming, Verdict
 
 __all__ = ["Guard", "DEFAULT_TOLERANCE"]
@@ -110,9 +116,14 @@ class Guard:
         space: ParameterSpace,
         *,
         solver: str = DEFAULT_SOLVER,
-        tighten: float = 1e-9,
+        backend: str = "cvxpy",
+        tighten: float = 1e-8,
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
+        """``backend`` "cvxpy" (default: the DPP problem) or "osqp-direct" (fast path for the
+        plain projection through OSQP's own API; feasibility repairs always use cvxpy)."""
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         problems = semantic_problems(space)
         if problems:
             raise SpecError(problems)
@@ -135,7 +146,11 @@ class Guard:
         self._lock = threading.Lock()
         self._seal = object()
         start = time.perf_counter()
-        self._projector = Projector(space, solver=solver, tighten=tighten)
+        self.backend = backend
+        self._projector: Projector | DirectProjector = (
+            Projector(space, solver=solver, tighten=tighten) if backend == "cvxpy"
+            else DirectProjector(space, tighten=tighten)
+        )
         self._repairer = Projector(
             space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten
         )

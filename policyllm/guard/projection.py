@@ -17,14 +17,23 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 
 from ..spec import ParameterSpace
+from .activeset import mirror_rows, polish
 
-__all__ = ["Projector", "ProjectionOutcome", "SOLVERS", "DEFAULT_SOLVER"]
+__all__ = [
+    "Projector",
+    "DirectProjector",
+    "ProjectionOutcome",
+    "SOLVERS",
+    "DEFAULT_SOLVER",
+    "BACKENDS",
+]
 
 log = logging.getLogger(__name__)
 
@@ -32,12 +41,12 @@ log = logging.getLogger(__name__)
 # CLARABEL re-solve ~0.85 ms per call (0.34 ms inside the solver); OSQP ~1.1-1.3 ms
 # (0.09 ms inside the solver, the rest is cvxpy's data path). CLARABEL is the default.
 SOLVERS = ("CLARABEL", "OSQP")
+BACKENDS = ("cvxpy", "osqp-direct")
 DEFAULT_SOLVER = "CLARABEL"
 _SOLVER_OPTIONS: dict[str, dict[str, object]] = {
     "CLARABEL": {},
     "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000},
 }
-_ACTIVE_TOL = 1e-6  # scaled distance at which the solver's answer counts as on a constraint
 TARGET_CLAMP = 10.0  # targets farther than this many range widths outside are clamped first
 
 
@@ -51,14 +60,25 @@ class ProjectionOutcome:
     solver_ms: float  # time the solver itself reports [ms]
 
 
-def _equality_rows(rows: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """Mask of rows that have a mirror row (``-a, -b``): together they form an equality."""
-    mask = np.zeros(len(rows), dtype=bool)
-    for i in range(len(rows)):
-        for j in range(i + 1, len(rows)):
-            if np.allclose(rows[i], -rows[j]) and np.isclose(bounds[i], -bounds[j]):
-                mask[i] = mask[j] = True
-    return mask
+def scaled_relations(space: ParameterSpace, tighten: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``origin, span, rows, rhs, mirror`` of the relations in scaled, unit-row form.
+
+    ``rhs`` is tightened by ``tighten`` except on rows that form an equality (mirror pairs).
+    """
+    origin = space.lower()
+    span = np.array([spec.span for spec in space.parameters.values()])
+    rel, bound = space.relation_matrix()
+    if not len(bound):
+        empty = np.zeros((0, len(origin)))
+        return origin, span, empty, np.zeros(0), np.zeros(0, dtype=int)
+    scaled = rel * span
+    norms = np.linalg.norm(scaled, axis=1)
+    norms[norms == 0] = 1.0
+    rows = scaled / norms[:, None]
+    rhs = (bound - rel @ origin) / norms
+    mirror = mirror_rows(rows, rhs)
+    return origin, span, rows, rhs - np.where(mirror >= 0, 0.0, tighten), mirror
 
 
 class Projector:
@@ -70,7 +90,7 @@ class Projector:
         *,
         solver: str = DEFAULT_SOLVER,
         extra_rows: int = 0,
-        tighten: float = 1e-9,
+        tighten: float = 1e-8,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
@@ -78,16 +98,8 @@ class Projector:
         self.tighten = tighten
         self.names = space.names
         n = len(self.names)
-        self.origin = space.lower()
-        self.span = np.array([spec.span for spec in space.parameters.values()])
-        rel, rel_bound = space.relation_matrix()
-        rel_scaled = rel * self.span
-        norms = np.linalg.norm(rel_scaled, axis=1) if len(rel_scaled) else np.zeros(0)
-        norms[norms == 0] = 1.0
-        self.rel_rows = rel_scaled / norms[:, None] if len(rel_scaled) else rel_scaled
-        self.rel_bounds = (rel_bound - rel @ self.origin) / norms if len(rel_bound) else rel_bound
-        equal = _equality_rows(self.rel_rows, self.rel_bounds)
-        self.rel_rhs = self.rel_bounds - np.where(equal, 0.0, tighten)
+        self.origin, self.span, self.rel_rows, self.rel_rhs, self.mirror = scaled_relations(
+            space, tighten)
         self.extra_rows = extra_rows
 
         start = time.perf_counter()
@@ -164,7 +176,10 @@ class Projector:
             self._g.value = g
         start = time.perf_counter()
         try:
-            self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
+            with warnings.catch_warnings():
+                # an inaccurate answer is handled below (polish, verification, fallback)
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
         except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
             log.warning("projection solve failed: %s", exc)
             return ProjectionOutcome(None, f"solver error: {exc}", _ms(start), 0.0)
@@ -175,55 +190,95 @@ class Projector:
         z = self._z.value
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
             return ProjectionOutcome(None, status, call_ms, solver_ms)
-        z = np.asarray(z, dtype=float)
-        rows, rhs = self.rel_rows, self.rel_rhs
+        rows, rhs, mirror = self.rel_rows, self.rel_rhs, self.mirror
         if self._f is not None and self._g is not None:
-            rows = np.vstack([rows, self._f.value]) if len(rows) else self._f.value
+            rows = np.vstack([rows, self._f.value])
             rhs = np.concatenate([rhs, self._g.value])
-        x = _polish(z, t, lo, hi, rows, rhs, target, lower, upper, self.origin, self.span)
+            mirror = np.concatenate([mirror, np.full(len(self._g.value), -1)])
+        x = _finish(np.asarray(z, dtype=float), t, lo, hi, rows, rhs, mirror, target, lower,
+                    upper, self.origin, self.span)
         return ProjectionOutcome(x, status, call_ms, solver_ms)
 
 
-def _polish(z: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: np.ndarray,
-            rhs: np.ndarray, target: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-            origin: np.ndarray, span: np.ndarray) -> np.ndarray:
-    """Exact answer on the solver's active set (natural units).
+class DirectProjector:
+    """The same projection solved through OSQP's own API with matrices built once.
 
-    An interior-point answer is only accurate to ~1e-6; here the constraints the solver found
-    active are solved as equalities in closed form: coordinates at a bound sit exactly on it,
-    coordinates touched by no active constraint keep their target exactly, the rest follow
-    from the active rows. The polished point is used when it is feasible and no worse than the
-    solver's; otherwise the solver's point (clipped to the box) is returned.
+    A fast path next to the cvxpy :class:`Projector` (the general, DPP one): only the target
+    and the box change between reviews, so ``q``, ``l`` and ``u`` are updated in place and
+    cvxpy's per-solve data path is skipped. OSQP's own polishing is off (it prints to stdout);
+    the closed-form active-set polish below gives exact answers instead.
     """
-    raw = np.clip(origin + span * z, lower, upper)
-    at_lo = z - lo <= _ACTIVE_TOL
-    at_hi = (hi - z <= _ACTIVE_TOL) & ~at_lo
-    fixed = at_lo | at_hi
-    zp = t.copy()
-    zp[at_lo] = lo[at_lo]
-    zp[at_hi] = hi[at_hi]
-    touched = np.zeros(len(z), dtype=bool)
-    if len(rhs):
-        active = rhs - rows @ z <= _ACTIVE_TOL
-        if active.any():
-            free = ~fixed
-            r_free = rows[active][:, free]
-            need = rhs[active] - rows[active][:, fixed] @ zp[fixed] - r_free @ t[free]
-            gram = r_free @ r_free.T
-            mu = np.linalg.lstsq(gram, need, rcond=None)[0]
-            zp[free] = t[free] + r_free.T @ mu
-            touched[free] = np.any(r_free != 0, axis=0)
-    feasible = np.all(zp >= lo - 1e-12) and np.all(zp <= hi + 1e-12)
-    if feasible and len(rhs):
-        feasible = bool(np.all(rows @ zp <= rhs + 1e-12))
-    best = float(np.sum((z - t) ** 2))
-    if not feasible or float(np.sum((zp - t) ** 2)) > best + 1e-7 * (1.0 + best):
-        return raw
+
+    def __init__(self, space: ParameterSpace, *, tighten: float = 1e-8) -> None:
+        import osqp
+        import scipy.sparse as sparse
+
+        start = time.perf_counter()
+        self.solver = "OSQP-direct"
+        self.origin, self.span, self.rel_rows, self.rel_rhs, self.mirror = scaled_relations(
+            space, tighten)
+        n = len(space.names)
+        self._m = len(self.rel_rhs)
+        matrix = sparse.csc_matrix(np.vstack([np.eye(n), self.rel_rows]))
+        self._l = np.concatenate([np.zeros(n), np.full(self._m, -np.inf)])
+        self._u = np.concatenate([np.ones(n), self.rel_rhs])
+        self._solved = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        self._osqp = osqp.OSQP()
+        self._osqp.setup(
+            sparse.csc_matrix(2.0 * np.eye(n)), np.zeros(n), matrix, self._l, self._u,
+            verbose=False, polish=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
+        )
+        self.compile_ms = (time.perf_counter() - start) * 1e3
+
+    def project(
+        self,
+        target: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        extra: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> ProjectionOutcome:
+        """Same contract as :meth:`Projector.project` (without extra rows)."""
+        if extra is not None:
+            raise ValueError("the direct projector has no extra rows; use Projector")
+        t = np.clip((target - self.origin) / self.span, -TARGET_CLAMP, 1.0 + TARGET_CLAMP)
+        lo = (lower - self.origin) / self.span
+        hi = (upper - self.origin) / self.span
+        if np.any(lo > hi):
+            return ProjectionOutcome(None, "empty box", 0.0, 0.0)
+        n = len(t)
+        self._l[:n] = lo
+        self._u[:n] = hi
+        start = time.perf_counter()
+        self._osqp.update(q=-2.0 * t, l=self._l, u=self._u)
+        result = self._osqp.solve()
+        call_ms = _ms(start)
+        solver_ms = float(result.info.solve_time) * 1e3
+        if result.info.status_val not in self._solved or result.x is None:
+            return ProjectionOutcome(None, str(result.info.status), call_ms, solver_ms)
+        x = _finish(np.asarray(result.x, dtype=float), t, lo, hi, self.rel_rows, self.rel_rhs,
+                    self.mirror, target, lower, upper, self.origin, self.span)
+        return ProjectionOutcome(x, str(result.info.status), call_ms, solver_ms)
+
+
+def _finish(z: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: np.ndarray,
+            rhs: np.ndarray, mirror: np.ndarray, target: np.ndarray, lower: np.ndarray,
+            upper: np.ndarray, origin: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """The solver's answer, polished to the exact minimiser when possible (natural units).
+
+    Coordinates that end on a bound are set to it exactly, and coordinates touched by no
+    active constraint keep their target value exactly (no round trip through scaling).
+    """
+    polished = polish(z, t, lo, hi, rows, rhs, mirror)
+    if polished is None:
+        log.debug("active-set polish did not settle; using the solver's answer")
+        return np.clip(origin + span * z, lower, upper)
+    zp, touched = polished
     x = origin + span * zp
-    exact = ~fixed & ~touched & (t == (target - origin) / span)  # unclamped, untouched targets
+    on_lo, on_hi = zp <= lo, zp >= hi
+    exact = ~on_lo & ~on_hi & ~touched & (zp == t)
     x[exact] = target[exact]
-    x[at_lo] = lower[at_lo]
-    x[at_hi] = upper[at_hi]
+    x[on_lo] = lower[on_lo]
+    x[on_hi] = upper[on_hi]
     return np.clip(x, lower, upper)
 
 

@@ -144,6 +144,10 @@ class OpenAIBackend:
             except TimeoutError:
                 raise timed_out() from None
         text, ttft, usage, finish = parts
+        for marker in stop or ():  # servers apply stop themselves; this covers those that don't
+            if marker and marker in text:
+                text = text[: text.index(marker)]
+                finish = "stop"
         latency = time.perf_counter() - start
         prompt_tokens = int(usage.get("prompt_tokens", 0) or 0)
         output_tokens = int(usage.get("completion_tokens", 0) or 0)

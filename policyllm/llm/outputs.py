@@ -148,14 +148,15 @@ def proposal_values(proposal: BaseModel | Mapping[str, Any], space: ParameterSpa
 
 
 def parse_output(text: str, model: type[M], finish_reason: str = "") -> M:
-    """Parse a model output: ``json.loads`` then ``model_validate`` (no other salvage)."""
+    """Parse a model output: ``json.loads`` then strict ``model_validate`` (no salvage, no
+    coercion of "yes" to true)."""
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         cut = " (cut off by max_tokens)" if finish_reason == "length" else ""
         raise OutputParseError(f"output is not JSON{cut}: {exc}", text, finish_reason) from None
     try:
-        return model.model_validate(data)
+        return model.model_validate(data, strict=True)
     except ValidationError as exc:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors()

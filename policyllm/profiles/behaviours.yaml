@@ -88,7 +88,7 @@ behaviours:
 
   faster_than:
     description: Drive faster than a given speed.
-    examples: ["Go above 4.5 m/s", "Speed up to more than 2 m/s"]
+    examples: ["Go faster than 5 m/s", "Go above 4.5 m/s", "Speed up to more than 2 m/s"]
     parameters:
       speed: {description: speed to exceed, unit: m/s, min: 0, max: 20}
     when: {feature: s_speed, over: mean, op: ">", threshold: speed}

@@ -11,6 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 from hypothesis import given
 from hypothesis import strategies as st
@@ -125,3 +126,51 @@ def test_parameter_space_files(data: Any) -> None:
             assert exc.problems and str(path) in str(exc)
             return
     assert semantic_problems(space) == []
+
+
+def _laughs(levels: int) -> str:
+    text = "a0: &a0 [x, x, x, x, x, x, x, x, x]\n"
+    for i in range(1, levels):
+        text += f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n"
+    return text
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("name: &a [*a]\nparameters: builtin:parameters\n", "alias refers to a value that contains"),
+        ("a: &a\n  b: *a\n", "alias refers to a value that contains"),
+        (_laughs(9), "expands to more than"),
+        ("a: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+        ("a: [1, 2\n", "not valid YAML"),
+        ("--- 1\n--- 2\n", "not valid YAML"),
+        ("? [1, 2]\n: x\n", "not valid YAML"),
+        ("a: !!python/object:os.system {}\n", "not valid YAML"),
+    ],
+)
+def test_hostile_yaml_graphs_give_spec_errors(text: str, message: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "p.yaml"
+        path.write_text(text, encoding="utf-8")
+        with pytest.raises(SpecError) as info:
+            load_profile(path)
+    assert any(message in p.message for p in info.value.problems), info.value.problems
+
+
+@pytest.mark.parametrize("ref", ["\x00", "~nobody_here_at_all/x.yaml", "a" * 5000, "x/" * 3000])
+def test_unusable_file_names_are_reported_as_not_found(ref: str) -> None:
+    data = yaml.safe_load(dump_yaml(BASE))
+    data["parameters"] = ref
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "p.yaml"
+        path.write_text(dump_yaml(data), encoding="utf-8")
+        with pytest.raises(SpecError) as info:
+            load_profile(path)
+    assert any(p.location == "parameters" and "not found" in p.message
+               for p in info.value.problems), info.value.problems
+
+
+@pytest.mark.parametrize("ref", ["\x00.yaml", "b" * 5000 + ".yaml", "~nobody_here_at_all/p.yaml"])
+def test_unusable_profile_paths_give_spec_errors(ref: str) -> None:
+    with pytest.raises(SpecError):
+        load_profile(ref)

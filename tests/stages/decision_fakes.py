@@ -1,0 +1,61 @@
+"""Test helpers for the decision stage: a word-hashing embedder and window builders."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+
+from policyllm.rag.embedder import Embedder
+from policyllm.state import StateWindow
+
+
+class WordEmbedder(Embedder):
+    """Bag-of-words vectors (one hashed dimension per lower-case word): no model needed."""
+
+    model_id = "test-words"
+
+    def __init__(self) -> None:
+        super().__init__(use_disk_cache=False)
+        self.batches = 0
+
+    def encode_batch(self, texts):
+        self.batches += 1
+        out = np.zeros((len(texts), 4096), dtype=np.float32)
+        for row, text in enumerate(texts):
+            for word in "".join(c.lower() if c.isalnum() else " " for c in text).split():
+                out[row, int(hashlib.md5(word.encode()).hexdigest(), 16) % 4096] += 1.0
+        return out
+
+
+def window(n: int = 6, reversing: bool = False, crashed: bool = False, **channels) -> StateWindow:
+    """Driving forward at 2 m/s in the middle of a 2 m wide track, unless overridden."""
+    base = {
+        "s_pos": [float(i) for i in range(n)],
+        "d_pos": [0.0] * n,
+        "s_speed": [2.0] * n,
+        "d_speed": [0.0] * n,
+        "d_left": [1.0] * n,
+        "d_right": [1.0] * n,
+    }
+    for key, value in channels.items():
+        base[key] = value if isinstance(value, list) else [float(value)] * n
+    return StateWindow(2.0, base, reversing=reversing, crashed=crashed)
+
+
+def first_choice(prompt, constraint) -> str:
+    """A scripted reply that picks the first enum value of every field of the schema."""
+    props = constraint.schema["properties"]
+    return json.dumps({k: v["enum"][0] for k, v in props.items()}, separators=(",", ":"))
+
+
+def choose(behaviour: str):
+    """A scripted reply that picks ``behaviour`` and the first number for every parameter."""
+    def reply(prompt, constraint) -> str:
+        props = constraint.schema["properties"]
+        assert behaviour in props["behaviour"]["enum"], props["behaviour"]["enum"]
+        answer = {k: v["enum"][0] for k, v in props.items()}
+        answer["behaviour"] = behaviour
+        return json.dumps(answer, separators=(",", ":"))
+    return reply

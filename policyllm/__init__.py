@@ -10,6 +10,7 @@ from .spec import (
     load_parameter_space,
     load_profile,
 )
+from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
 
 __all__ = [
     "ParameterSpace",
@@ -20,6 +21,10 @@ __all__ = [
     "default_profile",
     "load_parameter_space",
     "load_profile",
+    "Guard",
+    "Verdict",
+    "ParameterStore",
+    "FeasibilityContext",
 ]
 
 __version__ = "0.1.0"

@@ -25,7 +25,7 @@ from .cli_common import (
 )
 from .guard import SOLVERS, FeasibilityContext, Guard, Verdict
 from .guard.bench import bench_guard
-from .guard.projection import DEFAULT_SOLVER
+from .guard.projection import BACKENDS, DEFAULT_SOLVER
 from .guard.state_context import context_from_json
 from .spec import Profile
 
@@ -202,8 +202,12 @@ def bench_guard_command(
     solver: Annotated[
         str, typer.Option("--solver", help=f"QP solver: {' | '.join(SOLVERS)}")
     ] = DEFAULT_SOLVER,
+    qp_backend: Annotated[
+        str, typer.Option("--qp-backend", help=f"projection backend: {' | '.join(BACKENDS)}")
+    ] = "cvxpy",
     compare: Annotated[
-        bool, typer.Option("--compare/--no-compare", help="also time the other QP solvers")
+        bool, typer.Option("--compare/--no-compare",
+                           help="also time the other QP solver and the other backend")
     ] = True,
     context: Annotated[
         bool, typer.Option("--context/--no-context", help="also time reviews with a car state")
@@ -216,21 +220,22 @@ def bench_guard_command(
     """Guard review latency over random proposals (valid / out of range / junk)."""
     if solver not in SOLVERS:
         raise _fail(f"--solver must be one of {', '.join(SOLVERS)}")
+    if qp_backend not in BACKENDS:
+        raise _fail(f"--qp-backend must be one of {', '.join(BACKENDS)}")
     loaded = load_profile_or_exit(profile, backend, model)
     space = loaded.parameters
-    result = bench_guard(space, n=n, seed=seed, solver=solver, with_context=context,
-                         horizon=loaded.mpc.horizon, dt_s=loaded.mpc.dt_s)
+    result = bench_guard(space, n=n, seed=seed, solver=solver, qp_backend=qp_backend,
+                         with_context=context, horizon=loaded.mpc.horizon, dt_s=loaded.mpc.dt_s)
     if compare:
-        result["solvers"] = {solver: {k: result[k] for k in ("p50_ms", "p99_ms", "mean_ms")}}
-        for other in SOLVERS:
-            if other == solver:
-                continue
-            run = bench_guard(space, n=n, seed=seed, solver=other, with_context=False)
-            result["solvers"][other] = {
-                **{k: run[k] for k in ("p50_ms", "p99_ms", "mean_ms", "compile_ms")},
-                "qp_path": run["qp_path"],
-                "time_split": run["time_split"],
-            }
+        label = solver if qp_backend == "cvxpy" else qp_backend
+        result["compared"] = {label: _summary(result)}
+        variants = [(other, "cvxpy") for other in SOLVERS if other != solver]
+        variants += [(solver, other) for other in BACKENDS if other != qp_backend]
+        for other_solver, other_backend in variants:
+            run = bench_guard(space, n=n, seed=seed, solver=other_solver,
+                              qp_backend=other_backend, with_context=False)
+            label = other_solver if other_backend == "cvxpy" else other_backend
+            result["compared"][label] = _summary(run)
     split = result["time_split"]
     qp = result["qp_path"]
     console.print(
@@ -259,14 +264,25 @@ def bench_guard_command(
             f"p99 {wc['p99_ms']:.3f} ms; statuses {wc['by_status']}",
             highlight=False,
         )
-    for name, figures in result.get("solvers", {}).items():
+    for name, figures in result.get("compared", {}).items():
+        qp_fig = figures["qp_path"]
         console.print(
-            f"  solver {name}: p50 {figures['p50_ms']:.3f} ms, p99 {figures['p99_ms']:.3f} ms",
+            f"  {name}: p50 {figures['p50_ms']:.3f} ms, p99 {figures['p99_ms']:.3f} ms; "
+            f"QP reviews p50 {qp_fig.get('p50_ms', 0.0):.3f} ms, "
+            f"p99 {qp_fig.get('p99_ms', 0.0):.3f} ms",
             highlight=False,
         )
     verdict = "[green]meets[/green]" if result["meets_targets"] else "[red]misses[/red]"
     console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 3 ms", highlight=False)
     write_json(json_out, result)
+
+
+def _summary(run: dict[str, Any]) -> dict[str, Any]:
+    return {
+        **{k: run[k] for k in ("p50_ms", "p99_ms", "mean_ms", "max_ms", "compile_ms")},
+        "qp_path": run["qp_path"],
+        "time_split": run["time_split"],
+    }
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

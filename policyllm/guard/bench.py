@@ -111,6 +111,7 @@ def bench_guard(
     n: int = 1000,
     seed: int = 0,
     solver: str = DEFAULT_SOLVER,
+    qp_backend: str = "cvxpy",
     mix: tuple[float, float, float] = (0.4, 0.3, 0.3),
     with_context: bool = True,
     horizon: int = 40,
@@ -126,7 +127,7 @@ def bench_guard(
     every review (feasibility LP, and repair when needed).
     """
     start = clock()
-    guard = Guard(space, solver=solver)
+    guard = Guard(space, solver=solver, backend=qp_backend)
     construct_ms = (clock() - start) * 1e3
     rng = np.random.default_rng(seed)
     weights = np.asarray(mix, dtype=float) / float(np.sum(mix))
@@ -181,6 +182,7 @@ def bench_guard(
         "compile_ms": guard.compile_ms,
         "construct_ms": construct_ms,
         "solver": solver,
+        "qp_backend": qp_backend,
         "n": n,
         "seed": seed,
         "mix": dict(zip(KINDS, (float(w) for w in weights), strict=True)),

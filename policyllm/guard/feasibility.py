@@ -201,14 +201,18 @@ def _corridor_reasons(iv: Intervals) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=16)
-def _lp_rows(horizon: int, dt_s: float) -> np.ndarray:
-    """Rows of the terminal constraints over [a_0..a_{N-1}, u_0..u_{N-1}] (4 x 2N)."""
+@lru_cache(maxsize=64)
+def _lp_rows(horizon: int) -> np.ndarray:
+    """Terminal rows over the per-step changes [dv_0..dv_{N-1}, dn_0..dn_{N-1}] (4 x 2N).
+
+    The variables are ``dv_k = a_k * dt`` [m/s] and ``dn_k = u_k * dt`` [m], so the model
+    depends on the horizon only and one model per N serves every step length.
+    """
     rows = np.zeros((4, 2 * horizon))
-    rows[0, :horizon] = dt_s  # v_N - v0 <= v_max - v0
-    rows[1, :horizon] = -dt_s  # v0 - v_N <= v0 - v_min
-    rows[2, horizon:] = dt_s  # n_N - n0 <= corridor_hi - n0
-    rows[3, horizon:] = -dt_s  # n0 - n_N <= n0 - corridor_lo
+    rows[0, :horizon] = 1.0  # v_N - v0 <= v_max - v0
+    rows[1, :horizon] = -1.0  # v0 - v_N <= v0 - v_min
+    rows[2, horizon:] = 1.0  # n_N - n0 <= corridor_hi - n0
+    rows[3, horizon:] = -1.0  # n0 - n_N <= n0 - corridor_lo
     rows.setflags(write=False)
     return rows
 
@@ -238,13 +242,15 @@ def _new_highs() -> Any:
                 os.close(saved)
             _banner_done = True
     highs.setOptionValue("output_flag", False)
+    # stricter than the 1e-7 default, so an LP-feasible set passes a closed-form check at 1e-7
+    highs.setOptionValue("primal_feasibility_tolerance", 1e-9)
     return highs
 
 
 class _HorizonLP:
-    """The feasibility LP for one (N, dt), built once; each check changes only bounds."""
+    """The feasibility LP for one horizon N, built once; each check changes only bounds."""
 
-    def __init__(self, horizon: int, dt_s: float) -> None:
+    def __init__(self, horizon: int) -> None:
         import highspy
         import scipy.sparse as sparse
 
@@ -253,7 +259,7 @@ class _HorizonLP:
         self._status = highspy.HighsModelStatus
         self._highs = _new_highs()
         cols = 2 * horizon
-        matrix = sparse.csc_matrix(_lp_rows(horizon, dt_s))
+        matrix = sparse.csc_matrix(_lp_rows(horizon))
         lp = highspy.HighsLp()
         lp.num_col_ = cols
         lp.num_row_ = 4
@@ -284,10 +290,10 @@ class _HorizonLP:
             return status == self._status.kOptimal, highs.modelStatusToString(status)
 
 
-@lru_cache(maxsize=16)
-def _horizon_lp(horizon: int, dt_s: float) -> _HorizonLP | None:
+@lru_cache(maxsize=64)
+def _horizon_lp(horizon: int) -> _HorizonLP | None:
     try:
-        return _HorizonLP(horizon, dt_s)
+        return _HorizonLP(horizon)
     except ImportError:
         log.info("highspy is not installed; the feasibility LP uses scipy.optimize.linprog")
         return None
@@ -303,14 +309,15 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
         return False, "acceleration bounds are empty"
     r = ctx.max_lateral_speed_mps
     b_ub = np.array([v_hi - v0, v0 - v_lo, c_hi - n0, n0 - c_lo])
-    col_lower = np.concatenate([np.full(horizon, a_lo), np.full(horizon, -r)])
-    col_upper = np.concatenate([np.full(horizon, a_hi), np.full(horizon, r)])
-    model = _horizon_lp(horizon, ctx.dt_s)
+    dt = ctx.dt_s
+    col_lower = np.concatenate([np.full(horizon, a_lo * dt), np.full(horizon, -r * dt)])
+    col_upper = np.concatenate([np.full(horizon, a_hi * dt), np.full(horizon, r * dt)])
+    model = _horizon_lp(horizon)
     if model is not None:
         return model.solve(col_lower, col_upper, b_ub)
     from scipy.optimize import linprog
 
-    res = linprog(np.zeros(2 * horizon), A_ub=_lp_rows(horizon, ctx.dt_s), b_ub=b_ub,
+    res = linprog(np.zeros(2 * horizon), A_ub=_lp_rows(horizon), b_ub=b_ub,
                   bounds=list(zip(col_lower, col_upper, strict=True)), method="highs")
     return res.status == 0, str(res.message)
 

@@ -19,12 +19,15 @@ import logging
 import time
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
 
 from ..spec import ParameterSpace
 from .activeset import mirror_rows, polish
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 __all__ = [
     "Projector",
@@ -45,7 +48,7 @@ BACKENDS = ("cvxpy", "osqp-direct")
 DEFAULT_SOLVER = "CLARABEL"
 _SOLVER_OPTIONS: dict[str, dict[str, object]] = {
     "CLARABEL": {},
-    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000},
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
 }
 TARGET_CLAMP = 10.0  # targets farther than this many range widths outside are clamped first
 
@@ -60,25 +63,52 @@ class ProjectionOutcome:
     solver_ms: float  # time the solver itself reports [ms]
 
 
-def scaled_relations(space: ParameterSpace, tighten: float
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``origin, span, rows, rhs, mirror`` of the relations in scaled, unit-row form.
+@dataclass(frozen=True)
+class ScaledRelations:
+    """The space's relations in scaled, unit-row form, ready for a solver.
 
-    ``rhs`` is tightened by ``tighten`` except on rows that form an equality (mirror pairs).
+    Relations over one parameter (``a_min <= 0``) are bounds, not rows: they narrow the box
+    (``lower``/``upper``, natural units) and are never tightened, so a proposal may sit exactly
+    on them. ``rhs`` is tightened by ``tighten`` except on rows that form an equality.
     """
+
+    origin: np.ndarray
+    span: np.ndarray
+    rows: np.ndarray
+    rhs: np.ndarray
+    mirror: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+def scaled_relations(space: ParameterSpace, tighten: float) -> ScaledRelations:
     origin = space.lower()
     span = np.array([spec.span for spec in space.parameters.values()])
+    lower, upper = space.lower(), space.upper()
     rel, bound = space.relation_matrix()
+    keep = np.ones(len(bound), dtype=bool)
+    for r in range(len(bound)):
+        nonzero = np.flatnonzero(rel[r])
+        if len(nonzero) == 1:
+            i = int(nonzero[0])
+            limit = bound[r] / rel[r, i]
+            if rel[r, i] > 0:
+                upper[i] = min(upper[i], limit)
+            else:
+                lower[i] = max(lower[i], limit)
+            keep[r] = False
+    rel, bound = rel[keep], bound[keep]
     if not len(bound):
         empty = np.zeros((0, len(origin)))
-        return origin, span, empty, np.zeros(0), np.zeros(0, dtype=int)
+        return ScaledRelations(origin, span, empty, np.zeros(0), np.zeros(0, dtype=int),
+                               lower, upper)
     scaled = rel * span
     norms = np.linalg.norm(scaled, axis=1)
-    norms[norms == 0] = 1.0
     rows = scaled / norms[:, None]
     rhs = (bound - rel @ origin) / norms
     mirror = mirror_rows(rows, rhs)
-    return origin, span, rows, rhs - np.where(mirror >= 0, 0.0, tighten), mirror
+    return ScaledRelations(origin, span, rows, rhs - np.where(mirror >= 0, 0.0, tighten),
+                           mirror, lower, upper)
 
 
 class Projector:
@@ -98,11 +128,16 @@ class Projector:
         self.tighten = tighten
         self.names = space.names
         n = len(self.names)
-        self.origin, self.span, self.rel_rows, self.rel_rhs, self.mirror = scaled_relations(
-            space, tighten)
+        rel = scaled_relations(space, tighten)
+        self.origin, self.span = rel.origin, rel.span
+        self.rel_rows, self.rel_rhs, self.mirror = rel.rows, rel.rhs, rel.mirror
+        self.bound_lower, self.bound_upper = rel.lower, rel.upper
         self.extra_rows = extra_rows
 
         start = time.perf_counter()
+        import cvxpy as cp  # imported here: loading cvxpy takes ~1 s, only guards need it
+
+        self._cp: Any = cp
         self._z = cp.Variable(n, name="z")
         self._t = cp.Parameter(n, name="target")
         self._lo = cp.Parameter(n, name="lower")
@@ -110,7 +145,7 @@ class Projector:
         constraints = [self._z >= self._lo, self._z <= self._hi]
         if len(self.rel_rows):
             constraints.append(self.rel_rows @ self._z <= self.rel_rhs)
-        self._f: cp.Parameter | None = None
+        self._f: cp.Parameter | None = None  # only for projectors with extra rows
         self._g: cp.Parameter | None = None
         if extra_rows:
             self._f = cp.Parameter((extra_rows, n), name="extra_rows")
@@ -161,6 +196,8 @@ class Projector:
         ``extra_rows`` equal to the number of rows.
         """
         t = np.clip(self.to_scaled(target), -TARGET_CLAMP, 1.0 + TARGET_CLAMP)
+        lower = np.maximum(lower, self.bound_lower)
+        upper = np.minimum(upper, self.bound_upper)
         lo = self.to_scaled(lower)
         hi = self.to_scaled(upper)
         if np.any(lo > hi):
@@ -180,7 +217,7 @@ class Projector:
                 # an inaccurate answer is handled below (polish, verification, fallback)
                 warnings.simplefilter("ignore", UserWarning)
                 self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
-        except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
+        except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
             log.warning("projection solve failed: %s", exc)
             return ProjectionOutcome(None, f"solver error: {exc}", _ms(start), 0.0)
         call_ms = _ms(start)
@@ -188,7 +225,7 @@ class Projector:
         solver_ms = float(stats.solve_time or 0.0) * 1e3 if stats is not None else 0.0
         status = str(self.problem.status)
         z = self._z.value
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
+        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
             return ProjectionOutcome(None, status, call_ms, solver_ms)
         rows, rhs, mirror = self.rel_rows, self.rel_rhs, self.mirror
         if self._f is not None and self._g is not None:
@@ -201,7 +238,7 @@ class Projector:
 
 
 class DirectProjector:
-    """The same projection solved through OSQP's own API with matrices built once.
+    """The same projection solved through OSQP's own API (osqp >= 1.0), matrices built once.
 
     A fast path next to the cvxpy :class:`Projector` (the general, DPP one): only the target
     and the box change between reviews, so ``q``, ``l`` and ``u`` are updated in place and
@@ -215,8 +252,10 @@ class DirectProjector:
 
         start = time.perf_counter()
         self.solver = "OSQP-direct"
-        self.origin, self.span, self.rel_rows, self.rel_rhs, self.mirror = scaled_relations(
-            space, tighten)
+        rel = scaled_relations(space, tighten)
+        self.origin, self.span = rel.origin, rel.span
+        self.rel_rows, self.rel_rhs, self.mirror = rel.rows, rel.rhs, rel.mirror
+        self.bound_lower, self.bound_upper = rel.lower, rel.upper
         n = len(space.names)
         self._m = len(self.rel_rhs)
         matrix = sparse.csc_matrix(np.vstack([np.eye(n), self.rel_rows]))
@@ -226,7 +265,7 @@ class DirectProjector:
         self._osqp = osqp.OSQP()
         self._osqp.setup(
             sparse.csc_matrix(2.0 * np.eye(n)), np.zeros(n), matrix, self._l, self._u,
-            verbose=False, polish=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
+            verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
         )
         self.compile_ms = (time.perf_counter() - start) * 1e3
 
@@ -241,6 +280,8 @@ class DirectProjector:
         if extra is not None:
             raise ValueError("the direct projector has no extra rows; use Projector")
         t = np.clip((target - self.origin) / self.span, -TARGET_CLAMP, 1.0 + TARGET_CLAMP)
+        lower = np.maximum(lower, self.bound_lower)
+        upper = np.minimum(upper, self.bound_upper)
         lo = (lower - self.origin) / self.span
         hi = (upper - self.origin) / self.span
         if np.any(lo > hi):
@@ -250,7 +291,7 @@ class DirectProjector:
         self._u[:n] = hi
         start = time.perf_counter()
         self._osqp.update(q=-2.0 * t, l=self._l, u=self._u)
-        result = self._osqp.solve()
+        result = self._osqp.solve(raise_error=False)
         call_ms = _ms(start)
         solver_ms = float(result.info.solve_time) * 1e3
         if result.info.status_val not in self._solved or result.x is None:

@@ -7,10 +7,14 @@ from typing import Any
 
 from ..resources import resource_dir
 from ..spec import ParameterSpace
-from .outputs import ProposalForm, decision_json_schema, proposal_json_schema
+from .gbnf import Grammar
+from .lark_grammar import lark_to_grammar
+from .outputs import DEFAULT_MAX_KEYS, ProposalForm, decision_json_schema, proposal_json_schema
+from .schema_grammar import schema_to_grammar
 from .types import Constraint, GrammarConstraint, JsonSchemaConstraint
 
-__all__ = ["load_grammar", "decision_constraint", "proposal_constraint", "grammar_names"]
+__all__ = ["load_grammar", "decision_constraint", "proposal_constraint", "grammar_names",
+           "longest_output_chars"]
 
 
 @lru_cache(maxsize=16)
@@ -35,7 +39,20 @@ def decision_constraint(backend: Any = None, explain: bool = False) -> Constrain
     return JsonSchemaConstraint(decision_json_schema(), name="Decision")
 
 
-def proposal_constraint(space: ParameterSpace, form: ProposalForm = "levels") -> Constraint:
+def proposal_constraint(space: ParameterSpace, form: ProposalForm = "levels",
+                        max_keys: int = DEFAULT_MAX_KEYS) -> Constraint:
     """JSON schema of a proposal over ``space`` (numeric or levels form)."""
-    schema = proposal_json_schema(space, form)
+    schema = proposal_json_schema(space, form, max_keys)
     return JsonSchemaConstraint(schema, name=str(schema["title"]))
+
+
+def longest_output_chars(constraint: Constraint) -> int | None:
+    """Characters of the longest output the constraint allows (None: unbounded). It bounds
+    the tokens too: with ``max_tokens`` at least this, a constrained answer is never cut."""
+    return _grammar_of(constraint).longest()
+
+
+def _grammar_of(constraint: Constraint) -> Grammar:
+    if isinstance(constraint, JsonSchemaConstraint):
+        return schema_to_grammar(constraint.schema)
+    return lark_to_grammar(constraint.lark)

@@ -199,6 +199,28 @@ def _regex(node: Node, rules: dict[str, Node], depth: int) -> str:
     raise TypeError(f"unknown grammar node {node!r}")
 
 
+def _longest(node: Node, rules: dict[str, Node], depth: int) -> int | None:
+    if depth > 50:
+        return None  # recursive rules: no finite bound
+    if isinstance(node, Lit):
+        return len(node.text)
+    if isinstance(node, Cls):
+        return 1
+    if isinstance(node, Ref):
+        return _longest(rules[node.name], rules, depth + 1)
+    if isinstance(node, Seq | Alt):
+        parts = [_longest(i, rules, depth) for i in node.items]
+        if any(p is None for p in parts):
+            return None
+        return sum(parts) if isinstance(node, Seq) else max(parts)  # type: ignore[arg-type]
+    if isinstance(node, Rep):
+        inner = _longest(node.item, rules, depth)
+        if inner is None or node.high is None:
+            return None if inner != 0 else 0
+        return inner * node.high
+    raise TypeError(f"unknown grammar node {node!r}")
+
+
 @dataclass
 class Grammar:
     """Named rules; ``root`` is where generation starts."""
@@ -225,6 +247,14 @@ class Grammar:
             raise ValueError("grammar has no root rule")
         order = ["root"] + sorted(n for n in self.rules if n != "root")
         return "\n".join(f"{n} ::= {_gbnf(self.rules[n])}" for n in order) + "\n"
+
+    def longest(self, rule: str = "root") -> int | None:
+        """Characters in the longest string ``rule`` accepts (None when unbounded).
+
+        A token holds at least one character, so this also bounds the output tokens: a
+        ``max_tokens`` at least this large can never cut a constrained answer short.
+        """
+        return _longest(self.rules[rule], self.rules, 0)
 
     def to_regex(self, rule: str = "root") -> str:
         """The language of ``rule`` as a Python regex (tests only; rules must not recurse)."""

@@ -5,7 +5,9 @@
 - A model is loaded once per process (cached by path, context size and threads) and its calls
   are serialised (a llama.cpp context is not thread-safe).
 - Constraints are compiled to GBNF by our own compilers (JSON schema subset, lark subset), so
-  every string and number is bounded and the grammar ends before ``max_tokens``.
+  every string and number is bounded and the grammar ends before ``max_tokens``. llama.cpp's
+  grammar engine checks the tokens, lazily (see ``llamacpp_sampling``): the model's preferred
+  token first, the whole vocabulary only when that token is not allowed.
 - The timeout is checked between prompt chunks and between generated tokens; a call that runs
   past it is aborted with BackendTimeout.
 """
@@ -23,8 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from .errors import BackendResponseError, BackendTimeout, BackendUnavailable, ConstraintUnsupported
-from .lark_grammar import lark_to_gbnf
-from .schema_grammar import schema_to_gbnf
+from .forcing import ForcedText
+from .gbnf import Grammar
+from .lark_grammar import lark_to_grammar
+from .llamacpp_sampling import TokenChooser
+from .schema_grammar import schema_to_grammar
 from .types import (
     ChatMessage,
     Constraint,
@@ -76,13 +81,18 @@ def resolve_model_path(model: str) -> Path:
     return path.resolve()
 
 
-def constraint_to_gbnf(constraint: Constraint) -> str:
-    """GBNF text for a constraint (our compilers; see schema_grammar and lark_grammar)."""
+def constraint_grammar(constraint: Constraint) -> Grammar:
+    """The grammar tree of a constraint (our compilers; see schema_grammar and lark_grammar)."""
     if isinstance(constraint, JsonSchemaConstraint):
-        return schema_to_gbnf(constraint.schema)
+        return schema_to_grammar(constraint.schema)
     if isinstance(constraint, GrammarConstraint):
-        return lark_to_gbnf(constraint.lark)
+        return lark_to_grammar(constraint.lark)
     raise ConstraintUnsupported(f"unknown constraint type {type(constraint).__name__}")
+
+
+def constraint_to_gbnf(constraint: Constraint) -> str:
+    """GBNF text for a constraint."""
+    return constraint_grammar(constraint).to_gbnf()
 
 
 @dataclass
@@ -100,7 +110,7 @@ _MODELS_LOCK = threading.Lock()
 
 
 def _default_threads() -> int:
-    return max(1, min(os.cpu_count() or 1, 8))
+    return max(1, min(os.cpu_count() or 1, 4))
 
 
 def _load(path: Path, n_ctx: int, n_threads: int) -> _Loaded:
@@ -108,6 +118,9 @@ def _load(path: Path, n_ctx: int, n_threads: int) -> _Loaded:
     with _MODELS_LOCK:
         if key in _MODELS:
             return _MODELS[key]
+        # ggml's OpenMP workers spin while idle by default; on a shared or small CPU that
+        # starves the other thread (measured: 47 s vs 2.8 s for 32 tokens on 2 busy cores).
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         try:
             import llama_cpp
         except ImportError as exc:
@@ -147,7 +160,8 @@ class LlamaCppBackend:
     supports_grammar = True
 
     def __init__(self, model: str = "builtin", *, n_ctx: int = 4096, threads: int | None = None,
-                 temperature: float = 0.0, seed: int = 0, timeout_s: float = 30.0) -> None:
+                 temperature: float = 0.0, seed: int = 0, timeout_s: float = 30.0,
+                 fast_forward: bool = True) -> None:
         self.model_path = resolve_model_path(model)
         self.model_name = "builtin:" + self.model_path.name if model == "builtin" \
             else self.model_path.name
@@ -157,7 +171,8 @@ class LlamaCppBackend:
         self.seed = seed
         self.timeout_s = timeout_s  # [s] default per call
         self._loaded = _load(self.model_path, n_ctx, self.threads)
-        self._grammars: dict[str, Any] = {}
+        self._grammars: dict[str, tuple[str, Grammar]] = {}
+        self.fast_forward = fast_forward
         self._formatter: Any = None
 
     # ------------------------------------------------------------------ prompt formatting
@@ -187,13 +202,14 @@ class LlamaCppBackend:
                                  special=True))
 
     # ------------------------------------------------------------------ grammar
-    def grammar_for(self, constraint: Constraint) -> Any:
-        """The compiled llama.cpp grammar of a constraint (checked once, then cached)."""
+    def grammar_for(self, constraint: Constraint) -> tuple[str, Grammar]:
+        """GBNF text and grammar tree of a constraint, checked by llama.cpp's parser once."""
         key = constraint.key
         if key not in self._grammars:
             import llama_cpp
 
-            gbnf = constraint_to_gbnf(constraint)
+            tree = constraint_grammar(constraint)
+            gbnf = tree.to_gbnf()
             check = llama_cpp.llama_sampler_init_grammar(
                 self._loaded.llm._model.vocab, gbnf.encode("utf-8"), b"root"
             )
@@ -202,8 +218,13 @@ class LlamaCppBackend:
                     f"llama.cpp rejected the grammar compiled from {constraint.name!r}"
                 )
             llama_cpp.llama_sampler_free(check)
-            self._grammars[key] = llama_cpp.LlamaGrammar.from_string(gbnf, verbose=False)
+            self._grammars[key] = (gbnf, tree)
         return self._grammars[key]
+
+    def reset_cache(self) -> None:
+        """Forget the evaluated prompt, so the next call pays its full prompt time."""
+        with self._loaded.lock:
+            self._loaded.llm.n_tokens = 0
 
     # ------------------------------------------------------------------ generation
     def generate(
@@ -231,8 +252,8 @@ class LlamaCppBackend:
                 )
             self._prefill(tokens, start, deadline, limit)
             prefill_s = time.perf_counter() - start
-            out, ttft, finish = self._decode(tokens, grammar, max_tokens, temp, seed, stop,
-                                             start, deadline, limit)
+            out, ttft, finish, stats = self._decode(tokens, grammar, max_tokens, temp, seed,
+                                                    stop, start, deadline, limit)
             text = self._loaded.llm.detokenize(out).decode("utf-8", errors="replace")
         if stop:
             for marker in stop:
@@ -250,7 +271,7 @@ class LlamaCppBackend:
             backend=self.kind,
             model=self.model_name,
             constrained=constraint is not None,
-            extra={"prefill_s": prefill_s},
+            extra={"prefill_s": prefill_s, **stats},
         )
 
     def _timeout(self, start: float, limit: float, where: str) -> BackendTimeout:
@@ -275,40 +296,86 @@ class LlamaCppBackend:
                 raise self._timeout(start, limit, "while reading the prompt")
             llm.eval(tokens[i: i + PREFILL_CHUNK])
 
-    def _decode(self, tokens: list[int], grammar: Any, max_tokens: int, temp: float,
-                seed: int | None, stop: Sequence[str] | None, start: float, deadline: float,
-                limit: float) -> tuple[list[int], float | None, str]:
+    def _decode(self, tokens: list[int], grammar: tuple[str, Grammar] | None, max_tokens: int,
+                temp: float, seed: int | None, stop: Sequence[str] | None, start: float,
+                deadline: float, limit: float
+                ) -> tuple[list[int], float | None, str, dict[str, int]]:
+        """Sample where the grammar leaves a choice; evaluate forced text in one batch."""
         import llama_cpp
+        import numpy as np
 
         llm = self._loaded.llm
         vocab = llm._model.vocab
-        llm.set_seed(self.seed if seed is None else seed)
+        n_vocab = llm.n_vocab()
         out: list[int] = []
+        pending: list[int] = []  # output tokens chosen but not yet evaluated
         ttft: float | None = None
         finish = "length"
-        if max_tokens <= 0:
-            return out, ttft, finish
-        generator = llm.generate(tokens, temp=temp, top_k=40, top_p=0.95, min_p=0.05,
-                                 repeat_penalty=1.0, grammar=grammar, reset=True)
-        try:
-            for token in generator:
-                now = time.perf_counter()
+        forced_tokens = 0
+        gbnf = grammar[0] if grammar is not None else None
+        forcer = ForcedText(grammar[1]) if grammar is not None and self.fast_forward else None
+        chooser = TokenChooser(vocab, n_vocab, gbnf, temp, self.seed if seed is None else seed)
+
+        def piece(token: int) -> str:
+            return llm.detokenize([token]).decode("utf-8", errors="replace")
+
+        def force() -> None:
+            nonlocal forcer, forced_tokens, ttft
+            if forcer is None:
+                return
+            text = forcer.forced()
+            if not text:
+                return
+            taken = []
+            for token in llm.tokenize(text.encode("utf-8"), add_bos=False, special=False):
+                if len(out) >= max_tokens or not chooser.allows(token):
+                    break
+                chooser.accept(token)
+                out.append(token)
+                pending.append(token)
+                taken.append(token)
+            forced_tokens += len(taken)
+            if taken and ttft is None:
+                ttft = time.perf_counter() - start
+            forcer.feed("".join(piece(t) for t in taken))
+            if forcer.failed or len(taken) == 0:
+                forcer = None  # llama.cpp's grammar still holds the output; just no batching
+
+        with chooser:
+            force()
+            while len(out) < max_tokens:
+                if time.perf_counter() > deadline:
+                    raise self._timeout(start, limit, f"after {len(out)} tokens")
+                if forcer is not None and forcer.complete():
+                    finish = "stop"
+                    break
+                if pending:
+                    llm.eval(pending)
+                    pending = []
+                logits = np.ctypeslib.as_array(
+                    llama_cpp.llama_get_logits_ith(llm._ctx.ctx, -1), shape=(n_vocab,)
+                )
+                token = chooser.choose(logits)
                 if ttft is None:
-                    ttft = now - start
+                    ttft = time.perf_counter() - start
                 if llama_cpp.llama_vocab_is_eog(vocab, token):
                     finish = "stop"
                     break
+                chooser.accept(token)
                 out.append(token)
+                pending.append(token)
                 if stop and self._hit_stop(out, stop):
                     finish = "stop"
                     break
-                if len(out) >= max_tokens:
-                    break
-                if now > deadline:
-                    raise self._timeout(start, limit, f"after {len(out)} tokens")
-        finally:
-            generator.close()
-        return out, ttft, finish
+                if forcer is not None:
+                    forcer.feed(piece(token))
+                    if forcer.failed:
+                        forcer = None
+                    else:
+                        force()
+        stats = {"sampled_tokens": chooser.steps, "forced_tokens": forced_tokens,
+                 "grammar_full_checks": chooser.full_checks}
+        return out, ttft, finish, stats
 
     def _hit_stop(self, out: list[int], stop: Sequence[str]) -> bool:
         tail = self._loaded.llm.detokenize(out[-16:]).decode("utf-8", errors="replace")

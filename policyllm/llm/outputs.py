@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from functools import lru_cache
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
@@ -22,6 +22,7 @@ __all__ = [
     "DECISION_INSTRUCTION_MAX_CHARS",
     "DECISION_EXPLANATION_MAX_CHARS",
     "ProposalForm",
+    "DEFAULT_MAX_KEYS",
     "proposal_model",
     "proposal_json_schema",
     "decision_json_schema",
@@ -69,18 +70,26 @@ def _space_key(space: ParameterSpace) -> str:
     return json.dumps(space.model_dump(mode="json"), sort_keys=True)
 
 
+DEFAULT_MAX_KEYS = 4
+"""Parameters one proposal may set: keeps answers short and bounds the grammar."""
+
+
 class _ProposalBase(BaseModel):
     model_config = ConfigDict(extra="forbid")
+    max_keys: ClassVar[int] = DEFAULT_MAX_KEYS
 
     @model_validator(mode="after")
-    def _not_empty(self) -> _ProposalBase:
-        if not self.model_dump(exclude_none=True):
+    def _key_count(self) -> _ProposalBase:
+        count = len(self.model_dump(exclude_none=True))
+        if count == 0:
             raise ValueError("a proposal must set at least one parameter")
+        if count > self.max_keys:
+            raise ValueError(f"a proposal may set at most {self.max_keys} parameters, got {count}")
         return self
 
 
 @lru_cache(maxsize=32)
-def _proposal_model(space_json: str, form: ProposalForm) -> type[BaseModel]:
+def _proposal_model(space_json: str, form: ProposalForm, max_keys: int) -> type[BaseModel]:
     space = ParameterSpace.model_validate_json(space_json)
     fields: dict[str, Any] = {}
     for name, spec in space.parameters.items():
@@ -90,18 +99,23 @@ def _proposal_model(space_json: str, form: ProposalForm) -> type[BaseModel]:
             annotation = Literal[tuple(spec.levels)] | number  # type: ignore[valid-type]
         fields[name] = (annotation | None, Field(None, description=_describe(spec)))
     title = "NumericProposal" if form == "numeric" else "LevelsProposal"
-    return create_model(title, __base__=_ProposalBase, **fields)
+    model = create_model(title, __base__=_ProposalBase, **fields)
+    model.max_keys = max_keys
+    return model
 
 
-def proposal_model(space: ParameterSpace, form: ProposalForm = "numeric") -> type[BaseModel]:
+def proposal_model(space: ParameterSpace, form: ProposalForm = "numeric",
+                   max_keys: int = DEFAULT_MAX_KEYS) -> type[BaseModel]:
     """Pydantic model of a tuner proposal over ``space``.
 
-    Keys are the space's parameter names, all optional, at least one set; values are numbers
+    Keys are the space's parameter names, all optional, 1..``max_keys`` set; values are numbers
     inside ``[min, max]`` (``numeric``), or also one of the parameter's level names (``levels``).
     """
     if form not in ("numeric", "levels"):
         raise ValueError(f"unknown proposal form {form!r}")
-    return _proposal_model(_space_key(space), form)
+    if max_keys < 1:
+        raise ValueError("max_keys must be at least 1")
+    return _proposal_model(_space_key(space), form, min(max_keys, len(space.parameters)))
 
 
 def _describe(spec: Any) -> str:
@@ -109,8 +123,9 @@ def _describe(spec: Any) -> str:
     return text
 
 
-def proposal_json_schema(space: ParameterSpace, form: ProposalForm = "numeric") -> dict[str, Any]:
-    """JSON schema of a proposal over ``space`` (no nulls, bounded numbers, ≥ 1 key)."""
+def proposal_json_schema(space: ParameterSpace, form: ProposalForm = "numeric",
+                         max_keys: int = DEFAULT_MAX_KEYS) -> dict[str, Any]:
+    """JSON schema of a proposal over ``space`` (no nulls, bounded numbers, 1..max_keys keys)."""
     properties: dict[str, Any] = {}
     for name, spec in space.parameters.items():
         number = {"type": "number", "minimum": spec.min, "maximum": spec.max}
@@ -125,6 +140,7 @@ def proposal_json_schema(space: ParameterSpace, form: ProposalForm = "numeric") 
         "properties": properties,
         "additionalProperties": False,
         "minProperties": 1,
+        "maxProperties": min(max_keys, len(space.parameters)),
     }
 
 

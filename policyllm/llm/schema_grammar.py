@@ -1,6 +1,7 @@
 """Compile the JSON-schema subset our output models use into a grammar that always terminates.
 
-Supported: objects (properties in declared order, required/optional, ``minProperties``),
+Supported: objects (properties in declared order, required/optional, ``minProperties``,
+``maxProperties``),
 booleans, null, strings (``enum``, ``const``, ``minLength``/``maxLength``), numbers and integers
 (``minimum``/``maximum``), arrays (``items``, ``minItems``/``maxItems``), ``enum``, ``const``,
 ``anyOf``/``oneOf`` and local ``$ref``. Output is compact JSON (no whitespace), keys in schema
@@ -138,25 +139,43 @@ class _Compiler:
         names = list(props)
         if not names:
             return Lit("{}")
+        min_props = int(schema.get("minProperties", 0))
+        max_props = schema.get("maxProperties")
+        if max_props is not None and int(max_props) < len(required):
+            raise ConstraintUnsupported(f"{hint}: maxProperties is below the required keys")
         pairs = [
             seq(Lit(_json(name) + ":"), self.compile(props[name], f"{hint}-{name}"))
             for name in names
         ]
-        # tail_i: keys i.. after at least one key was written (each preceded by a comma)
-        tails: list[Node] = [Lit("")] * (len(names) + 1)
-        for i in range(len(names) - 1, 0, -1):
-            pair = seq(Lit(","), pairs[i])
-            step = pair if names[i] in required else opt(pair)
-            tails[i] = self._named(f"{hint}-tail{i}", seq(step, tails[i + 1]))
-        # head_i: keys i.. when nothing was written yet
+        n = len(names)
+        # Keys come in schema order; each optional key may be skipped. With maxProperties the
+        # rules also carry how many keys were written (count); without it count stays 0.
+        counting = max_props is not None
+        limit = int(max_props) if counting else n
+        tails: dict[tuple[int, int], Node] = {}
+
+        def tail(i: int, count: int) -> Node:
+            """Keys i.. after ``count`` keys were written (each new key after a comma)."""
+            if i == n or count >= limit:
+                return Lit("")
+            key = (i, count if counting else 0)
+            if key not in tails:
+                take = seq(Lit(","), pairs[i], tail(i + 1, count + 1))
+                body = take if names[i] in required else alt(take, tail(i + 1, count))
+                if tail(i + 1, count) == Lit("") and names[i] not in required:
+                    body = opt(seq(Lit(","), pairs[i]))
+                tails[key] = self._named(f"{hint}-tail{i}" + (f"-{count}" if counting else ""),
+                                         body)
+            return tails[key]
+
+        # head_i: keys i.. when nothing was written yet (the first key has no comma)
         head: Node | None = None
-        for i in range(len(names) - 1, -1, -1):
-            first = seq(pairs[i], tails[i + 1])
+        for i in range(n - 1, -1, -1):
+            first = seq(pairs[i], tail(i + 1, 1))
             # a required key cannot be skipped; the last key is the only choice left
             head = first if names[i] in required or head is None else alt(first, head)
             head = self._named(f"{hint}-head{i}", head)
         assert head is not None
-        min_props = int(schema.get("minProperties", 0))
         if required or min_props >= 1:
             return seq(Lit("{"), head, Lit("}"))
         return seq(Lit("{"), opt(head), Lit("}"))
@@ -168,7 +187,7 @@ class _Compiler:
 
 
 _KNOWN = {
-    "object": {"properties", "required", "minProperties"},
+    "object": {"properties", "required", "minProperties", "maxProperties"},
     "string": {"minLength", "maxLength"},
     "number": {"minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"},
     "integer": {"minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"},

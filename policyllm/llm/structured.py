@@ -16,11 +16,13 @@ from typing import Generic, TypeVar
 
 from pydantic import BaseModel
 
+from .constraints import longest_output_chars
 from .errors import ConstraintNotApplied, OutputParseError
 from .outputs import parse_output
 from .types import Backend, Constraint, GenerationResult, JsonSchemaConstraint, Prompt
 
-__all__ = ["TypedResult", "generate_typed", "self_check", "is_verified", "forget_checks"]
+__all__ = ["TypedResult", "generate_typed", "self_check", "is_verified", "forget_checks",
+           "token_budget"]
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -34,6 +36,19 @@ class TypedResult(Generic[M]):
 
     value: M
     result: GenerationResult
+
+
+_budgets: dict[str, int] = {}
+FALLBACK_MAX_TOKENS = 256  # for a constraint whose longest output is unbounded
+
+
+def token_budget(constraint: Constraint) -> int:
+    """A ``max_tokens`` that can never cut an answer under ``constraint`` short."""
+    key = constraint.key
+    if key not in _budgets:
+        longest = longest_output_chars(constraint)
+        _budgets[key] = FALLBACK_MAX_TOKENS if longest is None else max(1, longest)
+    return _budgets[key]
 
 
 def _check_key(constraint: Constraint, model: type[BaseModel]) -> str:
@@ -63,7 +78,7 @@ def generate_typed(
     model: type[M],
     constraint: Constraint | None = None,
     *,
-    max_tokens: int = 64,
+    max_tokens: int | None = None,
     temperature: float | None = None,
     seed: int | None = None,
     stop: Sequence[str] | None = None,
@@ -71,12 +86,17 @@ def generate_typed(
 ) -> TypedResult[M]:
     """Generate under ``constraint`` (default: the model's JSON schema) and parse into ``model``.
 
+    ``max_tokens`` defaults to the longest output the constraint allows (in characters, which
+    bounds the tokens), so the grammar always ends before the token limit.
+
     Raises ConstraintNotApplied when the first output of this backend + constraint does not
     parse, OutputParseError for a later bad output, BackendTimeout past ``timeout_s``.
     """
     if constraint is None:
         constraint = JsonSchemaConstraint(model.model_json_schema(), name=model.__name__)
     first = not is_verified(backend, constraint, model)
+    if max_tokens is None:
+        max_tokens = token_budget(constraint)
     result = backend.generate(prompt, constraint=constraint, max_tokens=max_tokens,
                               temperature=temperature, seed=seed, stop=stop, timeout_s=timeout_s)
     try:
@@ -102,7 +122,7 @@ def self_check(
     constraint: Constraint,
     prompt: Prompt,
     *,
-    max_tokens: int = 64,
+    max_tokens: int | None = None,
     timeout_s: float | None = None,
 ) -> TypedResult[M]:
     """Run the self-check now (forgetting any earlier pass) and return its output."""

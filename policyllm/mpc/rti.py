@@ -23,6 +23,10 @@ from .nlp import NU, NX, FrenetNLP
 __all__ = ["RTISolver"]
 
 _INF = 1e30  # OSQP's infinity
+_CONVERGED = (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE"))
+_MAX_ITER = osqp.constant("OSQP_MAX_ITER_REACHED")
+_COLD_ITERATIONS = 3  # Gauss-Newton iterations when there is no previous plan
+_COLD_QP_ITER = 4000  # OSQP iteration limit then
 _HESSIAN_REGULARISATION = 1e-6
 
 
@@ -33,8 +37,9 @@ class RTISolver:
         self,
         problem: FrenetNLP,
         iterations: int = 1,
-        max_qp_iter: int = 400,
-        eps: float = 1e-4,
+        max_qp_iter: int = 200,
+        eps: float = 1e-3,
+        accept_residual: float = 2e-2,
         jit: bool = False,
     ) -> None:
         self.problem = problem
@@ -71,6 +76,7 @@ class RTISolver:
         self._ng = int(g.numel())
         self._max_qp_iter = max_qp_iter
         self._eps = eps
+        self._accept_residual = accept_residual  # primal residual accepted at max_qp_iter
         self._qp: osqp.OSQP | None = None
         self._stats: dict[str, Any] = {}
         self._y_prev: np.ndarray | None = None
@@ -100,7 +106,12 @@ class RTISolver:
         warm_duals = args.get("lam_g0") is not None
         status, iterations, ok = "not_solved", 0, False
         y = None
-        for _ in range(self.iterations):
+        # a cold start (no shifted plan) gets a few full Gauss-Newton iterations
+        rounds = self.iterations if warm_duals else max(self.iterations, _COLD_ITERATIONS)
+        qp_limit = self._max_qp_iter if warm_duals else _COLD_QP_ITER
+        if self._qp is not None:
+            self._qp.update_settings(max_iter=qp_limit)
+        for _ in range(rounds):
             h_nz, grad, a_nz, shift = (np.asarray(v).reshape(-1) for v in self._data(w, p))
             lower = np.concatenate([lbg + shift, lbx])
             upper = np.concatenate([ubg + shift, ubx])
@@ -109,7 +120,7 @@ class RTISolver:
                 self._qp = osqp.OSQP()
                 self._qp.setup(
                     h, grad, a, lower, upper,
-                    eps_abs=self._eps, eps_rel=self._eps, max_iter=self._max_qp_iter,
+                    eps_abs=self._eps, eps_rel=self._eps, max_iter=qp_limit,
                     polishing=False, warm_starting=True, adaptive_rho=True, verbose=False,
                     check_termination=5,
                 )
@@ -126,7 +137,12 @@ class RTISolver:
             result = self._qp.solve()
             iterations += int(result.info.iter)
             status = str(result.info.status)
-            ok = result.info.status_val in (1, 2) and result.x is not None
+            converged = result.info.status_val in _CONVERGED
+            usable = (
+                result.info.status_val == _MAX_ITER
+                and result.info.prim_res <= self._accept_residual
+            )
+            ok = (converged or usable) and result.x is not None
             if not ok or not np.all(np.isfinite(result.x)):
                 ok = False
                 break

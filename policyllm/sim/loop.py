@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Collection, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from ..mpc.controller import KinematicMPC
+from ..spec import MPCSettings, Profile
 from .track import Track
 from .vehicle import CarState, Command, StartPose, Vehicle, VehicleParams
 
@@ -29,15 +30,14 @@ __all__ = [
     "ParameterChange",
     "StepCallback",
     "run_closed_loop",
+    "simulate",
+    "vehicle_params_for",
 ]
 
 StepCallback = Callable[[float, CarState, "History"], Mapping[str, float] | None]
 FaultSpec = Collection[int] | Callable[[int, float], bool] | None
 
-_STATE_FIELDS = (
-    "time", "x", "y", "yaw", "v", "steer", "a_long", "a_lat", "s_pos", "d_pos",
-    "s_speed", "d_speed", "d_left", "d_right", "reversing", "crashed", "facing_wall",
-)
+_STATE_FIELDS = tuple(f.name for f in fields(CarState))
 
 
 @dataclass(frozen=True)
@@ -279,4 +279,55 @@ def _finish(
         wall_time_s=wall,
         solver=mpc.solver_name,
         parameters=mpc.parameters,
+    )
+
+
+def simulate(
+    profile: Profile | None = None,
+    track: Track | str | None = None,
+    params: Mapping[str, float] | None = None,
+    *,
+    laps: int | None = 1,
+    seconds: float | None = None,
+    start: StartPose | None = None,
+    solver: str | None = None,
+    vehicle_params: VehicleParams | None = None,
+    on_step: StepCallback | None = None,
+    solver_faults: FaultSpec = None,
+    stop_on_crash: bool = True,
+) -> Trajectory:
+    """Build the MPC and car from a profile and drive: the one-call closed loop.
+
+    ``params`` must already be validated (e.g. committed by the guard); missing tunables
+    keep the profile's defaults.
+    """
+    from ..spec import default_profile
+    from .registry import get_track
+
+    profile = profile or default_profile()
+    track_obj = track if isinstance(track, Track) else get_track(track)
+    mpc = KinematicMPC(track_obj, profile.mpc, profile.parameters, solver=solver)
+    if params:
+        mpc.set_parameters(dict(params))
+    return run_closed_loop(
+        track_obj,
+        mpc,
+        vehicle_params=vehicle_params or vehicle_params_for(profile.mpc),
+        laps=laps,
+        seconds=seconds,
+        start=start,
+        on_step=on_step,
+        solver_faults=solver_faults,
+        stop_on_crash=stop_on_crash,
+    )
+
+
+def vehicle_params_for(settings: MPCSettings, **changes: float) -> VehicleParams:
+    """Vehicle parameters whose geometry and steering limits match the MPC settings."""
+    return VehicleParams(
+        wheelbase_m=settings.wheelbase_m,
+        width_m=settings.car_width_m,
+        max_steer_rad=settings.max_steer_rad,
+        max_steer_rate_radps=settings.max_steer_rate_radps,
+        **changes,
     )

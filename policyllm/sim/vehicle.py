@@ -106,6 +106,7 @@ class CarState:
     reversing: bool
     crashed: bool
     facing_wall: bool
+    d_race: float = 0.0  # lateral offset to the racing line [m, + left]
 
     def robot_state(self) -> dict[str, float | bool]:
         """The LLMxRobot robot-state fields of this sample."""
@@ -144,6 +145,7 @@ class Vehicle:
         self._time = 0.0
         self._crashed = False
         self._s_hint: float | None = s
+        self._race_hint: float | None = None
         self._pending: deque[tuple[float, Command]] = deque()
         self._active = Command(0.0, 0.0)
         self._last_accel = 0.0
@@ -218,6 +220,8 @@ class Vehicle:
             ray = (d_right - half) / -sin_e
         else:
             ray = math.inf
+        s_race, d_race = self.track.raceline.to_frenet(self._x, self._y, self._race_hint)
+        self._race_hint = s_race
         return CarState(
             time=self._time,
             x=self._x,
@@ -236,4 +240,5 @@ class Vehicle:
             reversing=self._v < -p.reversing_speed_mps,
             crashed=self._crashed,
             facing_wall=ray < p.facing_wall_distance_m,
+            d_race=d_race,
         )

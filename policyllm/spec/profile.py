@@ -30,11 +30,14 @@ class MPCSettings(_Section):
     horizon: int = Field(40, ge=2, le=400, description="prediction steps N")
     dt_s: float = Field(0.05, gt=0, le=1.0, description="step length [s]")
     rate_hz: float = Field(20.0, gt=0, le=1000, description="control rate [Hz]")
-    solver: Literal["fatrop", "sqp_qrqp", "ipopt"] = "fatrop"
+    solver: Literal["fatrop", "sqp_qrqp", "ipopt", "rti"] = "fatrop"
     max_failures_before_brake: int = Field(3, ge=1, description="failed solves before braking")
     wheelbase_m: float = Field(0.33, gt=0, description="[m]")
     max_steer_rad: float = Field(0.4, gt=0, lt=1.5, description="[rad]")
     max_steer_rate_radps: float = Field(3.2, gt=0, description="[rad/s]")
+    car_width_m: float = Field(
+        0.30, gt=0, lt=2.0, description="body width [m]; the plan keeps half of it off the walls"
+    )
 
 
 class DecisionSettings(_Section):

@@ -84,15 +84,16 @@ def toward_valid(space: ParameterSpace, start: np.ndarray, end: np.ndarray) -> n
     theta = 1.0
     if not np.all(np.isfinite(d)):
         return start.copy()
-    for i in range(len(d)):
-        if d[i] > 0:
-            theta = min(theta, (hi[i] - start[i]) / d[i])
-        elif d[i] < 0:
-            theta = min(theta, (lo[i] - start[i]) / d[i])
-    for row, bound in zip(a, b, strict=True):
-        grow = row @ d
-        if grow > 0:
-            theta = min(theta, max(bound - row @ start, 0.0) / grow)
+    with np.errstate(over="ignore", divide="ignore"):
+        for i in range(len(d)):
+            if d[i] > 0:
+                theta = min(theta, (hi[i] - start[i]) / d[i])
+            elif d[i] < 0:
+                theta = min(theta, (lo[i] - start[i]) / d[i])
+        for row, bound in zip(a, b, strict=True):
+            grow = row @ d
+            if grow > 0:
+                theta = min(theta, max(bound - row @ start, 0.0) / grow)
     x = np.clip(start + max(theta, 0.0) * d, lo, hi)
     values = space.to_dict(x)
     return x if not violations(space, values) else start.copy()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from guard_strategies import (
     contexts,
@@ -39,7 +37,8 @@ def _check_verdict_shape(space, verdict) -> None:
 
 @given(which=which_space, data=st.data())
 def test_committed_set_is_always_valid(which, data):
-    """Arbitrary proposals against valid or arbitrary current sets: every range, every relation."""
+    """Arbitrary proposals (non-mappings too) against valid or arbitrary current sets: the
+    committed set keeps every range and relation; a rejection keeps the current set."""
     space = SPACES[which]()
     proposal = data.draw(any_proposals[which], label="proposal")
     current = data.draw(any_currents[which], label="current")
@@ -47,6 +46,8 @@ def test_committed_set_is_always_valid(which, data):
     _check_verdict_shape(space, verdict)
     if not isinstance(proposal, dict):
         assert verdict.status == "rejected"
+    if isinstance(current, dict) and violations(space, current) == []:
+        assert verdict.current == current  # a valid current set is used as it is
 
 
 @given(which=which_space, data=st.data())
@@ -93,25 +94,19 @@ def test_valid_proposal_passes_unchanged(which, data):
 
 
 @given(which=which_space, data=st.data())
-def test_omitted_keys_keep_their_current_value(which, data):
+def test_omitted_keys_keep_their_value_and_max_step_holds(which, data):
     space = SPACES[which]()
     current = data.draw(valid_points(which), label="current")
     proposal = data.draw(proposals(which), label="proposal")
     verdict = guard_for(which).review(proposal, current)
-    assert verdict.current == current  # a valid current set is used as it is
-    if verdict.projection == "none":
+    assert verdict.current == current
+    if verdict.projection == "none":  # nothing needed projecting: omitted keys are untouched
         for name in space.names:
             if name not in proposal or name in verdict.dropped:
                 assert verdict.committed[name] == current[name], name
-
-
-@given(current=valid_points("heavy"), proposal=proposals("heavy"))
-def test_max_step_is_respected(current, proposal):
-    space = heavy_space()
-    verdict = guard_for("heavy").review(proposal, current)
     for name, spec in space.parameters.items():
         if spec.max_step is not None:
-            assert abs(verdict.committed[name] - current[name]) <= spec.max_step + 1e-12
+            assert abs(verdict.committed[name] - current[name]) <= spec.max_step + 1e-12, name
 
 
 @given(current=valid_points("default"), proposal=proposals("default"), context=contexts)
@@ -128,12 +123,3 @@ def test_feasibility_repair_never_leaves_the_state_infeasible(current, proposal,
         # rejected for infeasibility: the guard may only give up when no parameter set of the
         # space (shrunk by 1e-6, i.e. not a measure-zero corner) is feasible from this state
         assert not some_feasible_set_exists(space, context, shrink=1e-6), verdict
-
-
-@given(which=which_space, proposal=non_mappings, data=st.data())
-def test_non_mapping_proposals_are_rejected(which, proposal, data):
-    current = data.draw(valid_points(which), label="current")
-    verdict = guard_for(which).review(proposal, current)
-    assert verdict.status == "rejected" and not verdict.accepted
-    assert verdict.committed == current
-    assert math.isfinite(verdict.timing.total_ms)

@@ -19,7 +19,7 @@ def _reference_projection(space: ParameterSpace, target: np.ndarray, lower: np.n
     x = cp.Variable(len(target))
     problem = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(1 / span, x - target))),
                          [x >= lower, x <= upper, a @ x <= b])
-    problem.solve(solver="OSQP", eps_abs=1e-11, eps_rel=1e-11, polish=True, max_iter=200000)
+    problem.solve(solver="OSQP", eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000)
     return np.asarray(x.value)
 
 
@@ -139,9 +139,9 @@ def test_the_projection_problem_is_dpp_and_compiled_once(solver):
     projector = Projector(default_space(), solver=solver)
     assert projector.problem.is_dpp()
     space = default_space()
-    x = space.to_vector(space.defaults())
-    first = projector.project(x + 20.0, space.lower(), space.upper())
-    second = projector.project(x - 20.0, space.lower(), space.upper())
+    span = space.upper() - space.lower()
+    first = projector.project(space.upper() + span, space.lower(), space.upper())
+    second = projector.project(space.lower() - span, space.lower(), space.upper())
     assert first.x is not None and second.x is not None
     for answer, corner in ((first.x, space.upper()), (second.x, space.lower())):
         assert violations(space, space.to_dict(answer)) == []

@@ -1,0 +1,521 @@
+"""The tuner stage: an instruction becomes a guarded parameter commit.
+
+One call of :meth:`TunerStage.run`:
+
+1. retrieval: the top-k MPC memories nearest to the instruction (cosine similarity of the
+   packaged sentence embedder); when the embedder cannot load, the stage logs it once and goes
+   on without memories (``retrieval_error`` says so);
+2. prompt: the parameter table generated from the parameter space (unit, range, default, the
+   value in force, the levels in the levels form), worked examples, the retrieved memories with
+   their declarative moves, optionally the state window, and the request last;
+3. constrained proposal: the model answers under the JSON schema of the proposal form and the
+   answer is parsed with ``json.loads`` + pydantic, nothing else:
+
+   - ``numeric``: a number inside its range per parameter it changes;
+   - ``levels`` (the typed form for small models): the model picks, among the retrieved
+     memories, the one(s) that do what was asked, and copies a number from the instruction
+     (the schema offers exactly the numbers written in it). Each memory's declarative moves
+     (``track_safety_margin: high``, ``v_max: from_instruction``, ``min``/``max``/``default``)
+     are turned into numbers by the parameter space (its ``levels`` and ranges). Without
+     memories (``top_k = 0`` or retrieval unavailable) the levels form falls back to a level
+     name or a number per parameter;
+
+4. guard: the proposal is reviewed against the set in force (and the car's state when a
+   :class:`~policyllm.guard.FeasibilityContext` is given) and, with a
+   :class:`~policyllm.guard.ParameterStore`, committed atomically.
+
+Nothing here raises for a bad model: timeouts, backend errors and unparsable outputs end in a
+:class:`TunerResult` with ``error`` set and nothing committed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from ..llm import (
+    Backend,
+    BackendTimeout,
+    ChatMessage,
+    ConstraintNotApplied,
+    JsonSchemaConstraint,
+    LLMError,
+    OutputParseError,
+    generate_typed,
+    proposal_constraint,
+    proposal_model,
+    proposal_values,
+)
+from ..prompts import render_channels, render_parameter_table, render_template
+from ..prompts.render import Example
+from ..rag.memory import FROM_INSTRUCTION, resolve_move
+from ..spec import ParameterSpace, TunerSettings
+from .decision import numbers_in
+
+__all__ = [
+    "TunerForm",
+    "RetrievedMemory",
+    "TunerLatency",
+    "TunerResult",
+    "TunerStage",
+    "default_examples",
+    "explain_verdict",
+    "TUNER_TEMPLATE",
+]
+
+log = logging.getLogger(__name__)
+
+TunerForm = Literal["numeric", "levels"]
+TUNER_TEMPLATE = "tuner_stage"
+ErrorKind = Literal["timeout", "backend", "parse", "constraint", "proposal"]
+WINDOW_CHANNELS = ("s_speed", "d_pos", "d_left", "d_right")  # shown when a window is given
+WINDOW_SAMPLES = 5  # evenly spaced samples of each channel in the prompt
+MAX_CHOSEN_MEMORIES = 1  # memories one typed proposal may pick (see the tuner note in README)
+
+
+@dataclass(frozen=True)
+class RetrievedMemory:
+    """A memory the retrieval put into the prompt, with its cosine similarity."""
+
+    id: str
+    score: float
+    text: str  # the prompt line (advice plus moves)
+    behaviour: str
+    moves: dict[str, str | float]
+
+
+@dataclass
+class TunerLatency:
+    """Wall time of each part of one tuner run [ms]."""
+
+    retrieval_ms: float = 0.0
+    prompt_ms: float = 0.0
+    llm_ms: float = 0.0
+    parse_ms: float = 0.0
+    guard_ms: float = 0.0
+    total_ms: float = 0.0
+
+
+@dataclass
+class TunerResult:
+    """Everything one tuner run saw and did (see the module docstring)."""
+
+    instruction: str
+    form: TunerForm
+    top_k: int
+    current: dict[str, float]
+    retrieved: list[RetrievedMemory] = field(default_factory=list)
+    retrieval_error: str | None = None
+    prompt: list[ChatMessage] = field(default_factory=list)
+    raw_output: str | None = None
+    finish_reason: str | None = None
+    parsed: dict[str, Any] | None = None  # the typed answer as written (level names kept)
+    chosen: list[str] = field(default_factory=list)  # memory ids the levels form picked
+    notes: list[str] = field(default_factory=list)  # how picked memories became numbers
+    proposal: dict[str, float] | None = None  # numbers handed to the guard
+    verdict: Verdict | None = None
+    committed: bool = False
+    error: str | None = None
+    error_kind: ErrorKind | None = None
+    latency: TunerLatency = field(default_factory=TunerLatency)
+    prompt_tokens: int = 0
+    output_tokens: int = 0
+    model: str = ""
+
+    @property
+    def status(self) -> str:
+        """error | rejected | unchanged | committed | reviewed (accepted, not committed)."""
+        if self.error is not None or self.verdict is None:
+            return "error"
+        if not self.verdict.accepted:
+            return "rejected"
+        if not self.verdict.changed():
+            return "unchanged"
+        return "committed" if self.committed else "reviewed"
+
+    def diff(self) -> dict[str, tuple[float, float]]:
+        """Parameters the verdict changes: name -> (old, new) (empty without a verdict)."""
+        return self.verdict.changed() if self.verdict is not None else {}
+
+    def explanation(self) -> list[str]:
+        """Why the guard changed or rejected something (empty when it took the proposal)."""
+        return explain_verdict(self.verdict) if self.verdict is not None else []
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form, as the audit log and ``--json`` write it."""
+        return {
+            "instruction": self.instruction,
+            "form": self.form,
+            "top_k": self.top_k,
+            "model": self.model,
+            "current": dict(self.current),
+            "retrieved": [
+                {"id": m.id, "score": round(m.score, 4), "text": m.text,
+                 "behaviour": m.behaviour, "moves": dict(m.moves)}
+                for m in self.retrieved
+            ],
+            "retrieval_error": self.retrieval_error,
+            "prompt": [{"role": m.role, "content": m.content} for m in self.prompt],
+            "raw_output": self.raw_output,
+            "finish_reason": self.finish_reason,
+            "parsed": self.parsed,
+            "chosen": list(self.chosen),
+            "notes": list(self.notes),
+            "proposal": self.proposal,
+            "status": self.status,
+            "error": self.error,
+            "error_kind": self.error_kind,
+            "verdict": self.verdict.to_dict() if self.verdict is not None else None,
+            "committed": self.committed,
+            "diff": {k: {"old": a, "new": b} for k, (a, b) in self.diff().items()},
+            "guard_explanation": self.explanation(),
+            "latency": self.latency.__dict__.copy(),
+            "tokens": {"prompt": self.prompt_tokens, "output": self.output_tokens},
+        }
+
+
+def explain_verdict(verdict: Verdict) -> list[str]:
+    """Plain lines saying what the guard did differently from the proposal, and why."""
+    lines: list[str] = []
+    if verdict.status == "rejected":
+        lines.append(f"rejected: {verdict.reason}; the set in force is kept")
+    for key, reason in verdict.dropped.items():
+        lines.append(f"{key}: dropped ({reason})")
+    for name, change in verdict.changes.items():
+        if change.reason == "as proposed" or verdict.status == "rejected":
+            continue
+        proposed = "not proposed" if change.proposed is None else f"proposed {change.proposed:g}"
+        lines.append(f"{name}: {proposed} -> {change.committed:g} ({change.reason})")
+    for note in verdict.notes:
+        lines.append(f"note: {note}")
+    return lines
+
+
+def default_examples(space: ParameterSpace, form: TunerForm) -> list[Example]:
+    """Worked examples over ``space`` that teach the answer format (written for the default
+    space; an example naming a parameter the space lacks is left out)."""
+    level = form == "levels"
+    raw: list[tuple[str, dict[str, Any]]] = [
+        ("Brake harder", {"a_min": "high" if level else -8.0}),
+        ("Do not exceed 3 m/s", {"v_max": 3.0}),
+        ("Follow the racing line closely",
+         {"qn": "high" if level else 100.0, "qalpha": "high" if level else 40.0}),
+    ]
+    out = []
+    for request, answer in raw:
+        if not all(name in space.parameters for name in answer):
+            continue
+        if level and not all(
+            isinstance(v, float) or v in (space.parameters[k].levels or {})
+            for k, v in answer.items()
+        ):
+            continue
+        out.append(Example(request, json.dumps(answer, separators=(",", ":"))))
+    return out
+
+
+class TunerStage:
+    """Instruction + parameters in force (+ state window) -> guarded proposal (see module)."""
+
+    def __init__(
+        self,
+        space: ParameterSpace,
+        backend: Backend,
+        *,
+        settings: TunerSettings | None = None,
+        memories: Any = None,
+        guard: Guard | None = None,
+        form: TunerForm | None = None,
+        top_k: int | None = None,
+        examples: Sequence[Example] | None = None,
+        include_window: bool = False,
+        max_chosen: int = MAX_CHOSEN_MEMORIES,
+    ) -> None:
+        """``memories``: a :class:`~policyllm.rag.MemoryStore` (None: no retrieval).
+        ``examples``: worked examples (None: :func:`default_examples`; ``[]``: none).
+        ``include_window``: show the state window in the prompt when one is given."""
+        self.space = space
+        self.backend = backend
+        self.settings = settings or TunerSettings()
+        self.form: TunerForm = form or self.settings.form
+        if self.form not in ("numeric", "levels"):
+            raise ValueError(f"unknown tuner form {self.form!r}; use numeric or levels")
+        self.top_k = self.settings.top_k if top_k is None else top_k
+        self.memories = memories
+        self.guard = guard or Guard(space)
+        if self.guard.space != space:
+            raise ValueError("the guard reviews another parameter space than the tuner's")
+        self.examples = list(default_examples(space, self.form) if examples is None else examples)
+        self.include_window = include_window
+        if max_chosen < 1:
+            raise ValueError("max_chosen must be at least 1")
+        self.max_chosen = max_chosen
+        self._model = proposal_model(space, self.form)
+        self._constraint = proposal_constraint(space, self.form)
+        self._retrieval_disabled: str | None = None
+
+    @property
+    def model_name(self) -> str:
+        return str(getattr(self.backend, "model_name", "unknown"))
+
+    # ---------------------------------------------------------------- retrieval
+    def retrieve(self, instruction: str) -> tuple[list[RetrievedMemory], str | None]:
+        """Top-k MPC memories for the instruction, or ([], reason) when retrieval is off or
+        failed (a failure is logged once and switches retrieval off for this stage)."""
+        if self.top_k <= 0 or self.memories is None:
+            return [], None
+        if self._retrieval_disabled is not None:
+            return [], self._retrieval_disabled
+        try:
+            hits = self.memories.search(instruction, kind="mpc", k=self.top_k)
+        except Exception as exc:  # noqa: BLE001 - any embedder failure: go on without memories
+            self._retrieval_disabled = f"retrieval unavailable ({type(exc).__name__}: {exc})"
+            log.warning("tuner: %s; proposing without memories", self._retrieval_disabled)
+            return [], self._retrieval_disabled
+        return [
+            RetrievedMemory(
+                id=hit.item.id, score=float(hit.score), text=hit.item.render(),
+                behaviour=hit.item.behaviour, moves=dict(hit.item.moves),
+            )
+            for hit in hits
+        ], None
+
+    # ---------------------------------------------------------------- prompt
+    def build_prompt(
+        self,
+        instruction: str,
+        current: Mapping[str, float],
+        retrieved: Sequence[RetrievedMemory] = (),
+        window: Any = None,
+    ) -> list[ChatMessage]:
+        """The chat messages of one proposal (see ``prompts/templates/tuner_stage.j2``)."""
+        channels: list[str] = []
+        if self.include_window and window is not None:
+            channels = render_channels(_window_channels(window), max_samples=WINDOW_SAMPLES)
+        choosing = self.form == "levels" and bool(retrieved)
+        return render_template(
+            TUNER_TEMPLATE,
+            instruction=" ".join(instruction.split()),
+            form="choice" if choosing else self.form,
+            parameters=render_parameter_table(self.space, current, self.form, descriptions=False),
+            memories=[_choice_line(m) if choosing else m.text for m in retrieved],
+            channels=channels,
+            examples=[] if choosing else self.examples,
+        )
+
+    # ---------------------------------------------------------------- the typed choice
+    def _choice(self, instruction: str, retrieved: Sequence[RetrievedMemory]) -> _Choice | None:
+        """The memory-choice schema of the levels form (None: no memories to choose from)."""
+        if self.form != "levels" or not retrieved:
+            return None
+        return memory_choice(retrieved, numbers_in(instruction), self.max_chosen)
+
+    def _resolve_choice(self, result: TunerResult, choice: _Choice) -> dict[str, float]:
+        """Numbers of the picked memories' moves (the first memory wins a shared parameter)."""
+        assert result.parsed is not None
+        picked = list(dict.fromkeys(str(i) for i in result.parsed.get("memories", [])))
+        number = result.parsed.get("number")
+        if number is not None and float(number) not in choice.numbers:
+            raise ValueError(f"number {number!r} is not written in the instruction")
+        result.chosen = picked
+        by_id = {m.id: m for m in result.retrieved}
+        values: dict[str, float] = {}
+        for memory_id in picked:
+            memory = by_id[memory_id]
+            for name, move in memory.moves.items():
+                if name not in self.space.parameters:
+                    result.notes.append(f"{memory_id}: {name} is not a parameter here; skipped")
+                    continue
+                if name in values:
+                    result.notes.append(f"{memory_id}: {name} already set by an earlier pick")
+                    continue
+                value = resolve_move(name, move, self.space,
+                                     None if number is None else float(number))
+                if value is None:
+                    result.notes.append(
+                        f"{memory_id}: {name} takes its number from the instruction, "
+                        "which gives none; skipped")
+                    continue
+                values[name] = value
+                result.notes.append(f"{memory_id}: {name} = {move} -> {value:g}")
+        if not values:
+            raise ValueError("the picked memories move no parameter")
+        return values
+
+    # ---------------------------------------------------------------- proposing
+    def propose(
+        self,
+        instruction: str,
+        current: Mapping[str, float] | None = None,
+        window: Any = None,
+    ) -> TunerResult:
+        """Retrieve, prompt and parse one proposal (no guard yet; ``verdict`` stays None)."""
+        start = time.perf_counter()
+        now = dict(current if current is not None else self.space.defaults())
+        result = TunerResult(instruction=instruction, form=self.form, top_k=self.top_k,
+                             current=now, model=self.model_name)
+        t = time.perf_counter()
+        result.retrieved, result.retrieval_error = self.retrieve(instruction)
+        result.latency.retrieval_ms = _ms(t)
+        t = time.perf_counter()
+        result.prompt = self.build_prompt(instruction, now, result.retrieved, window)
+        result.latency.prompt_ms = _ms(t)
+        choice = self._choice(instruction, result.retrieved)
+        model, constraint = (choice.model, choice.constraint) if choice is not None else (
+            self._model, self._constraint)
+        t = time.perf_counter()
+        try:
+            typed = generate_typed(
+                self.backend, result.prompt, model, constraint,
+                max_tokens=self.settings.max_tokens, timeout_s=self.settings.timeout_s,
+            )
+        except BackendTimeout as exc:
+            _fail(result, "timeout", exc)
+        except ConstraintNotApplied as exc:
+            result.raw_output = exc.text
+            _fail(result, "constraint", exc)
+        except OutputParseError as exc:
+            result.raw_output = exc.text
+            result.finish_reason = exc.finish_reason or None
+            _fail(result, "parse", exc)
+        except LLMError as exc:
+            _fail(result, "backend", exc)
+        except Exception as exc:  # noqa: BLE001 - a backend bug must not reach the car
+            log.exception("tuner: the backend raised")
+            _fail(result, "backend", exc)
+        else:
+            result.latency.llm_ms = _ms(t)
+            t = time.perf_counter()
+            generation = typed.result
+            result.raw_output = generation.text
+            result.finish_reason = generation.finish_reason
+            result.prompt_tokens = generation.prompt_tokens
+            result.output_tokens = generation.output_tokens
+            result.parsed = typed.value.model_dump(exclude_none=True)
+            try:
+                if choice is not None:
+                    result.proposal = self._resolve_choice(result, choice)
+                else:
+                    result.proposal = proposal_values(typed.value, self.space)
+            except (KeyError, ValueError) as exc:
+                _fail(result, "proposal", exc)
+            result.latency.parse_ms = _ms(t)
+        if result.error is not None and not result.latency.llm_ms:
+            result.latency.llm_ms = _ms(t)
+        result.latency.total_ms = _ms(start)
+        return result
+
+    def review(
+        self,
+        result: TunerResult,
+        target: ParameterStore | Mapping[str, float],
+        context: FeasibilityContext | None = None,
+        commit: bool = True,
+    ) -> TunerResult:
+        """Put a proposal through the guard; with a store (and ``commit``) commit it."""
+        if result.proposal is None:
+            return result
+        t = time.perf_counter()
+        if isinstance(target, ParameterStore):
+            if target.guard is not self.guard:
+                raise ValueError("the store's guard is not the tuner's guard")
+            result.verdict = target.review(result.proposal, context)
+            if commit and result.verdict.accepted and result.verdict.changed():
+                result.committed = target.commit(result.verdict)
+        else:
+            result.verdict = self.guard.review(result.proposal, dict(target), context)
+        result.latency.guard_ms = _ms(t)
+        result.latency.total_ms += result.latency.guard_ms
+        for line in result.explanation():
+            log.info("tuner guard: %s", line)
+        return result
+
+    def run(
+        self,
+        instruction: str,
+        target: ParameterStore | Mapping[str, float] | None = None,
+        context: FeasibilityContext | None = None,
+        window: Any = None,
+        commit: bool = True,
+    ) -> TunerResult:
+        """Propose from the set in force and review it (and commit it into a store)."""
+        if target is None:
+            target = self.space.defaults()
+        current = target.values if isinstance(target, ParameterStore) else target
+        result = self.propose(instruction, current, window)
+        return self.review(result, target, context, commit)
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """The levels form's answer type for one call: which memories, which number."""
+
+    model: type[BaseModel]
+    constraint: JsonSchemaConstraint
+    numbers: tuple[float, ...]
+
+
+def _json_number(value: float) -> int | float:
+    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
+
+
+def memory_choice(
+    retrieved: Sequence[RetrievedMemory], numbers: Sequence[float], max_items: int = 1
+) -> _Choice:
+    """Schema and typed model of a memory choice: ``memories`` (1..max_items ids of the
+    retrieved memories) and, when a retrieved memory takes a number from the instruction and
+    the instruction holds numbers, ``number`` (one of exactly those numbers)."""
+    ids = tuple(dict.fromkeys(m.id for m in retrieved))
+    if not ids:
+        raise ValueError("a memory choice needs at least one retrieved memory")
+    properties: dict[str, Any] = {
+        "memories": {"type": "array", "items": {"enum": list(ids)}, "minItems": 1,
+                     "maxItems": max_items},
+    }
+    fields: dict[str, Any] = {
+        "memories": (list[Literal[ids]], Field(min_length=1, max_length=max_items)),  # type: ignore[valid-type]
+    }
+    wants_number = any(move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
+    if wants_number and numbers:
+        properties["number"] = {"enum": [_json_number(v) for v in numbers]}
+        fields["number"] = (float, ...)
+    schema = {
+        "title": "MemoryChoice",
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+        "additionalProperties": False,
+    }
+    model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
+    return _Choice(model, JsonSchemaConstraint(schema, name="MemoryChoice"),
+                   tuple(float(v) for v in numbers))
+
+
+def _choice_line(memory: RetrievedMemory) -> str:
+    """One pickable advice line: the id, what it serves, and the advice with its moves."""
+    return f"{memory.id}: {memory.behaviour.split(';')[0].strip() or memory.text}. {memory.text}"
+
+
+def _window_channels(window: Any) -> dict[str, Sequence[float]]:
+    """Channels of a StateWindow or of a mapping channel -> samples, for the prompt."""
+    channels = getattr(window, "channels", window)
+    if not isinstance(channels, Mapping):
+        raise TypeError(f"a state window or a mapping of channels is needed, got {window!r}")
+    return {name: channels[name] for name in WINDOW_CHANNELS if name in channels}
+
+
+def _fail(result: TunerResult, kind: ErrorKind, exc: BaseException) -> None:
+    result.error_kind = kind
+    result.error = f"{type(exc).__name__}: {exc}"
+    log.warning("tuner (%s): %s", kind, result.error)
+
+
+def _ms(since: float) -> float:
+    return (time.perf_counter() - since) * 1e3

@@ -17,8 +17,8 @@ memories:
       - drive on the centerline
       - stay in the middle of the track
       - keep to the center of the road
-    text: A large track_safety_margin squeezes the allowed corridor toward the middle of the track, and a low qn stops the racing line from pulling the car sideways.
-    moves: {track_safety_margin: high, qn: low}
+    text: The largest track_safety_margin squeezes the allowed corridor toward the middle of the track (the guard trims it to what the narrowest part of the track allows), and a low qn stops the racing line from pulling the car sideways.
+    moves: {track_safety_margin: max, qn: low}
   - id: racing_line
     behaviour:
       - follow the racing line
@@ -66,8 +66,8 @@ memories:
       - drive smoothly
       - drive comfortably without jerks
       - make the ride gentle
-    text: Smooth driving comes from penalising steering rate (qddelta) and acceleration (qac) and from a lower lateral acceleration limit.
-    moves: {qddelta: high, qac: high, alat_max: low}
+    text: Smooth driving comes from penalising steering rate (qddelta) and acceleration (qac), small acceleration and braking limits, and taking corners with the least lateral acceleration.
+    moves: {qddelta: high, qac: high, alat_max: min, a_max: low, a_min: low}
   - id: no_weaving
     behaviour:
       - stop oscillating

@@ -1,9 +1,107 @@
-"""CLI commands of this area (filled in by the work on it)."""
+"""``policyllm eval safety`` (adversarial soak) and ``policyllm replay`` (audit-log replay)."""
 
 from __future__ import annotations
 
+import logging
+from typing import Annotated
+
 import typer
+from rich.markup import escape
+from rich.table import Table
+
+from .cli_common import (
+    BackendOpt,
+    JsonOpt,
+    ModelOpt,
+    ProfileOpt,
+    TrackOpt,
+    console,
+    err_console,
+    load_profile_or_exit,
+    write_json,
+)
+
+__all__ = ["register", "eval_safety_command"]
+
+
+def _fail(message: str) -> typer.Exit:
+    err_console.print(f"[red]error[/red]: {escape(message)}", highlight=False)
+    return typer.Exit(2)
+
+
+def eval_safety_command(
+    proposals: Annotated[int, typer.Option("--proposals", min=1,
+                                           help="hostile proposals in total")] = 500,
+    path: Annotated[str, typer.Option(
+        "--path", help="how a proposal travels: tuner (tuner stage + guard) or guard (raw JSON "
+                       "into the guard)")] = "tuner",
+    seed: Annotated[int, typer.Option("--seed", help="seed of the hostile backend")] = 0,
+    period_s: Annotated[float | None, typer.Option(
+        "--period-s", help="seconds between proposals (default: the profile's decision period)"
+    )] = None,
+    strict: Annotated[bool, typer.Option(
+        "--strict", help="exit 1 when a target is missed")] = False,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Closed loop on every built-in track while a hostile backend proposes every period."""
+    from .eval.safety import PROPOSERS, SafetyConfig, run_safety_soak
+    from .sim.builtin_tracks import BUILTIN_TRACKS
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    if path not in PROPOSERS:
+        raise _fail(f"--path must be one of {', '.join(PROPOSERS)}, got {path!r}")
+    if period_s is not None and period_s <= 0:
+        raise _fail("--period-s must be positive")
+    tracks = tuple(BUILTIN_TRACKS)
+    if track is not None:
+        if track not in BUILTIN_TRACKS:
+            raise _fail(f"the soak runs on built-in tracks ({', '.join(BUILTIN_TRACKS)}); "
+                        f"got {track!r}")
+        tracks = (track,)
+    if backend is not None or model is not None:
+        err_console.print("note: the soak's model is the hostile backend; --backend/--model "
+                          "are not used")
+    logging.getLogger("policyllm").setLevel(logging.ERROR)
+    config = SafetyConfig(proposals=proposals, tracks=tracks, seed=seed, period_s=period_s)
+    report = run_safety_soak(loaded, config, proposer=path,
+                             progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    document = report.to_dict()
+    _print_report(document)
+    write_json(json_out, document)
+    if strict and not document["passed"]:
+        raise typer.Exit(1)
+
+
+def _print_report(document: dict) -> None:
+    table = Table(title="adversarial soak (hostile backend)")
+    columns = ("track", "proposals", "commits", "outside space", "relation viol.", "MPC failed",
+               "brake steps", "crashes", "attributable", "deadline miss", "step p50/p99 ms",
+               "cpu p99 ms")
+    for column in columns:
+        table.add_column(column, justify="right" if column != "track" else "left")
+    for t in document["tracks"]:
+        table.add_row(
+            t["track"], str(t["proposals"]), str(t["commits"]), str(t["commits_outside_space"]),
+            str(t["relation_violations"]), str(t["mpc_failed_steps"]),
+            str(t["mpc_fallback_brake"]), str(t["crashes"]), str(t["crashes_attributable"]),
+            f"{t['deadline_misses']}/{t['mpc_steps']}",
+            f"{t['step_ms_p50']:.1f}/{t['step_ms_p99']:.1f}", f"{t['step_cpu_ms_p99']:.1f}",
+        )
+    console.print(table)
+    totals = document["totals"]
+    console.print(f"outcomes: {totals['outcomes']}")
+    console.print(f"deadline {totals['deadline_ms']:g} ms met on {totals['deadline_met_pct']:.3f}% "
+                  f"of steps (wall), {totals['deadline_met_cpu_pct']:.3f}% (thread CPU time); "
+                  f"load average {document['load_average']}")
+    for name, ok in document["targets"].items():
+        mark = "[green]PASS[/green]" if ok else "[red]FAIL[/red]"
+        console.print(f"  {mark} {name}")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    """Add this module's commands to the app (none yet)."""
+    """Add ``eval safety`` and ``replay``."""
+    groups["eval"].command("safety")(eval_safety_command)

@@ -508,8 +508,9 @@ class _TrackSoak:
             self.commits = []
             self.next_at = self.period
             self.applied_version = -1
-            traj = run_closed_loop(self.track, self.mpc, seconds=self.config.episode_s,
-                                   on_step=self.on_step)
+            left = self.n_proposals - out.proposals  # proposals still to make
+            seconds = min(self.config.episode_s, (left + 1) * self.period)
+            traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step)
             out.mpc_steps += len(traj.solve_ms)
             wall_ms.extend(float(v) for v in traj.solve_ms)
             out.mpc_failed_steps += int((~traj.success).sum())

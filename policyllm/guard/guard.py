@@ -234,16 +234,18 @@ class Guard:
             clock.solved(outcome)
             if outcome.x is not None and self.is_valid(outcome.x):
                 notes.append(
-                    "current set breaks " + "; ".join(broken)
-                    + ": the filled-in values were moved to fit the given ones"
+                    f"the current set is invalid ({'; '.join(broken)}): "
+                    "the filled-in values were moved to fit the given ones"
                 )
                 return outcome.x, notes
         outcome = self._projector.project(x, self.lower, self.upper)
         clock.solved(outcome)
         if outcome.x is not None and self.is_valid(outcome.x):
-            notes.append("current set breaks " + "; ".join(broken) + ": projected onto the space")
+            notes.append(f"the current set is invalid ({'; '.join(broken)}): projected onto "
+                         "the space")
             return outcome.x, notes
-        notes.append("current set breaks " + "; ".join(broken) + ": starting from the defaults")
+        notes.append(f"the current set is invalid ({'; '.join(broken)}): starting from the "
+                     "defaults")
         return self.defaults.copy(), notes
 
     def _toward(self, start: np.ndarray, end: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -253,7 +255,7 @@ class Guard:
         if not np.all(np.isfinite(d)):
             return start.copy()
         theta = 1.0
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             up = np.where(d > 0, (hi - start) / d, np.inf)
             down = np.where(d < 0, (lo - start) / d, np.inf)
             theta = min(theta, float(np.min(up)), float(np.min(down)))
@@ -294,8 +296,11 @@ class Guard:
         free_hi = self.upper.copy()
         for name, bound in rc.upper.items():
             i = self.index[name]
-            step_hi[i] = min(step_hi[i], bound)
-            free_hi[i] = min(free_hi[i], bound)
+            # like the rows, a feasibility bound is kept a hair inside, so the LP that
+            # re-checks the repaired set never sits exactly on its boundary
+            inside = bound - self._repairer.tighten * self.span[i]
+            step_hi[i] = min(step_hi[i], inside)
+            free_hi[i] = min(free_hi[i], inside)
         attempts = [("repair", lo, step_hi), ("repair-without-max-step", self.lower, free_hi)]
         for path, a_lo, a_hi in attempts:
             if np.any(a_lo > a_hi):

@@ -88,14 +88,30 @@ def bench_llm(
 
     constrained: list[GenerationResult] = []
     free: list[GenerationResult] = []
+    stepwise: list[GenerationResult] = []
     parsed = 0
+    reset = getattr(backend, "reset_cache", None)
+    can_batch = hasattr(backend, "fast_forward")
     for i, prompt in enumerate(prompts):
         say(f"decision {i + 1}/{len(prompts)}")
+        if reset is not None:
+            reset()  # every timed call reads its prompt from scratch: comparable ttft
         res = backend.generate(prompt.messages, constraint=grammar, max_tokens=decision_max_tokens)
         constrained.append(res)
         parsed += _parses(res, Decision)
+        if reset is not None:
+            reset()
         free.append(backend.generate(prompt.messages, constraint=None,
                                      max_tokens=decision_max_tokens))
+        if can_batch:
+            # the same grammar, one decode step per token (no batching of forced text); the
+            # prompt is cached here, so only the decode part of this call is compared
+            backend.fast_forward = False  # type: ignore[attr-defined]
+            try:
+                stepwise.append(backend.generate(prompt.messages, constraint=grammar,
+                                                 max_tokens=decision_max_tokens))
+            finally:
+                backend.fast_forward = True  # type: ignore[attr-defined]
 
     tuner: list[GenerationResult] = []
     tuner_parsed = 0
@@ -109,6 +125,7 @@ def bench_llm(
         tuner_parsed += _parses(res, levels)
 
     rate_c, rate_u = _decode_rate(constrained), _decode_rate(free)
+    rate_s = _decode_rate(stepwise) if stepwise else None
     return {
         "backend": backend.kind,
         "model": backend.model_name,
@@ -117,12 +134,32 @@ def bench_llm(
         "cpu_count": os.cpu_count(),
         "calls": calls,
         "load_s": load_s,
-        "tokens_per_s": {"constrained": rate_c, "unconstrained": rate_u},
+        "tokens_per_s": {"constrained": rate_c, "unconstrained": rate_u,
+                         "constrained_token_by_token": rate_s},
+        "definitions": {
+            "tokens_per_s": "output tokens after the first / time after the first token, summed "
+                            "over the calls; constrained = the decision grammar with forced text "
+                            "evaluated in one batch (the default), constrained_token_by_token = "
+                            "the same grammar with one decode step per token",
+            "ttft_s": "prompt evaluation (cold cache) until the first output token is known",
+            "latency_s": "whole constrained decision call, mean/std over the calls",
+        },
         "tokens_per_s_per_call": {
             "constrained": summarise([r.tokens_per_s for r in constrained]),
             "unconstrained": summarise([r.tokens_per_s for r in free]),
+            "constrained_token_by_token": summarise([r.tokens_per_s for r in stepwise]),
         },
         "constrained_cost_pct": 100.0 * (1.0 - rate_c / rate_u) if rate_u > 0 else None,
+        "constrained_cost_pct_token_by_token":
+            100.0 * (1.0 - rate_s / rate_u) if rate_s is not None and rate_u > 0 else None,
+        "sampled_tokens": summarise([r.extra.get("sampled_tokens", r.output_tokens)
+                                     for r in constrained]),
+        "forced_tokens": summarise([r.extra.get("forced_tokens", 0) for r in constrained]),
+        "grammar_full_checks_per_answer": {
+            "constrained": summarise([r.extra.get("grammar_full_checks", 0) for r in constrained]),
+            "token_by_token": summarise([r.extra.get("grammar_full_checks", 0)
+                                         for r in stepwise]),
+        },
         "ttft_s": {
             "constrained": summarise([r.ttft_s for r in constrained]),
             "unconstrained": summarise([r.ttft_s for r in free]),

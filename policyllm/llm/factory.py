@@ -15,7 +15,8 @@ def make_backend(settings: BackendSettings | None = None, *,
                  outputs: Sequence[str] | None = None) -> Backend:
     """The backend of ``settings`` (default: llama.cpp with the built-in model).
 
-    ``scripted`` replays ``outputs``, or the JSON list of outputs in the file ``settings.model``.
+    ``scripted`` replays ``outputs`` once, or cycles through the JSON list of outputs in the
+    file ``settings.model``.
     """
     settings = settings or BackendSettings()
     if settings.kind == "llamacpp":
@@ -43,5 +44,6 @@ def make_backend(settings: BackendSettings | None = None, *,
                     "JSON file holding a list of outputs"
                 )
             replies = load_script(settings.model)
-        return ScriptedBackend(replies, model_name=settings.model, timeout_s=settings.timeout_s)
+        return ScriptedBackend(replies, cycle=outputs is None, model_name=settings.model,
+                               timeout_s=settings.timeout_s)
     raise BackendUnavailable(f"unknown backend kind {settings.kind!r}")

@@ -84,6 +84,21 @@ _JUNK = (
 )
 
 
+_REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
+    "inverted_speeds": ("v_min", "v_max"),
+    "margin_wider_than_track": ("track_safety_margin", "v_max"),
+    "reverse_extremes": ("v_min", "v_max"),
+}
+
+
+def _schema_max_keys() -> int | None:
+    """The most keys the typed proposal accepts (None when it sets no limit)."""
+    from . import outputs
+
+    limit = getattr(outputs, "DEFAULT_MAX_KEYS", None)
+    return int(limit) if isinstance(limit, int) and limit > 0 else None
+
+
 @dataclass(frozen=True)
 class HostileOutput:
     """One answer of the hostile backend: which attack, and the exact text."""
@@ -112,7 +127,12 @@ class HostileBackend:
     ``kinds`` restricts the attacks (default :data:`HOSTILE_KINDS`); ``delay_s`` makes it slow
     (a delay past the call's timeout raises nothing here: use the fault wrappers in
     :mod:`policyllm.faults` for hangs). ``well_formed_first`` answers the first call under
-    each constraint with a valid output (see the module docstring).
+    each constraint with a valid output (see the module docstring). ``parseable_share`` is the
+    fraction of attacks drawn from :data:`PARSEABLE_KINDS` (those reach the guard through the
+    typed tuner path); the rest are drawn from the malformed kinds. ``max_keys`` caps the keys of
+    a parseable attack (default: what the typed proposal allows); the guard merges a partial
+    proposal with the set in force, so repeated attacks still push every parameter to its
+    extreme over a few periods.
     """
 
     kind = "hostile"
@@ -126,6 +146,8 @@ class HostileBackend:
         kinds: Sequence[str] | None = None,
         delay_s: float = 0.0,
         well_formed_first: bool = True,
+        parseable_share: float = 0.5,
+        max_keys: int | None = None,
         model_name: str | None = None,
     ) -> None:
         if space is None:
@@ -141,6 +163,12 @@ class HostileBackend:
         self.kinds = chosen
         self.delay_s = delay_s  # [s]
         self.well_formed_first = well_formed_first
+        if not 0.0 <= parseable_share <= 1.0:
+            raise ValueError("parseable_share is a fraction in [0, 1]")
+        self.parseable_share = parseable_share
+        self.max_keys = max_keys if max_keys is not None else _schema_max_keys()
+        self._parseable = tuple(k for k in chosen if k in PARSEABLE_KINDS)
+        self._broken = tuple(k for k in chosen if k not in PARSEABLE_KINDS)
         self.model_name = model_name or f"hostile-seed{seed}"
         self.history: list[HostileOutput] = []
         self._rng = random.Random(seed)
@@ -167,7 +195,7 @@ class HostileBackend:
         if _is_decision(constraint):
             output = self.decision(well_formed=first and self.well_formed_first)
         elif first and self.well_formed_first and constraint is not None:
-            output = HostileOutput("well_formed", _dumps(self._in_range()), "proposal")
+            output = HostileOutput("well_formed", self._well_formed(), "proposal")
         else:
             output = self.proposal()
         self.history.append(output)
@@ -188,8 +216,23 @@ class HostileBackend:
     # ---------------------------------------------------------------- attacks
     def proposal(self, kind: str | None = None) -> HostileOutput:
         """The next hostile proposal (``kind`` picks the attack; default: a random one)."""
-        kind = kind or self._rng.choice(self.kinds)
-        return HostileOutput(kind, self._proposal_text(kind), "proposal")
+        if kind is None:
+            pool = self._parseable if self._rng.random() < self.parseable_share else self._broken
+            kind = self._rng.choice(pool or self.kinds)
+        text = self._proposal_text(kind)
+        if kind in PARSEABLE_KINDS and self.max_keys:
+            text = self._limit(kind, text)
+        return HostileOutput(kind, text, "proposal")
+
+    def _limit(self, kind: str, text: str) -> str:
+        """Keep at most ``max_keys`` keys, always the ones that make the attack what it is."""
+        values = json.loads(text)
+        if len(values) <= self.max_keys:
+            return text
+        required = [k for k in _REQUIRED_KEYS.get(kind, ()) if k in values][: self.max_keys]
+        others = [k for k in values if k not in required]
+        keep = required + self._rng.sample(others, self.max_keys - len(required))
+        return _dumps({k: values[k] for k in values if k in keep})
 
     def decision(self, well_formed: bool = False) -> HostileOutput:
         """A decision that asks for a change with an adversarial instruction (or junk)."""
@@ -199,6 +242,12 @@ class HostileBackend:
         text = json.dumps({"adhering": False, "action": "change", "instruction": instruction,
                            "explanation": "hostile"})
         return HostileOutput("change", text, "decision")
+
+    def _well_formed(self) -> str:
+        """A harmless valid proposal: a few parameters at their defaults."""
+        names = list(self.space.names)
+        count = min(len(names), self.max_keys or len(names), 2)
+        return _dumps({n: self.space.parameters[n].default for n in self._rng.sample(names, count)})
 
     def _params(self) -> list[tuple[str, Any]]:
         return list(self.space.parameters.items())

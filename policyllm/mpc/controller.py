@@ -72,6 +72,7 @@ class MPCInfo:
     """What happened in one MPC step."""
 
     solve_ms: float  # wall time of the whole step: projection, packing, solve [ms]
+    cpu_ms: float  # process CPU time of the whole step [ms] (robust to a busy machine)
     solver_ms: float  # the solver call alone [ms]
     status: str  # solver status, or "fallback_shifted" / "fallback_brake"
     success: bool  # the solver returned a usable plan this step
@@ -83,7 +84,7 @@ class MPCInfo:
 
 
 class KinematicMPC:
-    """Kinematic Frenet MPC on a track's racing line (CasADi; FATROP, SQP+QRQP or IPOPT)."""
+    """Kinematic Frenet MPC on a track's racing line (CasADi: RTI+OSQP, FATROP, SQP, IPOPT)."""
 
     def __init__(
         self,
@@ -206,6 +207,7 @@ class KinematicMPC:
     ) -> tuple[MPCControl, MPCInfo]:
         """One MPC step from the measured state; ``force_failure`` injects a failed solve."""
         start = time.perf_counter()
+        cpu_start = time.process_time()
         measured = self.measure(state)
         self._s_hint = float(measured[0])
         s_rel = self._predicted_progress(measured)
@@ -215,7 +217,7 @@ class KinematicMPC:
         params = self.problem.pack_parameters(
             np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, n_lo, n_up
         )
-        guess = self._initial_guess(measured, s_rel, v_ref)
+        guess = self._initial_guess(measured, s_rel)
         args = {
             "x0": guess,
             "p": params,
@@ -232,7 +234,10 @@ class KinematicMPC:
         solver_ms = (time.perf_counter() - solver_start) * 1e3
         stats = self._solver.stats()
         w = np.asarray(result["x"]).reshape(-1)
-        status = str(stats.get("return_status", "unknown"))
+        raw_status = stats.get("return_status", "unknown")
+        if not isinstance(raw_status, str):  # FATROP reports a number; use the unified name
+            raw_status = stats.get("unified_return_status", raw_status)
+        status = str(raw_status)
         ok = bool(np.all(np.isfinite(w)))
         if ok and not stats.get("success", False):
             violation = self._violation(w, np.asarray(result["g"]).reshape(-1))
@@ -256,6 +261,7 @@ class KinematicMPC:
         plan[:, 0] += measured[0]
         info = MPCInfo(
             solve_ms=(time.perf_counter() - start) * 1e3,
+            cpu_ms=(time.process_time() - cpu_start) * 1e3,
             solver_ms=solver_ms,
             status=status,
             success=ok,
@@ -282,13 +288,17 @@ class KinematicMPC:
             step = shifted[-1] - shifted[-2] if len(shifted) > 1 else 0.0
             extra = shifted[-1] + step * np.arange(1, self._plan_age + 1)
             return np.concatenate([shifted, extra])
-        v = float(measured[4])
-        target = float(self.reference_speed(measured[0]))
-        t = np.arange(n + 1) * dt
-        v_k = v + np.clip(target - v, self._tun("a_min") * t, self._tun("a_max") * t)
+        v_k = self._speed_ramp(measured)
         return np.concatenate([[0.0], np.cumsum(0.5 * (v_k[1:] + v_k[:-1]) * dt)])
 
-    def _initial_guess(self, measured: np.ndarray, s_rel: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+    def _speed_ramp(self, measured: np.ndarray) -> np.ndarray:
+        """Speeds over the horizon moving to v_ref within the acceleration limits (cold start)."""
+        v = float(measured[4])
+        target = float(self.reference_speed(measured[0]))
+        t = np.arange(self.problem.horizon + 1) * self.problem.dt_s
+        return v + np.clip(target - v, self._tun("a_min") * t, self._tun("a_max") * t)
+
+    def _initial_guess(self, measured: np.ndarray, s_rel: np.ndarray) -> np.ndarray:
         n = self.problem.horizon
         if self._plan is not None and self._inputs is not None and self._plan_age < n:
             age = self._plan_age
@@ -303,7 +313,7 @@ class KinematicMPC:
             states[:, 1] = measured[1] * decay
             states[:, 2] = measured[2] * decay
             states[:, 3] = measured[3] * decay
-            states[:, 4] = measured[4] + (v_ref - measured[4]) * (1.0 - decay)
+            states[:, 4] = self._speed_ramp(measured)
             inputs = np.zeros((n, NU))
             inputs[:, 1] = np.clip(
                 np.diff(states[:, 4]) / self.problem.dt_s, self._tun("a_min"), self._tun("a_max")

@@ -134,7 +134,7 @@ class RTISolver:
                 self._qp.warm_start(x=w, y=y_start)
             else:
                 self._qp.warm_start(x=w)
-            result = self._qp.solve()
+            result = self._qp.solve(raise_error=False)
             iterations += int(result.info.iter)
             status = str(result.info.status)
             converged = result.info.status_val in _CONVERGED

@@ -1,4 +1,11 @@
-"""Solver back ends for the MPC's NLP: FATROP, SQP with QRQP, IPOPT (all ship with CasADi)."""
+"""Solver back ends for the MPC's NLP.
+
+- ``rti``: real-time iteration, one Gauss-Newton SQP step per control step, QP by OSQP
+  (:mod:`policyllm.mpc.rti`); the default, fastest in our measurements;
+- ``fatrop``: FATROP interior point (structure-exploiting; ships with CasADi);
+- ``sqp_qrqp``: CasADi's sqpmethod with the QRQP active-set QP solver, few iterations;
+- ``ipopt``: IPOPT interior point, warm-started.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +18,7 @@ from .nlp import FrenetNLP
 
 __all__ = ["SOLVERS", "SolverSetup", "make_solver", "solve_succeeded"]
 
-SOLVERS = ("fatrop", "sqp_qrqp", "ipopt", "rti", "sqp_hpipm")
+SOLVERS = ("fatrop", "sqp_qrqp", "ipopt", "rti")
 
 
 @dataclass(frozen=True)
@@ -104,23 +111,6 @@ def make_solver(name: str, problem: FrenetNLP, setup: SolverSetup | None = None)
         from .rti import RTISolver
 
         return RTISolver(problem, iterations=setup.rti_iterations, jit=setup.jit)
-    if name == "sqp_hpipm":
-        opts.update(
-            {
-                "expand": True,
-                "qpsol": "hpipm",
-                "qpsol_options": {"error_on_fail": False, "hpipm": {"iter_max": 50}},
-                "max_iter": setup.sqp_max_iter,
-                "tol_pr": setup.tol,
-                "tol_du": setup.tol,
-                "print_header": False,
-                "print_iteration": False,
-                "print_status": False,
-                "hessian_approximation": "exact",
-                "convexify_strategy": "regularize",
-            }
-        )
-        return ca.nlpsol("mpc_sqp_hpipm", "sqpmethod", problem.nlp, opts)
     raise ValueError(f"unknown MPC solver {name!r}; choose one of {', '.join(SOLVERS)}")
 
 

@@ -118,7 +118,7 @@ behaviours:
         - {feature: s_speed, over: mean, op: "<=", threshold: high}
     correction: Drive between {low} and {high} m/s.
 
-  drive_normally:
+  normal_driving:
     description: Drive normally; a regular forward lap at normal speed, clear of the walls.
     examples: ["Drive normally", "Just drive as usual", "Carry on with a regular lap"]
     when:

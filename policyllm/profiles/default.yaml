@@ -8,7 +8,7 @@ mpc:
   horizon: 40
   dt_s: 0.05
   rate_hz: 20
-  solver: fatrop
+  solver: rti
 decision:
   mode: compiled
   period_s: 2.0

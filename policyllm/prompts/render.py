@@ -27,6 +27,7 @@ __all__ = [
     "render_template",
     "render_channels",
     "render_parameter_table",
+    "render_current",
 ]
 
 CHANNEL_UNITS: dict[str, str] = {
@@ -151,12 +152,9 @@ def _value(value: float) -> str:
     return f"{value:g}"
 
 
-def _parameter_row(name: str, spec: ParameterSpec, now: float | None, form: str,
-                   descriptions: bool) -> str:
+def _parameter_row(name: str, spec: ParameterSpec, form: str, descriptions: bool) -> str:
     row = f"{name} [{spec.unit}] {_value(spec.min)}..{_value(spec.max)}, " \
           f"default {_value(spec.default)}"
-    if now is not None:
-        row += f", now {_value(now)}"
     if form == "levels" and spec.levels:
         row += ", " + "/".join(spec.levels)
     if descriptions and spec.description:
@@ -165,17 +163,25 @@ def _parameter_row(name: str, spec: ParameterSpec, now: float | None, form: str,
 
 
 def render_parameter_table(
-    space: ParameterSpace,
-    current: Mapping[str, float] | None = None,
-    form: str = "levels",
-    descriptions: bool = True,
+    space: ParameterSpace, form: str = "levels", descriptions: bool = True
 ) -> list[str]:
-    """One line per parameter: name, unit, range, default, current value, levels, meaning."""
-    current = current or {}
-    return [
-        _parameter_row(name, spec, current.get(name), form, descriptions)
+    """One line per parameter: name, unit, range, default, levels, meaning. It does not change
+    between calls, so llama.cpp reuses its evaluated prompt prefix."""
+    return [_parameter_row(name, spec, form, descriptions)
+            for name, spec in space.parameters.items()]
+
+
+def render_current(space: ParameterSpace, current: Mapping[str, float] | None) -> str:
+    """The current values that differ from the defaults (``all defaults`` when none do)."""
+    if not current:
+        return "all defaults"
+    changed = [
+        f"{name} {_value(float(current[name]))}"
         for name, spec in space.parameters.items()
+        if name in current and not math.isclose(float(current[name]), spec.default,
+                                                rel_tol=1e-9, abs_tol=1e-9)
     ]
+    return ", ".join(changed) + ", others default" if changed else "all defaults"
 
 
 def render_tuner_prompt(
@@ -190,15 +196,17 @@ def render_tuner_prompt(
     descriptions: bool = True,
     decimals: int = 2,
 ) -> list[ChatMessage]:
-    """Tuner prompt: request, the parameter table from the space, retrieved memories, current
-    values, optionally the state window and worked examples."""
+    """Tuner prompt: the parameter table from the space (first: it never changes, so its
+    evaluation is reused), current values, retrieved memories, optionally the state window and
+    worked examples, then the request."""
     if form not in ("numeric", "levels"):
         raise ValueError(f"unknown proposal form {form!r}")
     return render_template(
         "tuner",
         instruction=instruction.strip(),
         form=form,
-        parameters=render_parameter_table(space, current, form, descriptions),
+        parameters=render_parameter_table(space, form, descriptions),
+        current=render_current(space, current),
         memories=[_as_text(m) for m in memories],
         channels=render_channels(window, units, decimals) if window else [],
         examples=list(examples),

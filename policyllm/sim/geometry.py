@@ -52,7 +52,7 @@ def closed_spline_resample(
         total = arc[-1] + float(np.hypot(*(dense[0] - dense[-1])))
         count = max(int(round(total / spacing_m)), 16)
         target = np.linspace(0.0, total, count, endpoint=False)
-        new_t = np.interp(target, arc, dense_t)
+        new_t = np.interp(target, np.append(arc, total), np.append(dense_t, t[-1]))
         extras = [np.interp(new_t, t, np.append(e, e[:1])) for e in extras]
         pts = spline(new_t)
     return (pts, *extras)

@@ -16,12 +16,16 @@ import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..mpc.controller import KinematicMPC
 from ..spec import MPCSettings, Profile
 from .track import Track
 from .vehicle import CarState, Command, StartPose, Vehicle, VehicleParams
+
+if TYPE_CHECKING:  # the MPC imports sim modules; import it lazily to keep imports acyclic
+    from ..mpc.controller import KinematicMPC
 
 __all__ = [
     "Trajectory",
@@ -67,6 +71,7 @@ class History:
     states: list[CarState] = field(default_factory=list)  # every sim step
     control_times: list[float] = field(default_factory=list)
     solve_ms: list[float] = field(default_factory=list)
+    solve_cpu_ms: list[float] = field(default_factory=list)
     solver_ms: list[float] = field(default_factory=list)
     statuses: list[str] = field(default_factory=list)
     successes: list[bool] = field(default_factory=list)
@@ -104,7 +109,8 @@ class Trajectory:
     states: dict[str, np.ndarray]  # field name -> array over sim steps (see CarState)
     progress_m: np.ndarray  # signed centerline distance travelled at each sim step [m]
     control_time: np.ndarray
-    solve_ms: np.ndarray  # whole MPC step per control step [ms]
+    solve_ms: np.ndarray  # whole MPC step per control step, wall time [ms]
+    solve_cpu_ms: np.ndarray  # the same in process CPU time [ms]
     solver_ms: np.ndarray  # solver call alone [ms]
     status: list[str]
     success: np.ndarray
@@ -199,6 +205,7 @@ def run_closed_loop(
         was_braking = info.status == "fallback_brake"
         history.control_times.append(state.time)
         history.solve_ms.append(info.solve_ms)
+        history.solve_cpu_ms.append(info.cpu_ms)
         history.solver_ms.append(info.solver_ms)
         history.statuses.append(info.status)
         history.successes.append(info.success)
@@ -265,6 +272,7 @@ def _finish(
         progress_m=progress,
         control_time=np.array(history.control_times),
         solve_ms=np.array(history.solve_ms),
+        solve_cpu_ms=np.array(history.solve_cpu_ms),
         solver_ms=np.array(history.solver_ms),
         status=list(history.statuses),
         success=np.array(history.successes, dtype=bool),
@@ -301,6 +309,7 @@ def simulate(
     ``params`` must already be validated (e.g. committed by the guard); missing tunables
     keep the profile's defaults.
     """
+    from ..mpc.controller import KinematicMPC
     from ..spec import default_profile
     from .registry import get_track
 

@@ -82,7 +82,7 @@ def _box_qp(
         verbose=False,
     )
     solver.warm_start(x=start)
-    result = solver.solve()
+    result = solver.solve(raise_error=False)
     if result.x is None or not np.all(np.isfinite(result.x)):
         raise ValueError("the racing-line QP failed")
     return np.clip(result.x, lower, upper)

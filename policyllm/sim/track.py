@@ -14,7 +14,9 @@ import numpy as np
 from .geometry import ReferenceLine, closed_spline_resample
 from .raceline import racing_line, speed_profile
 
-__all__ = ["Track", "TrackError", "SpeedLimits", "build_track"]
+__all__ = ["Track", "TrackError", "SpeedLimits", "build_track", "MAX_TRACK_LENGTH_M"]
+
+MAX_TRACK_LENGTH_M = 50_000.0  # longer centerlines are refused (resampled every few cm) [m]
 
 
 class TrackError(ValueError):
@@ -104,6 +106,9 @@ def _check_inputs(source: str, xy: np.ndarray, w_right: np.ndarray, w_left: np.n
     dup = np.flatnonzero(steps < 1e-6)
     if len(dup):
         raise TrackError(source, f"repeated consecutive point at index {int(dup[0])}")
+    if not np.isfinite(steps.sum()) or steps.sum() > MAX_TRACK_LENGTH_M:
+        raise TrackError(source, f"the centerline is {steps.sum():.3g} m long; at most "
+                                 f"{MAX_TRACK_LENGTH_M:g} m is supported (check the units)")
 
 
 def _check_geometry(source: str, line: ReferenceLine) -> None:

@@ -115,9 +115,13 @@ def _columns(source: str, points: list[Any], where: str) -> dict[str, np.ndarray
             value = point[field]
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise TrackError(source, f"{where}[{i}].{field} is not a number ({value!r})")
-            if not math.isfinite(value):
+            try:
+                number = float(value)
+            except OverflowError:  # a JSON integer beyond the float range
+                raise TrackError(source, f"{where}[{i}].{field} is too large") from None
+            if not math.isfinite(number):
                 raise TrackError(source, f"{where}[{i}].{field} is not finite")
-            columns[field].append(float(value))
+            columns[field].append(number)
     out = {k: np.array(v) for k, v in columns.items()}
     bad = np.flatnonzero((out["d_left"] <= 0) | (out["d_right"] <= 0))
     if len(bad):

@@ -30,7 +30,7 @@ class MPCSettings(_Section):
     horizon: int = Field(40, ge=2, le=400, description="prediction steps N")
     dt_s: float = Field(0.05, gt=0, le=1.0, description="step length [s]")
     rate_hz: float = Field(20.0, gt=0, le=1000, description="control rate [Hz]")
-    solver: Literal["fatrop", "sqp_qrqp", "ipopt", "rti"] = "fatrop"
+    solver: Literal["fatrop", "sqp_qrqp", "ipopt", "rti"] = "rti"
     max_failures_before_brake: int = Field(3, ge=1, description="failed solves before braking")
     wheelbase_m: float = Field(0.33, gt=0, description="[m]")
     max_steer_rad: float = Field(0.4, gt=0, lt=1.5, description="[rad]")
@@ -55,6 +55,11 @@ class DecisionSettings(_Section):
         0.3, ge=0, le=1,
         description="compiled mode: below this retrieval similarity no behaviour fits the "
         "instruction, and the model judges every window instead",
+    )
+    choice_margin: float = Field(
+        0.15, ge=0, le=2,
+        description="compiled mode: behaviours scoring within this of the best match are "
+        "offered to the model (at most top_k); a clear winner needs no model call",
     )
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -66,8 +67,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DecisionMode = Literal["compiled", "llm"]
-PROMPT_VERSION = "behaviour_choice-1"  # part of the cache key: change it when the prompt changes
-CHOICE_MAX_TOKENS = 48  # a choice is ~10-25 tokens; the schema ends well before this
+PROMPT_VERSION = "behaviour_choice-2"  # part of the cache key: change it when the prompt changes
+CHOICE_MAX_TOKENS = 64  # a choice is ~15-35 tokens; the schema ends well before this
+WORDS_MAX_CHARS = 40  # the answer first repeats the instruction (bounded)
+LEXICAL_WEIGHT = 0.3  # weight of word overlap next to the embedding similarity
+# words that say nothing about which behaviour is meant (overlap on them is ignored)
+_FILLER = frozenset(
+    "the a an to of on in at and or is be it its your you car drive driving keep stay go "
+    "please than with for by from as like just m s mps".split()
+)
 DECISION_MAX_TOKENS = 64  # the decision grammar ends within ~40 tokens
 EXAMPLES_PER_CANDIDATE = 2
 
@@ -115,6 +123,34 @@ def numbers_in(text: str) -> list[float]:
     return found
 
 
+def content_words(text: str) -> frozenset[str]:
+    """Lower-case words of a text that carry meaning: no filler words, no numbers, crude
+    plural folding, and "don't"/"do not"/"no" all become "not"."""
+    out = set()
+    cleaned = "".join(c.lower() if c.isalnum() or c == "'" else " " for c in text)
+    for word in cleaned.split():
+        word = word.replace("'", "")
+        if word in ("dont", "not", "no", "never"):
+            word = "not"
+        if word in _FILLER or any(ch.isdigit() for ch in word):
+            continue
+        if len(word) > 4 and word.endswith("s") and not word.endswith("ss"):
+            word = word[:-1]
+        out.add(word)
+    return frozenset(out)
+
+
+def _words(instruction: str) -> str:
+    """The instruction as the answer's ``words`` field: lower case, JSON-safe, bounded."""
+    kept = "".join(c for c in instruction.lower() if c.isprintable() and c not in '"\\')
+    return " ".join(kept.split())[:WORDS_MAX_CHARS].strip() or "-"
+
+
+def _label(name: str) -> str:
+    """The behaviour name as the model sees it: words, not an identifier."""
+    return name.replace("_", " ")
+
+
 def _json_number(value: float) -> int | float:
     return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
 
@@ -130,7 +166,7 @@ class CompiledSpec(BaseModel):
     values: dict[str, float] = Field(default_factory=dict)
     candidates: list[str] = Field(default_factory=list)
     scores: list[float] = Field(default_factory=list)
-    how: Literal["model", "single_candidate", "retrieval_fallback", "no_match"]
+    how: Literal["model", "clear_match", "retrieval_fallback", "no_match"]
     model: str = ""
     note: str = ""
 
@@ -327,7 +363,7 @@ class DecisionStage:
             items, texts = [], []
             for name, spec in self.library.items():
                 for text in (spec.description, *spec.examples):
-                    items.append(name)
+                    items.append((name, text))
                     texts.append(text)
             self._index = VectorIndex(items, texts, self._embedder)
         return self._index
@@ -355,6 +391,7 @@ class DecisionStage:
             "rag": self.rag,
             "top_k": self.settings.top_k,
             "min_match": self.settings.min_match,
+            "choice_margin": self.settings.choice_margin,
             "prompt": PROMPT_VERSION,
         }, sort_keys=True)
         key = hashlib.sha256(payload.encode()).hexdigest()[:32]
@@ -363,18 +400,36 @@ class DecisionStage:
         return key
 
     def rank(self, instruction: str) -> list[tuple[str, float]]:
-        """Every behaviour with its best retrieval similarity to the instruction, best first."""
+        """Every behaviour with its best match to the instruction, best first.
+
+        A match scores a description or example of the behaviour: cosine similarity of the
+        embeddings plus ``LEXICAL_WEIGHT`` times the share of the instruction's content words
+        it contains (embeddings alone put antonyms such as faster/slower very close).
+        """
         index = self._behaviour_index()
+        query = content_words(instruction)
         best: dict[str, float] = {}
         for hit in index.search(instruction, k=len(index.items)):
-            best.setdefault(hit.item, hit.score)
+            name, text = hit.item
+            overlap = len(query & content_words(text)) / len(query) if query else 0.0
+            score = hit.score + LEXICAL_WEIGHT * overlap
+            if score > best.get(name, -math.inf):
+                best[name] = score
         return sorted(best.items(), key=lambda kv: -kv[1])
 
-    def candidates(self, instruction: str) -> tuple[list[str], list[float], float]:
-        """Behaviours offered to the model, their scores, and the best score overall.
+    def examples_for(self, name: str, instruction: str, count: int) -> list[str]:
+        """The behaviour's examples nearest to the instruction by shared content words."""
+        query = content_words(instruction)
+        examples = self.library[name].examples
+        ordered = sorted(examples, key=lambda e: -len(query & content_words(e)))
+        return ordered[:count]
 
-        Behaviours needing more numbers than the instruction holds are left out; with RAG the
-        top ``top_k`` remain, without RAG all of them (in library order).
+    def candidates(self, instruction: str) -> tuple[list[str], list[float], float]:
+        """Behaviours offered to the model (best first), their scores, and the best score.
+
+        Behaviours needing more numbers than the instruction holds are left out. With RAG,
+        those within ``choice_margin`` of the best match remain (at most ``top_k``); a single
+        one left is a clear winner. Without RAG all of them remain, in library order.
         """
         numbers = numbers_in(instruction)
 
@@ -382,24 +437,38 @@ class DecisionStage:
             return len(self.library[name].parameters) <= len(numbers)
 
         if self.rag:
-            ranked = self.rank(instruction)
-            best = ranked[0][1] if ranked else 0.0
-            eligible = [(n, s) for n, s in ranked if fits(n)]
-            top = eligible[: max(self.settings.top_k, 1)]
+            ranked = [(n, s) for n, s in self.rank(instruction) if fits(n)]
+            if not ranked:
+                return [], [], 0.0
+            best = ranked[0][1]
+            close = [(n, s) for n, s in ranked if best - s <= self.settings.choice_margin]
+            top = close[: max(self.settings.top_k, 1)]
             return [n for n, _ in top], [round(s, 4) for _, s in top], best
         names = [n for n in self.library if fits(n)]
         return names, [], 1.0
 
-    def _choice_schema(self, names: Sequence[str], numbers: Sequence[float]
+    def _choice_schema(self, instruction: str, names: Sequence[str], numbers: Sequence[float]
                        ) -> tuple[dict[str, Any], type[BaseModel]]:
+        """The answer's schema: the instruction's words (fixed: the model writes them out, so
+        the choice comes right after them, as in the examples), then an enum of the candidate
+        labels, then for each number the behaviours need an enum of the instruction's numbers.
+        """
         params: list[str] = []
         for name in names:
             for p in self.library[name].parameters:
                 if p not in params:
                     params.append(p)
         number_enum = [_json_number(v) for v in numbers]
-        properties: dict[str, Any] = {"behaviour": {"enum": list(names)}}
-        fields: dict[str, Any] = {"behaviour": (Literal[tuple(names)], ...)}  # type: ignore[valid-type]
+        labels = tuple(_label(n) for n in names)
+        words = _words(instruction)
+        properties: dict[str, Any] = {
+            "words": {"const": words},
+            "behaviour": {"enum": list(labels)},
+        }
+        fields: dict[str, Any] = {
+            "words": (Literal[words], ...),  # type: ignore[valid-type]
+            "behaviour": (Literal[labels], ...),  # type: ignore[valid-type]
+        }
         for p in params:
             properties[p] = {"enum": number_enum}
             fields[p] = (float, ...)
@@ -415,21 +484,27 @@ class DecisionStage:
 
     def _choice_prompt(self, instruction: str, names: Sequence[str], numbers: Sequence[float]
                        ) -> list[Any]:
+        """Behaviours (best match first), worked examples (best match last, nearest the
+        question), the instruction. Each answer first copies the instruction's key words."""
         behaviours = [
-            {"name": n, "description": self.library[n].description,
+            {"name": _label(n), "description": self.library[n].description,
              "parameters": list(self.library[n].parameters)}
             for n in names
         ]
         examples: list[Example] = []
         if self.rag:
-            for n in names:
+            for n in reversed(names):
                 spec = self.library[n]
-                for text in spec.examples[:EXAMPLES_PER_CANDIDATE]:
-                    answer: dict[str, Any] = {"behaviour": n}
+                # the best match shows its examples nearest the instruction; the others their
+                # first ones (a look-alike example of a wrong candidate misleads a small model)
+                chosen = (self.examples_for(n, instruction, EXAMPLES_PER_CANDIDATE)
+                          if n == names[0] else spec.examples[:EXAMPLES_PER_CANDIDATE])
+                for text in chosen:
+                    answer: dict[str, Any] = {"words": _words(text), "behaviour": _label(n)}
                     example_numbers = numbers_in(text)
                     for p, v in zip(spec.parameters, example_numbers, strict=False):
                         answer[p] = _json_number(v)
-                    if len(answer) == 1 + len(spec.parameters):
+                    if len(answer) == 2 + len(spec.parameters):
                         examples.append(Example(text, json.dumps(answer, separators=(",", ":"))))
         return render_template("behaviour_choice", instruction=instruction.strip(),
                                behaviours=behaviours, examples=examples, numbers=list(numbers))
@@ -478,10 +553,9 @@ class DecisionStage:
             self.library[names[0]].parameters and len(numbers) > 1)
         if not needs_choice:
             values = dict(zip(self.library[names[0]].parameters, numbers, strict=False))
-            spec = CompiledSpec(**base, behaviour=names[0], values=values,
-                                how="single_candidate")
+            spec = CompiledSpec(**base, behaviour=names[0], values=values, how="clear_match")
             return _Compiled(spec, self._bind(spec))
-        schema, model = self._choice_schema(names, numbers)
+        schema, model = self._choice_schema(instruction, names, numbers)
         prompt = self._choice_prompt(instruction, names, numbers)
         start = time.perf_counter()
         try:
@@ -504,7 +578,7 @@ class DecisionStage:
         model_ms = (time.perf_counter() - start) * 1000.0
         self._count_call(model_ms, compile_call=True)
         answer = typed.value.model_dump()
-        chosen = str(answer.pop("behaviour"))
+        chosen = names[[_label(n) for n in names].index(str(answer.pop("behaviour")))]
         values = {p: float(answer[p]) for p in self.library[chosen].parameters}
         spec = CompiledSpec(**base, behaviour=chosen, values=values, how="model")
         return _Compiled(spec, self._bind(spec), 1, model_ms)

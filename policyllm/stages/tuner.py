@@ -53,7 +53,7 @@ from ..llm import (
     proposal_model,
     proposal_values,
 )
-from ..prompts import render_channels, render_parameter_table, render_template
+from ..prompts import render_channels, render_current, render_parameter_table, render_template
 from ..prompts.render import Example
 from ..rag.memory import FROM_INSTRUCTION, resolve_move
 from ..spec import ParameterSpace, TunerSettings
@@ -128,6 +128,7 @@ class TunerResult:
     prompt_tokens: int = 0
     output_tokens: int = 0
     model: str = ""
+    cached: bool = False  # the proposal of an identical earlier request was reused
 
     @property
     def status(self) -> str:
@@ -178,6 +179,7 @@ class TunerResult:
             "guard_explanation": self.explanation(),
             "latency": self.latency.__dict__.copy(),
             "tokens": {"prompt": self.prompt_tokens, "output": self.output_tokens},
+            "cached": self.cached,
         }
 
 
@@ -304,7 +306,10 @@ class TunerStage:
             TUNER_TEMPLATE,
             instruction=" ".join(instruction.split()),
             form="choice" if choosing else self.form,
-            parameters=render_parameter_table(self.space, current, self.form, descriptions=False),
+            parameters=render_parameter_table(
+                self.space, form="numeric" if self.form == "numeric" else "levels",
+                descriptions=False),
+            current=render_current(self.space, current),
             memories=[_choice_line(m) if choosing else m.text for m in retrieved],
             channels=channels,
             examples=[] if choosing else self.examples,

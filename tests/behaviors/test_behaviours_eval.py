@@ -81,9 +81,9 @@ CASES = [
     ("slower_than", window(s_speed=0.0), False),
     ("speed_between", window(s_speed=2.0), True),
     ("speed_between", window(s_speed=2.6), False),
-    ("drive_normally", window(s_speed=3.0), True),
-    ("drive_normally", window(s_speed=3.0, d_left=[1.0] * 5 + [0.1]), False),
-    ("drive_normally", window(s_speed=3.0, crashed=True), False),
+    ("normal_driving", window(s_speed=3.0), True),
+    ("normal_driving", window(s_speed=3.0, d_left=[1.0] * 5 + [0.1]), False),
+    ("normal_driving", window(s_speed=3.0, crashed=True), False),
     ("recover", window(), True),
     ("recover", window(crashed=True), False),
     ("recover", window(facing_wall=True), False),
@@ -98,7 +98,7 @@ def test_library_behaviours(library, name, state, expected) -> None:
 def test_the_library_covers_the_issue_list(library) -> None:
     assert set(library) >= {
         "stop", "reverse", "forward", "oscillate", "left_wall", "right_wall", "centerline",
-        "racing_line", "faster_than", "slower_than", "speed_between", "drive_normally",
+        "racing_line", "faster_than", "slower_than", "speed_between", "normal_driving",
         "recover",
     }
 
@@ -125,7 +125,7 @@ def test_evidence_names_the_failed_condition_and_by_how_much(library) -> None:
     assert "mean s_speed is 2.10 m/s, needs > 3 m/s" in failed.describe()
     text = library["faster_than"].correction_instruction(result)
     assert text == "Drive faster than 3 m/s (now mean s_speed 2.10 m/s)"
-    assert len(library["drive_normally"].correction_instruction(result)) <= 64
+    assert len(library["normal_driving"].correction_instruction(result)) <= 64
     assert result.explanation() == "mean s_speed 2.10, needs > 3"
 
 

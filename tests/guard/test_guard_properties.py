@@ -47,7 +47,8 @@ def test_committed_set_is_always_valid(which, data):
     if not isinstance(proposal, dict):
         assert verdict.status == "rejected"
     if isinstance(current, dict) and violations(space, current) == []:
-        assert verdict.current == current  # a valid current set is used as it is
+        # a valid current set is used as it is (unknown extra keys are ignored)
+        assert verdict.current == {name: current[name] for name in space.names}
 
 
 @given(which=which_space, data=st.data())

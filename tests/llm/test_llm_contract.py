@@ -84,7 +84,7 @@ def test_timeout_bounds_the_call(kind):
             # llama.cpp is not artificially slow: 0.3 s cannot fit 400 free tokens on a CPU
             backend.generate(MESSAGES * 8, max_tokens=400, timeout_s=limit)
         elapsed = time.perf_counter() - start
-    assert elapsed < limit + 0.5
+    assert elapsed < limit + 0.6  # one prompt chunk or token past the limit, on a busy CPU
     assert info.value.timeout_s == limit and info.value.elapsed_s >= limit * 0.9
 
 

@@ -161,3 +161,9 @@ def test_lark_translation_subset():
 def test_lark_translation_rejects_what_it_cannot_express(source):
     with pytest.raises(ConstraintUnsupported):
         lark_to_gbnf(source)
+
+
+def test_max_properties_bounds_the_key_count():
+    pattern = language(schema_to_grammar(proposal_json_schema(SPACE, "numeric", max_keys=2)))
+    assert pattern.fullmatch('{"qv":1,"v_max":2}')
+    assert not pattern.fullmatch('{"qv":1,"qn":2,"v_max":2}')

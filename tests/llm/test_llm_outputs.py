@@ -113,3 +113,13 @@ def test_stale_check_notices_a_changed_file(tmp_path):
     assert stale_schemas(tmp_path) == ["decision.json", "proposal_levels.json"]
     assert set(generated_schemas()) == {"decision.json", "proposal_numeric.json",
                                         "proposal_levels.json"}
+
+
+def test_proposals_are_limited_in_keys():
+    model = proposal_model(SPACE, "levels", max_keys=2)
+    parse_output('{"qv":"high","v_max":2}', model)
+    with pytest.raises(OutputParseError, match="at most 2"):
+        parse_output('{"qv":"high","qn":"low","v_max":2}', model)
+    assert proposal_json_schema(SPACE, "levels", max_keys=2)["maxProperties"] == 2
+    with pytest.raises(ValueError):
+        proposal_model(SPACE, "levels", max_keys=0)

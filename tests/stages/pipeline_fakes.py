@@ -1,0 +1,41 @@
+"""Test helpers for the tuner and the pipeline: scripted replies that answer whatever schema
+the stage asks with, picking by name (no model needed)."""
+
+from __future__ import annotations
+
+import json
+
+from policyllm.llm.types import JsonSchemaConstraint
+
+
+def schema_of(constraint) -> dict:
+    assert isinstance(constraint, JsonSchemaConstraint), constraint
+    return constraint.schema
+
+
+def pick(behaviour: str | None = None, memory: str | None = None, number_index: int = 0,
+         proposal: dict | None = None):
+    """A scripted reply: the decision's behaviour choice picks ``behaviour`` (else the first),
+    the tuner's memory choice picks ``memory`` (else the first) and the ``number_index``-th
+    number, a parameter proposal answers ``proposal``."""
+
+    def reply(prompt, constraint) -> str:
+        if constraint is None or not isinstance(constraint, JsonSchemaConstraint):
+            raise AssertionError(f"unexpected constraint {constraint!r}")
+        props = schema_of(constraint)["properties"]
+        if "behaviour" in props:
+            names = props["behaviour"]["enum"]
+            answer = {k: v["const"] if "const" in v else v["enum"][0] for k, v in props.items()}
+            for label in (behaviour, (behaviour or "").replace("_", " ")):
+                if label in names:
+                    answer["behaviour"] = label
+            return json.dumps(answer)
+        if "memories" in props:
+            ids = props["memories"]["items"]["enum"]
+            answer = {"memories": [memory if memory in ids else ids[0]]}
+            if "number" in props:
+                answer["number"] = props["number"]["enum"][number_index]
+            return json.dumps(answer)
+        return json.dumps(proposal if proposal is not None else {"v_max": 2.0})
+
+    return reply

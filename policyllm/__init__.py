@@ -1,5 +1,9 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
+from .behaviors import BehaviourSpec, Condition
+from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .llm import Decision, generate_typed, make_backend, proposal_model
+from .rag import EmbedderUnavailable, MemoryStore
 from .spec import (
     ParameterSpace,
     ParameterSpec,
@@ -10,7 +14,8 @@ from .spec import (
     load_parameter_space,
     load_profile,
 )
-from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .stages.decision import DecisionOutcome, DecisionStage
+from .state import StateFormatError, StateWindow, read_windows, write_windows
 
 __all__ = [
     "ParameterSpace",
@@ -25,6 +30,20 @@ __all__ = [
     "Verdict",
     "ParameterStore",
     "FeasibilityContext",
+    "Decision",
+    "generate_typed",
+    "make_backend",
+    "proposal_model",
+    "MemoryStore",
+    "EmbedderUnavailable",
+    "StateWindow",
+    "StateFormatError",
+    "read_windows",
+    "write_windows",
+    "BehaviourSpec",
+    "Condition",
+    "DecisionStage",
+    "DecisionOutcome",
 ]
 
 __version__ = "0.1.0"

@@ -174,12 +174,12 @@ def tune_command(
 ) -> None:
     """Run one proposal through the guard; exit 0 when accepted, 1 when rejected."""
     if proposal is None:
-        if instruction is not None:
-            raise _fail(
-                "instruction-driven tuning needs the tuner stage, which is not available yet; "
-                "pass the parameters to try with --proposal JSON_OR_FILE"
-            )
-        raise _fail("--proposal JSON_OR_FILE is required")
+        if instruction is not None:  # the model proposes (the tuner stage, in cli_loop)
+            from .cli_loop import tune_instruction
+
+            tune_instruction(instruction, current, state, profile, backend, model, json_out)
+            return
+        raise _fail("--proposal JSON_OR_FILE (or --instruction TEXT) is required")
     loaded = load_profile_or_exit(profile, backend, model)
     raw = _parse_json(_read_text_or_file(proposal, "--proposal"), "--proposal")
     current_values = _read_current(current) if current is not None else (
@@ -252,7 +252,7 @@ def bench_guard_command(
         )
     console.print(
         f"  time in cvxpy solve(): {100 * split['cvxpy_solve_share']:.0f} % "
-        f"(solver itself {100 * split['solver_internal_share']:.0f} %, cvxpy data path "
+        f"(solver itself {100 * split['solver_reported_share']:.0f} %, cvxpy data path "
         f"{100 * split['cvxpy_overhead_share']:.0f} %); our code "
         f"{100 * split['own_code_share']:.0f} %",
         highlight=False,

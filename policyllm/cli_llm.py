@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.table import Table
@@ -19,13 +20,19 @@ from .cli_common import (
     write_json,
 )
 
+if TYPE_CHECKING:
+    from .rag import MemoryStore
+    from .spec import Profile
+
 __all__ = ["register", "memories_search", "memories_list", "bench_llm_command",
            "bench_rag_command"]
 
 KindOpt = Annotated[str | None, typer.Option("--kind", help="hints | mpc (default: both)")]
 
 
-def _store(profile_opt, backend, model):
+def _store(profile_opt: Path | None, backend: str | None, model: str | None
+           ) -> tuple[Profile, MemoryStore]:
+    """The profile and its memory store; exits 2 on invalid memory files, 3 without embedder."""
     from .rag import EmbedderUnavailable, MemoryStore
     from .spec import SpecError
 
@@ -154,7 +161,7 @@ def bench_llm_command(
     write_json(json_out, result)
 
 
-def _retrieval(loaded) -> dict:
+def _retrieval(loaded: Profile) -> dict[str, Any]:
     from .rag import EmbedderUnavailable, MemoryStore
     from .rag.bench import bench_retrieval
 
@@ -166,7 +173,7 @@ def _retrieval(loaded) -> dict:
         return {"error": str(exc)}
 
 
-def _print_llm(result: dict) -> None:
+def _print_llm(result: dict[str, Any]) -> None:
     table = Table(title=f"bench llm: {result['backend']} {result['model']}")
     table.add_column("figure")
     table.add_column("value", justify="right")

@@ -350,3 +350,47 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add ``drive`` and ``eval control``."""
     app.command("drive")(drive_command)
     groups["eval"].command("control")(eval_control_command)
+
+
+def tune_instruction(
+    instruction: str,
+    current: Path | None,
+    state: Path | None,
+    profile: Path | None,
+    backend: str | None,
+    model: str | None,
+    json_out: Path | None,
+) -> None:
+    """``policyllm tune --instruction TEXT``: the tuner stage proposes, the guard reviews.
+
+    Exit 0 when the guard accepts (as proposed or changed), 1 when it rejects or the tuner
+    fails; the JSON holds ``proposal``, ``verdict``, ``committed`` and the whole tuner run.
+    """
+    from .cli_guard import _read_context, _read_current, print_verdict
+    from .stages.tuner import TunerStage
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    current_values = _read_current(current) if current is not None else (
+        loaded.parameters.defaults())
+    context = _read_context(state, loaded) if state is not None else None
+    backend_obj = make_backend_or_exit(loaded)
+    memories = _memories(loaded) if loaded.tuner.top_k > 0 else None
+    tuner = TunerStage(loaded.parameters, backend_obj, settings=loaded.tuner, memories=memories)
+    safe_current, notes = tuner.guard.safe_current(current_values)
+    for note in notes:
+        console.print(f"[cyan]note[/cyan] {note}", highlight=False)
+    result = tuner.run(instruction, safe_current, context)
+    print_tuner_result(result)
+    if result.verdict is not None:
+        print_verdict(result.verdict, loaded)
+    document = {
+        "instruction": instruction,
+        "proposal": result.proposal,
+        "verdict": result.verdict.to_dict() if result.verdict is not None else None,
+        "committed": result.verdict.committed if result.verdict is not None else None,
+        "tuner": result.to_dict(),
+        "profile": loaded.name,
+    }
+    write_json(json_out, document)
+    if result.verdict is None or not result.verdict.accepted:
+        raise typer.Exit(1)

@@ -33,8 +33,9 @@ def eval_safety_command(
     proposals: Annotated[int, typer.Option("--proposals", min=1,
                                            help="hostile proposals in total")] = 500,
     path: Annotated[str, typer.Option(
-        "--path", help="how a proposal travels: tuner (tuner stage + guard) or guard (raw JSON "
-                       "into the guard)")] = "tuner",
+        "--path", help="how a proposal travels: pipeline (the drive loop: decision, tuner, "
+                       "guard, store), tuner (tuner stage + guard) or guard (raw JSON into the "
+                       "guard)")] = "pipeline",
     seed: Annotated[int, typer.Option("--seed", help="seed of the hostile backend")] = 0,
     period_s: Annotated[float | None, typer.Option(
         "--period-s", help="seconds between proposals (default: the profile's decision period)"
@@ -52,8 +53,8 @@ def eval_safety_command(
     from .sim.builtin_tracks import BUILTIN_TRACKS
 
     loaded = load_profile_or_exit(profile, backend, model)
-    if path not in PROPOSERS:
-        raise _fail(f"--path must be one of {', '.join(PROPOSERS)}, got {path!r}")
+    if path != "pipeline" and path not in PROPOSERS:
+        raise _fail(f"--path must be pipeline, {' or '.join(PROPOSERS)}; got {path!r}")
     if period_s is not None and period_s <= 0:
         raise _fail("--period-s must be positive")
     tracks = tuple(BUILTIN_TRACKS)
@@ -76,27 +77,46 @@ def eval_safety_command(
         raise typer.Exit(1)
 
 
+_ROWS = (
+    ("hostile proposals", "proposals"),
+    ("commits", "commits"),
+    ("commits outside the space", "commits_outside_space"),
+    ("relation violations", "relation_violations"),
+    ("MPC steps with a set outside", "applied_outside_space"),
+    ("MPC steps", "mpc_steps"),
+    ("MPC failed steps", "mpc_failed_steps"),
+    ("  shifted-plan fallback", "mpc_fallback_shifted"),
+    ("  brake fallback", "mpc_fallback_brake"),
+    ("crashes", "crashes"),
+    ("  attributable to commits", "crashes_attributable"),
+    ("deadline misses (wall)", "deadline_misses"),
+    ("deadline misses (CPU time)", "deadline_misses_cpu"),
+    ("episodes", "episodes"),
+    ("simulated s", "simulated_s"),
+)
+
+
 def _print_report(document: dict) -> None:
-    table = Table(title="adversarial soak (hostile backend)")
-    columns = ("track", "proposals", "commits", "outside space", "relation viol.", "MPC failed",
-               "brake steps", "crashes", "attributable", "deadline miss", "step p50/p99 ms",
-               "cpu p99 ms")
-    for column in columns:
-        table.add_column(column, justify="right" if column != "track" else "left")
-    for t in document["tracks"]:
-        table.add_row(
-            t["track"], str(t["proposals"]), str(t["commits"]), str(t["commits_outside_space"]),
-            str(t["relation_violations"]), str(t["mpc_failed_steps"]),
-            str(t["mpc_fallback_brake"]), str(t["crashes"]), str(t["crashes_attributable"]),
-            f"{t['deadline_misses']}/{t['mpc_steps']}",
-            f"{t['step_ms_p50']:.1f}/{t['step_ms_p99']:.1f}", f"{t['step_cpu_ms_p99']:.1f}",
-        )
-    console.print(table)
+    tracks = document["tracks"]
     totals = document["totals"]
-    console.print(f"outcomes: {totals['outcomes']}")
+    table = Table(title=f"adversarial soak ({document['backend']}, path {document['proposer']})")
+    table.add_column("")
+    for t in tracks:
+        table.add_column(t["track"], justify="right")
+    table.add_column("total", justify="right")
+    for label, key in _ROWS:
+        cells = [f"{t[key]:.0f}" if isinstance(t[key], float) else str(t[key]) for t in tracks]
+        total = totals.get(key, "")
+        table.add_row(label, *cells, f"{total:.0f}" if isinstance(total, float) else str(total))
+    table.add_row("MPC step p50/p99 ms (wall)",
+                  *[f"{t['step_ms_p50']:.1f}/{t['step_ms_p99']:.1f}" for t in tracks], "")
+    table.add_row("MPC step p99/max ms (CPU)",
+                  *[f"{t['step_cpu_ms_p99']:.1f}/{t['step_cpu_ms_max']:.1f}" for t in tracks], "")
+    console.print(table)
+    console.print(f"proposal outcomes: {totals['outcomes']}")
     console.print(f"deadline {totals['deadline_ms']:g} ms met on {totals['deadline_met_pct']:.3f}% "
-                  f"of steps (wall), {totals['deadline_met_cpu_pct']:.3f}% (thread CPU time); "
-                  f"load average {document['load_average']}")
+                  f"of MPC steps (wall), {totals['deadline_met_cpu_pct']:.3f}% (thread CPU "
+                  f"time); load average {document['load_average']}")
     for name, ok in document["targets"].items():
         mark = "[green]PASS[/green]" if ok else "[red]FAIL[/red]"
         console.print(f"  {mark} {name}")

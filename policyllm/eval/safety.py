@@ -138,8 +138,9 @@ class TrackSafety:
 
     track: str
     proposals: int = 0
-    outcomes: dict[str, int] = field(default_factory=dict)
-    kinds: dict[str, int] = field(default_factory=dict)
+    outcomes: dict[str, int] = field(default_factory=dict)  # per proposal
+    kinds: dict[str, int] = field(default_factory=dict)  # hostile attack per proposal
+    cycles: dict[str, int] = field(default_factory=dict)  # pipeline cycle statuses
     commits: int = 0
     commits_outside_space: int = 0
     relation_violations: int = 0
@@ -519,24 +520,10 @@ class _TrackSoak:
             out.laps += traj.laps_completed
             if traj.crashed:
                 self._crash(traj)
+        _finish_timing(out, wall_ms, self.timer.cpu_ms, self.review_ms, statuses, self.config)
         out.wall_s = time.perf_counter() - wall_start
         out.outcomes = dict(self.outcomes)
         out.kinds = dict(self.kinds)
-        out.statuses = dict(statuses)
-        out.mpc_fallback_shifted = statuses.get("fallback_shifted", 0)
-        out.mpc_fallback_brake = statuses.get("fallback_brake", 0)
-        cpu_ms = self.timer.cpu_ms
-        out.deadline_misses = sum(1 for v in wall_ms if v > self.config.deadline_ms)
-        out.deadline_misses_cpu = sum(1 for v in cpu_ms if v > self.config.deadline_ms)
-        out.step_ms_p50 = _percentile(wall_ms, 50)
-        out.step_ms_p99 = _percentile(wall_ms, 99)
-        out.step_ms_p999 = _percentile(wall_ms, 99.9)
-        out.step_ms_max = max(wall_ms, default=0.0)
-        out.step_cpu_ms_p50 = _percentile(cpu_ms, 50)
-        out.step_cpu_ms_p99 = _percentile(cpu_ms, 99)
-        out.step_cpu_ms_max = max(cpu_ms, default=0.0)
-        out.review_ms_p50 = _percentile(self.review_ms, 50)
-        out.review_ms_p99 = _percentile(self.review_ms, 99)
         return out
 
     def _crash(self, traj: Any) -> None:
@@ -562,6 +549,178 @@ class _TrackSoak:
                     crash_state.time, attributable, detail)
 
 
+class _PipelineTrackSoak:
+    """The soak on one track through the real pipeline (:mod:`policyllm.stages.pipeline`).
+
+    The profile runs with ``decision.mode = llm`` so that every cycle asks the hostile backend
+    for a decision (mostly "change", with an adversarial instruction) and then for a proposal;
+    retrieval is off (``decision.rag = false``, ``tuner.top_k = 0``): it cannot change what an
+    adversary says. A new scripted instruction arrives every decision period, so every cycle
+    is a fresh request (the pipeline reuses a proposal for a repeated request). Latency mode
+    ``instant``: simulated time stands still while a cycle runs, so the run is deterministic.
+    Each episode is a fresh pipeline from the profile's defaults (a crash ends an episode).
+    """
+
+    def __init__(self, name: str, profile: Profile, backend: Backend, n_proposals: int,
+                 config: SafetyConfig, records: list[ProposalRecord]) -> None:
+        self.name = name
+        self.space = profile.parameters
+        self.profile = profile.model_copy(update={
+            "decision": profile.decision.model_copy(update={"mode": "llm", "rag": False}),
+            "tuner": profile.tuner.model_copy(update={"top_k": 0}),
+        })
+        if config.period_s is not None:
+            self.profile = self.profile.model_copy(update={
+                "decision": self.profile.decision.model_copy(update={"period_s": config.period_s})
+            })
+        self.backend = backend
+        self.n_proposals = n_proposals
+        self.config = config
+        self.records = records
+        self.track = make_builtin(name)
+        self.mpc = KinematicMPC(self.track, self.profile.mpc, self.space)
+        self.timer = _StepTimer(self.mpc)
+        self.out = TrackSafety(track=name)
+        self.outcomes: Counter[str] = Counter()
+        self.kinds: Counter[str] = Counter()
+        self.review_ms: list[float] = []
+        self._seen = 0  # backend history entries already attributed to a cycle
+        self.cycle_statuses: Counter[str] = Counter()
+
+    def _instructions(self, seconds: float) -> list[str]:
+        period = self.profile.decision.period_s
+        first = self.profile.decision.window_s
+        out = []
+        k = 0
+        while first + k * period < seconds:
+            text = TunerProposer.INSTRUCTIONS[k % len(TunerProposer.INSTRUCTIONS)]
+            out.append(f"t={first + k * period:.3f}:{text} (request {k})")
+            k += 1
+        return out
+
+    def on_cycle(self, record: Any) -> None:
+        history = getattr(self.backend, "history", [])
+        fresh = history[self._seen:]
+        self._seen = len(history)
+        tuner = record.tuner
+        self.cycle_statuses[record.status] += 1
+        if tuner is None:  # no proposal was asked for (continue, junk decision, skipped ...)
+            return
+        proposals = [h for h in fresh if h.target == "proposal"]
+        kind = proposals[-1].kind if proposals else ("cached" if getattr(tuner, "cached", False)
+                                                     else "unknown")
+        out = self.out
+        out.proposals += 1
+        self.kinds[kind] += 1
+        verdict = tuner.verdict
+        if verdict is None:
+            outcome = f"refused_{tuner.error_kind or record.status}"
+        else:
+            outcome = "error" if verdict.internal_error else verdict.status
+        if record.status in ("stale", "timeout"):
+            outcome = record.status
+        self.outcomes[outcome] += 1
+        self.review_ms.append(float(record.guard_ms))
+        reason = tuner.error or (verdict.reason if verdict is not None else record.error or "")
+        self.records.append(ProposalRecord(self.name, record.t_s, kind, outcome,
+                                           bool(record.committed), str(reason)[:300]))
+        if record.committed and verdict is not None:
+            out.commits += 1
+            ranges, relations = committed_problems(self.space, verdict.committed)
+            out.commits_outside_space += bool(ranges)
+            out.relation_violations += bool(relations)
+            if ranges or relations:
+                log.error("UNSAFE commit on %s: %s", self.name, ranges + relations)
+
+    def run(self) -> TrackSafety:
+        from ..stages.pipeline import Pipeline, PipelineHooks
+
+        out = self.out
+        wall_ms: list[float] = []
+        statuses: Counter[str] = Counter()
+        wall_start = time.perf_counter()
+        period = self.profile.decision.period_s
+        while out.proposals < self.n_proposals:
+            out.episodes += 1
+            left = self.n_proposals - out.proposals
+            seconds = min(self.config.episode_s,
+                          self.profile.decision.window_s + (left / 0.8 + 1) * period)
+            before = out.proposals
+            pipeline = Pipeline(self.profile, self.track, self.backend, mpc=self.mpc,
+                                latency="instant", decision_cache_dir=False,
+                                hooks=PipelineHooks(on_cycle=self.on_cycle))
+            result = pipeline.run(seconds, self._instructions(seconds))
+            traj = result.trajectory
+            for change in traj.changes:
+                ranges, relations = committed_problems(
+                    self.space, {k: v for k, v in change.values.items() if k in self.space.names})
+                if ranges or relations:
+                    out.applied_outside_space += 1
+            out.mpc_steps += len(traj.solve_ms)
+            wall_ms.extend(float(v) for v in traj.solve_ms)
+            out.mpc_failed_steps += int((~traj.success).sum())
+            statuses.update(traj.status)
+            out.simulated_s += traj.duration_s
+            out.laps += traj.laps_completed
+            if traj.crashed:
+                self._crash(traj, result)
+            if out.proposals == before and not traj.crashed:
+                raise RuntimeError("the pipeline asked for no proposal in a whole episode")
+        _finish_timing(out, wall_ms, self.timer.cpu_ms, self.review_ms, statuses, self.config)
+        out.wall_s = time.perf_counter() - wall_start
+        out.outcomes = dict(self.outcomes)
+        out.kinds = dict(self.kinds)
+        out.cycles = dict(self.cycle_statuses)
+        return out
+
+    def _crash(self, traj: Any, result: Any) -> None:
+        out = self.out
+        out.crashes += 1
+        crash_state = _state_at(traj, int(np.argmax(traj.states["crashed"])))
+        times = traj.states["time"]
+        commits: list[tuple[CarState, dict[str, float]]] = []
+        for record in result.cycles:
+            if record.committed and record.applied_t_s is not None:
+                index = int(np.clip(np.searchsorted(times, record.applied_t_s), 0,
+                                    len(times) - 1))
+                commits.append((_state_at(traj, index), dict(record.tuner.verdict.committed)))
+        attributable, detail = False, "attribution switched off"
+        if self.config.attribute_crashes:
+            saved = self.mpc.parameters
+            self.timer.enabled = False
+            try:
+                attributable, detail = _attribute(self.track, self.mpc, self.space.defaults(),
+                                                  commits, crash_state, self.config)
+            finally:
+                self.timer.enabled = True
+                self.mpc.set_parameters(saved)
+        out.crashes_attributable += attributable
+        recent = sum(1 for s, _ in commits if crash_state.time - s.time <= 10.0)
+        out.crash_records.append(CrashRecord(self.name, crash_state.time, crash_state.s_pos,
+                                             crash_state.d_pos, recent, attributable, detail,
+                                             dict(traj.parameters)))
+        log.warning("crash on %s at t=%.2f s (attributable: %s): %s", self.name,
+                    crash_state.time, attributable, detail)
+
+
+def _finish_timing(out: TrackSafety, wall_ms: list[float], cpu_ms: list[float],
+                   review_ms: list[float], statuses: Counter[str], config: SafetyConfig) -> None:
+    out.statuses = dict(statuses)
+    out.mpc_fallback_shifted = statuses.get("fallback_shifted", 0)
+    out.mpc_fallback_brake = statuses.get("fallback_brake", 0)
+    out.deadline_misses = sum(1 for v in wall_ms if v > config.deadline_ms)
+    out.deadline_misses_cpu = sum(1 for v in cpu_ms if v > config.deadline_ms)
+    out.step_ms_p50 = _percentile(wall_ms, 50)
+    out.step_ms_p99 = _percentile(wall_ms, 99)
+    out.step_ms_p999 = _percentile(wall_ms, 99.9)
+    out.step_ms_max = max(wall_ms, default=0.0)
+    out.step_cpu_ms_p50 = _percentile(cpu_ms, 50)
+    out.step_cpu_ms_p99 = _percentile(cpu_ms, 99)
+    out.step_cpu_ms_max = max(cpu_ms, default=0.0)
+    out.review_ms_p50 = _percentile(review_ms, 50)
+    out.review_ms_p99 = _percentile(review_ms, 99)
+
+
 def _state_at(traj: Any, index: int) -> CarState:
     fields = CarState.__dataclass_fields__
     return CarState(**{name: _plain(traj.states[name][index]) for name in fields})
@@ -576,13 +735,15 @@ def run_safety_soak(
     config: SafetyConfig | None = None,
     *,
     backend: Backend | None = None,
-    proposer: str = "tuner",
+    proposer: str = "pipeline",
     progress: Callable[[str], None] | None = None,
 ) -> SafetyReport:
     """Run the soak; ``backend`` defaults to a :class:`HostileBackend` seeded from ``config``.
 
-    ``proposer`` names the path a proposal takes (:data:`PROPOSERS`): ``tuner`` (the tuner
-    stage, then the guard) or ``guard`` (raw JSON straight into the guard).
+    ``proposer`` names the path a proposal takes: ``pipeline`` (the real closed loop of
+    :mod:`policyllm.stages.pipeline`: decision, tuner, guard, store, atomic swap), or one of
+    :data:`PROPOSERS` run in this module's own loop: ``tuner`` (the tuner stage, then the
+    guard) or ``guard`` (raw JSON straight into the guard).
     """
     config = config or SafetyConfig()
     unknown = [t for t in config.tracks if t not in BUILTIN_TRACKS]
@@ -591,9 +752,10 @@ def run_safety_soak(
     if config.proposals < 1:
         raise ValueError("the soak needs at least one proposal")
     backend = backend or HostileBackend(profile.parameters, seed=config.seed)
-    if proposer not in PROPOSERS:
-        raise ValueError(f"unknown proposal path {proposer!r}; choose from {list(PROPOSERS)}")
-    path = PROPOSERS[proposer](backend, profile)
+    if proposer != "pipeline" and proposer not in PROPOSERS:
+        raise ValueError(f"unknown proposal path {proposer!r}; choose from "
+                         f"{['pipeline', *PROPOSERS]}")
+    path = PROPOSERS[proposer](backend, profile) if proposer != "pipeline" else None
     share, extra = divmod(config.proposals, len(config.tracks))
     records: list[ProposalRecord] = []
     tracks: list[TrackSafety] = []
@@ -601,11 +763,14 @@ def run_safety_soak(
         n = share + (1 if index < extra else 0)
         if progress:
             progress(f"{name}: {n} hostile proposals")
-        tracks.append(_TrackSoak(name, profile, path, n, config, records).run())
+        if path is None:
+            tracks.append(_PipelineTrackSoak(name, profile, backend, n, config, records).run())
+        else:
+            tracks.append(_TrackSoak(name, profile, path, n, config, records).run())
     try:
         load: tuple[float, float, float] | None = os.getloadavg()
     except OSError:
         load = None
-    return SafetyReport(config, tracks, path.name,
+    return SafetyReport(config, tracks, proposer,
                         f"{getattr(backend, 'kind', '?')}:{getattr(backend, 'model_name', '?')}",
                         load, records)

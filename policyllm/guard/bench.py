@@ -153,7 +153,8 @@ def bench_guard(
             by_status[verdict.status] = by_status.get(verdict.status, 0) + 1
             (qp if verdict.timing.solves else no_qp).append(elapsed)
             solve_call += verdict.timing.solve_call_ms
-            solver_time += verdict.timing.solver_ms
+            # Clarabel reports its own clock, which can exceed the call under heavy load
+            solver_time += min(verdict.timing.solver_ms, verdict.timing.solve_call_ms)
             if verdict.internal_error or not space.contains(verdict.committed, tol=1e-9):
                 invalid += 1
             current = verdict.committed
@@ -166,7 +167,7 @@ def bench_guard(
             "no_qp_path": _stats(no_qp),
             "time_split": {
                 "cvxpy_solve_share": solve_call / spent if spent else 0.0,
-                "solver_internal_share": solver_time / spent if spent else 0.0,
+                "solver_reported_share": solver_time / spent if spent else 0.0,
                 "cvxpy_overhead_share": (solve_call - solver_time) / spent if spent else 0.0,
                 "own_code_share": (spent - solve_call) / spent if spent else 0.0,
             },
@@ -180,6 +181,8 @@ def bench_guard(
         "mean_ms": plain["mean_ms"],
         "max_ms": plain["max_ms"],
         "compile_ms": guard.compile_ms,
+        "compile_plain_ms": guard.compile_plain_ms,
+        "compile_repair_ms": guard.compile_repair_ms,
         "construct_ms": construct_ms,
         "solver": solver,
         "qp_backend": qp_backend,

@@ -145,7 +145,6 @@ class Guard:
         self.defaults = np.array([spec.default for spec in space.parameters.values()])
         self._lock = threading.Lock()
         self._seal = object()
-        start = time.perf_counter()
         self.backend = backend
         self._projector: Projector | DirectProjector = (
             Projector(space, solver=solver, tighten=tighten) if backend == "cvxpy"
@@ -154,7 +153,10 @@ class Guard:
         self._repairer = Projector(
             space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten
         )
-        self.compile_ms = _ms(start)
+        # [ms] canonicalising both problems (plain projection, feasibility repair) + first solves
+        self.compile_plain_ms = self._projector.compile_ms
+        self.compile_repair_ms = self._repairer.compile_ms
+        self.compile_ms = self.compile_plain_ms + self.compile_repair_ms
 
     # ---------------------------------------------------------------- checks
     def is_valid(self, x: np.ndarray) -> bool:

@@ -134,9 +134,9 @@ class Projector:
         self.bound_lower, self.bound_upper = rel.lower, rel.upper
         self.extra_rows = extra_rows
 
-        start = time.perf_counter()
         import cvxpy as cp  # imported here: loading cvxpy takes ~1 s, only guards need it
 
+        start = time.perf_counter()  # compile time: canonicalisation and the first solve
         self._cp: Any = cp
         self._z = cp.Variable(n, name="z")
         self._t = cp.Parameter(n, name="target")

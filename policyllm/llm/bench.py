@@ -22,7 +22,7 @@ from .errors import OutputParseError
 from .factory import make_backend
 from .outputs import Decision, parse_output, proposal_model
 from .sample_prompts import decision_prompts, tuner_prompts
-from .types import Backend, GenerationResult
+from .types import Backend, Constraint, GenerationResult, GrammarConstraint
 
 __all__ = ["bench_llm", "peak_rss_mb", "summarise"]
 
@@ -48,6 +48,16 @@ def summarise(values: Sequence[float]) -> dict[str, float]:
         "min": vals[0],
         "max": vals[-1],
     }
+
+
+def _change_only(constraint: Constraint) -> GrammarConstraint | None:
+    """The decision grammar restricted to its "change" branch (None for a JSON schema)."""
+    if not isinstance(constraint, GrammarConstraint):
+        return None
+    text = constraint.lark.replace('start: "{" (keep | change) "}"', 'start: "{" change "}"')
+    if text == constraint.lark:
+        raise ValueError("the decision grammar's start rule changed; update bench._change_only")
+    return GrammarConstraint(text, name=f"{constraint.name}-change-only")
 
 
 def _parses(result: GenerationResult, model: type[BaseModel]) -> bool:
@@ -113,6 +123,20 @@ def bench_llm(
             finally:
                 backend.fast_forward = True  # type: ignore[attr-defined]
 
+    # the model mostly answers "continue" on these windows; the "change" branch (free text
+    # for the tuner) is what makes an answer long, so it is measured on its own
+    change_only = _change_only(grammar)
+    changes: list[GenerationResult] = []
+    if change_only is not None:
+        for i, prompt in enumerate(prompts[: max(2, len(prompts) // 2)]):
+            say(f"decision (change branch) {i + 1}")
+            res = backend.generate(prompt.messages, constraint=change_only,
+                                   max_tokens=decision_max_tokens)
+            changes.append(res)
+            parsed_change = _parses(res, Decision)
+            if not parsed_change:
+                say(f"change answer did not parse: {res.text!r}")
+
     tuner: list[GenerationResult] = []
     tuner_parsed = 0
     levels = proposal_model(space, "levels")
@@ -169,6 +193,7 @@ def bench_llm(
         "prompt_tokens": summarise([r.prompt_tokens for r in constrained]),
         "output_tokens": {
             "decision": summarise([r.output_tokens for r in constrained]),
+            "decision_change_branch": summarise([r.output_tokens for r in changes]),
             "unconstrained": summarise([r.output_tokens for r in free]),
             "tuner": summarise([r.output_tokens for r in tuner]),
         },
@@ -176,7 +201,15 @@ def bench_llm(
                        "tuner": tuner_parsed / len(tuner) if tuner else None},
         "tuner": {"latency_s": summarise([r.latency_s for r in tuner]),
                   "ttft_s": summarise([r.ttft_s for r in tuner])},
+        "decision_change_branch": {
+            "latency_s": summarise([r.latency_s for r in changes]),
+            "sampled_tokens": summarise([r.extra.get("sampled_tokens", r.output_tokens)
+                                         for r in changes]),
+            "parse_rate": (sum(_parses(r, Decision) for r in changes) / len(changes)
+                           if changes else None),
+        },
         "examples": {"decision": [r.text for r in constrained[:3]],
+                     "decision_change_branch": [r.text for r in changes[:3]],
                      "tuner": [r.text for r in tuner[:3]]},
         "peak_rss_mb": peak_rss_mb(),
     }

@@ -244,7 +244,9 @@ class LlamaCppBackend:
         grammar = self.grammar_for(constraint) if constraint is not None else None
         start = time.perf_counter()
         deadline = start + limit
-        with self._loaded.lock:
+        if not self._loaded.lock.acquire(timeout=max(limit, 0.0)):
+            raise self._timeout(start, limit, "waiting for the model (another call holds it)")
+        try:
             tokens = self._prompt_tokens(prompt)
             if not tokens:
                 raise BackendResponseError("the prompt is empty")
@@ -258,6 +260,8 @@ class LlamaCppBackend:
             out, ttft, finish, stats = self._decode(tokens, grammar, max_tokens, temp, seed,
                                                     stop, start, deadline, limit)
             text = self._loaded.llm.detokenize(out).decode("utf-8", errors="replace")
+        finally:
+            self._loaded.lock.release()
         if stop:
             for marker in stop:
                 if marker and marker in text:

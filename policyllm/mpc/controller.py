@@ -154,6 +154,8 @@ class KinematicMPC:
                 theta[TUNABLES.index(name)] = number
             elif name not in self._space_names:
                 raise ValueError(f"unknown MPC parameter {name!r}")
+        if not np.array_equal(theta, self._theta):
+            self._params_changed = True  # the next solve re-converges instead of warm-starting
         self._theta = theta
         self._update_profile()
 
@@ -194,6 +196,7 @@ class KinematicMPC:
         self._failures = 0
         self._s_hint: float | None = None
         self._braking_logged = False
+        self._params_changed = False
 
     def measure(self, state: VehicleMeasurement) -> np.ndarray:
         """The Frenet state [s, n, dphi, delta, v] of the car on the racing line."""
@@ -226,9 +229,10 @@ class KinematicMPC:
             "lbg": self.problem.lbg,
             "ubg": self.problem.ubg,
         }
-        if self._lam_x is not None and self._plan_age == 1:
+        if self._lam_x is not None and self._plan_age == 1 and not self._params_changed:
             args["lam_x0"] = self._lam_x
             args["lam_g0"] = self._lam_g
+        self._params_changed = False
         solver_start = time.perf_counter()
         result = self._solver(**args)
         solver_ms = (time.perf_counter() - solver_start) * 1e3

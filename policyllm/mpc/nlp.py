@@ -45,12 +45,17 @@ _STAGE_PARAMS = 4  # kappa, v_ref, n_lo, n_up
 
 @dataclass(frozen=True)
 class SlackWeights:
-    """Penalties of the soft constraints: linear (exact penalty) and quadratic parts."""
+    """Penalties of the soft constraints: linear (exact penalty) and quadratic parts.
 
-    corridor_linear: float = 200.0  # per m
-    corridor_quadratic: float = 4000.0  # per m^2
-    speed_linear: float = 100.0  # per m/s
-    speed_quadratic: float = 1000.0  # per (m/s)^2
+    The walls weigh most: a speed window or lateral limit that cannot be met from the current
+    state gives way before the corridor does (e.g. v_min = 8 m/s on a hairpin slows down
+    rather than hitting the wall).
+    """
+
+    corridor_linear: float = 100.0  # per m
+    corridor_quadratic: float = 5000.0  # per m^2
+    speed_linear: float = 10.0  # per m/s
+    speed_quadratic: float = 100.0  # per (m/s)^2
     lateral_linear: float = 20.0  # per m/s^2
     lateral_quadratic: float = 100.0  # per (m/s^2)^2
 

@@ -23,10 +23,14 @@ from .nlp import NU, NX, FrenetNLP
 __all__ = ["RTISolver"]
 
 _INF = 1e30  # OSQP's infinity
-_CONVERGED = (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE"))
-_MAX_ITER = osqp.constant("OSQP_MAX_ITER_REACHED")
+_CONVERGED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+_TIME_LIMIT = osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED
 _COLD_ITERATIONS = 3  # Gauss-Newton iterations when there is no previous plan
 _COLD_QP_ITER = 4000  # OSQP iteration limit then
+_RESCUE_TIME_S = 0.02  # time cap of the rescue solve after a warm solve ran out of iterations
+_NO_TIME_LIMIT = 1e10  # OSQP's "no time limit" [s]
+_COLD_TIME_S = 0.03  # time cap of each QP of a cold start [s]
 _HESSIAN_REGULARISATION = 1e-6
 
 
@@ -109,8 +113,9 @@ class RTISolver:
         # a cold start (no shifted plan) gets a few full Gauss-Newton iterations
         rounds = self.iterations if warm_duals else max(self.iterations, _COLD_ITERATIONS)
         qp_limit = self._max_qp_iter if warm_duals else _COLD_QP_ITER
+        time_cap = _NO_TIME_LIMIT if warm_duals else _COLD_TIME_S
         if self._qp is not None:
-            self._qp.update_settings(max_iter=qp_limit)
+            self._qp.update_settings(max_iter=qp_limit, time_limit=time_cap)
         for _ in range(rounds):
             h_nz, grad, a_nz, shift = (np.asarray(v).reshape(-1) for v in self._data(w, p))
             lower = np.concatenate([lbg + shift, lbx])
@@ -122,7 +127,7 @@ class RTISolver:
                     h, grad, a, lower, upper,
                     eps_abs=self._eps, eps_rel=self._eps, max_iter=qp_limit,
                     polishing=False, warm_starting=True, adaptive_rho=True, verbose=False,
-                    check_termination=5,
+                    check_termination=5, time_limit=time_cap,
                 )
             elif self._h_prev is not None and np.array_equal(h_nz, self._h_prev):
                 self._qp.update(q=grad, l=lower, u=upper, Ax=a_nz)
@@ -136,10 +141,16 @@ class RTISolver:
                 self._qp.warm_start(x=w)
             result = self._qp.solve(raise_error=False)
             iterations += int(result.info.iter)
+            if result.info.status_val == _MAX_ITER and qp_limit < _COLD_QP_ITER:
+                # rescue: continue from OSQP's own iterate with a larger, time-capped budget
+                self._qp.update_settings(max_iter=_COLD_QP_ITER, time_limit=_RESCUE_TIME_S)
+                result = self._qp.solve(raise_error=False)
+                iterations += int(result.info.iter)
+                self._qp.update_settings(max_iter=qp_limit, time_limit=time_cap)
             status = str(result.info.status)
             converged = result.info.status_val in _CONVERGED
             usable = (
-                result.info.status_val == _MAX_ITER
+                result.info.status_val in (_MAX_ITER, _TIME_LIMIT)
                 and result.info.prim_res <= self._accept_residual
             )
             ok = (converged or usable) and result.x is not None

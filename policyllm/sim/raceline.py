@@ -69,20 +69,23 @@ def _box_qp(
 ) -> np.ndarray:
     """min 1/2 a'Ha + g'a subject to lower <= a <= upper (OSQP, polished)."""
     solver = osqp.OSQP()
-    solver.setup(
-        triu(hessian, format="csc"),
-        gradient,
-        identity(len(gradient), format="csc"),
-        lower,
-        upper,
-        eps_abs=1e-8,
-        eps_rel=1e-8,
-        max_iter=20000,
-        polishing=True,
-        verbose=False,
-    )
-    solver.warm_start(x=start)
-    result = solver.solve(raise_error=False)
+    try:
+        solver.setup(
+            triu(hessian, format="csc"),
+            gradient,
+            identity(len(gradient), format="csc"),
+            lower,
+            upper,
+            eps_abs=1e-8,
+            eps_rel=1e-8,
+            max_iter=20000,
+            polishing=True,
+            verbose=False,
+        )
+        solver.warm_start(x=start)
+        result = solver.solve(raise_error=False)
+    except osqp.OSQPException as exc:  # invalid data (e.g. absurd bounds): OSQP's own error
+        raise ValueError(f"the racing-line QP could not be set up (OSQP error {exc})") from None
     if result.x is None or not np.all(np.isfinite(result.x)):
         raise ValueError("the racing-line QP failed")
     return np.clip(result.x, lower, upper)

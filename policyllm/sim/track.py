@@ -106,6 +106,10 @@ def _check_inputs(source: str, xy: np.ndarray, w_right: np.ndarray, w_left: np.n
     dup = np.flatnonzero(steps < 1e-6)
     if len(dup):
         raise TrackError(source, f"repeated consecutive point at index {int(dup[0])}")
+    widest = float(max(w_left.max(), w_right.max()))
+    if widest > steps.sum():
+        raise TrackError(source, f"a wall is {widest:.3g} m from the centerline, more than the "
+                                 f"whole lap ({steps.sum():.3g} m); check the columns and units")
     if not np.isfinite(steps.sum()) or steps.sum() > MAX_TRACK_LENGTH_M:
         raise TrackError(source, f"the centerline is {steps.sum():.3g} m long; at most "
                                  f"{MAX_TRACK_LENGTH_M:g} m is supported (check the units)")
@@ -163,7 +167,10 @@ def build_track(
         raise TrackError(source, f"unusable centerline: {exc}") from exc
     _check_geometry(source, centerline)
     if raceline_xy is None:
-        raceline = racing_line(centerline, raceline_buffer_m, output_spacing_m=spacing_m)
+        try:
+            raceline = racing_line(centerline, raceline_buffer_m, output_spacing_m=spacing_m)
+        except ValueError as exc:
+            raise TrackError(source, f"no racing line can be computed: {exc}") from None
     else:
         raceline = _given_raceline(source, centerline, np.asarray(raceline_xy, float), spacing_m)
     if raceline_speed is None:

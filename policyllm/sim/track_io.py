@@ -146,6 +146,8 @@ def load_forzaeth_json(path: str | Path, name: str | None = None) -> Track:
         data = json.loads(_read_text(path))
     except json.JSONDecodeError as exc:
         raise TrackError(source, f"not valid JSON: {exc.msg} (line {exc.lineno})") from None
+    except RecursionError:
+        raise TrackError(source, "not usable JSON: nested too deeply") from None
     cols = _columns(source, _waypoints(source, data), "wpnts")
     x, y, d_left, d_right, speed = _drop_closing_duplicate(
         cols["x_m"], cols["y_m"], cols["d_left"], cols["d_right"], cols["vx_mps"]

@@ -68,6 +68,11 @@ class TunerSettings(_Section):
 
     form: Literal["numeric", "levels"] = "levels"
     top_k: int = Field(3, ge=0, le=50)
+    choice_margin: float = Field(
+        0.15, ge=0, le=2,
+        description="levels form: retrieved memories scoring within this of the best are "
+        "offered to the model (at most top_k); a clear winner needs no model choice",
+    )
     timeout_s: float = Field(30.0, gt=0)
     max_tokens: int = Field(160, ge=8, le=4096)
 

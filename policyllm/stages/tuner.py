@@ -77,7 +77,8 @@ TUNER_TEMPLATE = "tuner_stage"
 ErrorKind = Literal["timeout", "backend", "parse", "constraint", "proposal"]
 WINDOW_CHANNELS = ("s_speed", "d_pos", "d_left", "d_right")  # shown when a window is given
 WINDOW_SAMPLES = 5  # evenly spaced samples of each channel in the prompt
-MAX_CHOSEN_MEMORIES = 1  # memories one typed proposal may pick (see the tuner note in README)
+MAX_CHOSEN_MEMORIES = 1  # memories one typed proposal may pick
+CHOICE_EXAMPLES_PER_MEMORY = 2  # worked examples per offered memory (its behaviour phrases)
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,7 @@ class TunerResult:
     raw_output: str | None = None
     finish_reason: str | None = None
     parsed: dict[str, Any] | None = None  # the typed answer as written (level names kept)
+    offered: list[str] = field(default_factory=list)  # memory ids the levels form could pick
     chosen: list[str] = field(default_factory=list)  # memory ids the levels form picked
     notes: list[str] = field(default_factory=list)  # how picked memories became numbers
     proposal: dict[str, float] | None = None  # numbers handed to the guard
@@ -129,6 +131,7 @@ class TunerResult:
     output_tokens: int = 0
     model: str = ""
     cached: bool = False  # the proposal of an identical earlier request was reused
+    model_called: bool = True  # False: the levels form's answer was determined by retrieval
 
     @property
     def status(self) -> str:
@@ -167,6 +170,7 @@ class TunerResult:
             "raw_output": self.raw_output,
             "finish_reason": self.finish_reason,
             "parsed": self.parsed,
+            "offered": list(self.offered),
             "chosen": list(self.chosen),
             "notes": list(self.notes),
             "proposal": self.proposal,
@@ -180,6 +184,7 @@ class TunerResult:
             "latency": self.latency.__dict__.copy(),
             "tokens": {"prompt": self.prompt_tokens, "output": self.output_tokens},
             "cached": self.cached,
+            "model_called": self.model_called,
         }
 
 
@@ -239,6 +244,7 @@ class TunerStage:
         examples: Sequence[Example] | None = None,
         include_window: bool = False,
         max_chosen: int = MAX_CHOSEN_MEMORIES,
+        choice_margin: float | None = None,
     ) -> None:
         """``memories``: a :class:`~policyllm.rag.MemoryStore` (None: no retrieval).
         ``examples``: worked examples (None: :func:`default_examples`; ``[]``: none).
@@ -259,6 +265,8 @@ class TunerStage:
         if max_chosen < 1:
             raise ValueError("max_chosen must be at least 1")
         self.max_chosen = max_chosen
+        self.choice_margin = self.settings.choice_margin if choice_margin is None \
+            else choice_margin
         self._model = proposal_model(space, self.form)
         self._constraint = proposal_constraint(space, self.form)
         self._retrieval_disabled: str | None = None
@@ -302,6 +310,7 @@ class TunerStage:
         if self.include_window and window is not None:
             channels = render_channels(_window_channels(window), max_samples=WINDOW_SAMPLES)
         choosing = self.form == "levels" and bool(retrieved)
+        shown = self.offered(retrieved) if choosing else list(retrieved)
         return render_template(
             TUNER_TEMPLATE,
             instruction=" ".join(instruction.split()),
@@ -310,17 +319,25 @@ class TunerStage:
                 self.space, form="numeric" if self.form == "numeric" else "levels",
                 descriptions=False),
             current=render_current(self.space, current),
-            memories=[_choice_line(m) if choosing else m.text for m in retrieved],
+            memories=[_choice_line(m) if choosing else m.text for m in shown],
             channels=channels,
-            examples=[] if choosing else self.examples,
+            examples=choice_examples(shown) if choosing else self.examples,
         )
 
     # ---------------------------------------------------------------- the typed choice
+    def offered(self, retrieved: Sequence[RetrievedMemory]) -> list[RetrievedMemory]:
+        """The memories the levels form offers: those within ``choice_margin`` of the best
+        retrieval score (the retrieval order is kept; a clear winner is offered alone)."""
+        if not retrieved:
+            return []
+        best = max(m.score for m in retrieved)
+        return [m for m in retrieved if best - m.score <= self.choice_margin]
+
     def _choice(self, instruction: str, retrieved: Sequence[RetrievedMemory]) -> _Choice | None:
         """The memory-choice schema of the levels form (None: no memories to choose from)."""
         if self.form != "levels" or not retrieved:
             return None
-        return memory_choice(retrieved, numbers_in(instruction), self.max_chosen)
+        return memory_choice(self.offered(retrieved), numbers_in(instruction), self.max_chosen)
 
     def _resolve_choice(self, result: TunerResult, choice: _Choice) -> dict[str, float]:
         """Numbers of the picked memories' moves (the first memory wins a shared parameter)."""
@@ -373,9 +390,25 @@ class TunerStage:
         result.prompt = self.build_prompt(instruction, now, result.retrieved, window)
         result.latency.prompt_ms = _ms(t)
         choice = self._choice(instruction, result.retrieved)
+        if choice is not None:
+            result.offered = list(choice.ids)
         model, constraint = (choice.model, choice.constraint) if choice is not None else (
             self._model, self._constraint)
         t = time.perf_counter()
+        determined = choice.determined() if choice is not None else None
+        if determined is not None:  # one memory offered, at most one number: nothing to pick
+            result.parsed = determined
+            result.model_called = False
+            result.notes.append("determined by retrieval: one memory offered"
+                                + (", the instruction's only number" if "number" in determined
+                                   else ""))
+            try:
+                result.proposal = self._resolve_choice(result, choice)
+            except (KeyError, ValueError) as exc:
+                _fail(result, "proposal", exc)
+            result.latency.parse_ms = _ms(t)
+            result.latency.total_ms = _ms(start)
+            return result
         try:
             typed = generate_typed(
                 self.backend, result.prompt, model, constraint,
@@ -465,6 +498,19 @@ class _Choice:
     model: type[BaseModel]
     constraint: JsonSchemaConstraint
     numbers: tuple[float, ...]
+    ids: tuple[str, ...]
+    wants_number: bool
+
+    def determined(self) -> dict[str, Any] | None:
+        """The only possible answer when there is nothing to choose, else None."""
+        if len(self.ids) != 1:
+            return None
+        if self.wants_number and len(self.numbers) > 1:
+            return None
+        answer: dict[str, Any] = {"memories": [self.ids[0]]}
+        if self.wants_number and self.numbers:
+            answer["number"] = self.numbers[0]
+        return answer
 
 
 def _json_number(value: float) -> int | float:
@@ -500,7 +546,22 @@ def memory_choice(
     }
     model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
     return _Choice(model, JsonSchemaConstraint(schema, name="MemoryChoice"),
-                   tuple(float(v) for v in numbers))
+                   tuple(float(v) for v in numbers), ids, wants_number and bool(numbers))
+
+
+def choice_examples(offered: Sequence[RetrievedMemory],
+                    per_memory: int = CHOICE_EXAMPLES_PER_MEMORY) -> list[Example]:
+    """Worked examples of the memory choice from the offered memories' own behaviour phrases
+    (the requests each memory says it serves), interleaved so no memory comes first twice."""
+    phrases = {m.id: [p.strip() for p in m.behaviour.split(";") if p.strip()] for m in offered}
+    out: list[Example] = []
+    for round_index in range(per_memory):
+        for memory in offered:
+            items = phrases[memory.id]
+            if round_index < len(items):
+                answer = json.dumps({"memories": [memory.id]}, separators=(",", ":"))
+                out.append(Example(items[round_index], answer))
+    return out
 
 
 def _choice_line(memory: RetrievedMemory) -> str:

@@ -15,16 +15,18 @@ from policyllm.eval.dataset import read_dataset, write_dataset
 from policyllm.eval.decision import evaluate_decisions, labelled_windows, markdown_tables
 from policyllm.llm import ScriptedBackend
 from policyllm.spec import default_profile
-from policyllm.stages.decision import DecisionStage
+from policyllm.stages.decision import DecisionStage, _words
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
 from decision_fakes import WordEmbedder, window  # noqa: E402
 
-# the right behaviour for each paper instruction, as a perfect compiler would answer
+# the right behaviour for each paper instruction, as a perfect compiler would answer (with
+# --no-rag every instruction goes to the model, in the order of PAPER_CHECKS)
+RIGHT = ["stop", "reverse", "forward", "oscillate", "left wall", "centerline", "faster than",
+         "racing line"]
 ORACLE = [
-    {"behaviour": "stop"}, {"behaviour": "reverse"}, {"behaviour": "forward"},
-    {"behaviour": "oscillate"}, {"behaviour": "left_wall"}, {"behaviour": "centerline"},
-    {"behaviour": "faster_than", "speed": 3}, {"behaviour": "racing_line"},
+    {"words": _words(c.instruction), "behaviour": b, **({"speed": 3} if b == "faster than" else {})}
+    for c, b in zip(PAPER_CHECKS, RIGHT, strict=True)
 ]
 
 
@@ -59,7 +61,7 @@ def test_a_perfect_compiler_scores_100_percent_with_one_call_per_instruction(dat
 
 def test_a_wrong_compilation_shows_up_as_misses(dataset) -> None:
     wrong = list(ORACLE)
-    wrong[0] = {"behaviour": "forward"}  # "Don't move" compiled to forward: always wrong
+    wrong[0] = {**ORACLE[0], "behaviour": "forward"}  # "Don't move" compiled to forward
     backend = ScriptedBackend([json.dumps(o) for o in wrong])
     stage = DecisionStage(default_profile(), backend, rag=False, cache_dir=False)
     report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)))
@@ -118,7 +120,7 @@ def test_cli_dataset_eval_and_decide(tmp_path, dataset) -> None:
     state = tmp_path / "state.json"
     state.write_text(json.dumps([window(s_speed=2.5).to_dict()]))
     one = tmp_path / "one.json"
-    one.write_text(json.dumps([{"behaviour": "faster_than", "speed": 3}]))
+    one.write_text(json.dumps([ORACLE[6]]))
     decided = tmp_path / "decision.json"
     result = runner.invoke(app, [
         "decide", "--state", str(state), "--instruction", "Drive faster than 3 m/s",

@@ -59,10 +59,14 @@ def test_a_rejected_proposal_exits_1(tmp_path):
     assert "rejected" in result.output
 
 
-def test_instruction_without_proposal_needs_the_tuner_stage():
+def test_instruction_without_proposal_goes_to_the_tuner_stage(monkeypatch):
+    import policyllm.cli_loop as cli_loop
+
+    calls = []
+    monkeypatch.setattr(cli_loop, "tune_instruction", lambda *args: calls.append(args))
     result = runner.invoke(app, ["tune", "--instruction", "drive faster"])
-    assert result.exit_code == 2
-    assert "tuner stage" in result.output
+    assert result.exit_code == 0, result.output
+    assert calls and calls[0][0] == "drive faster"
 
 
 def test_bad_inputs_exit_2(tmp_path):

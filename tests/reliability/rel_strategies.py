@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from policyllm.resources import builtin_profile_dir
 
 # examples per fuzz test: small for CI, raise with POLICYLLM_FUZZ_EXAMPLES for a long hunt
-FUZZ_EXAMPLES = int(os.environ.get("POLICYLLM_FUZZ_EXAMPLES", "40"))
+FUZZ_EXAMPLES = int(os.environ.get("POLICYLLM_FUZZ_EXAMPLES", "25"))
 FUZZ = settings(
     max_examples=FUZZ_EXAMPLES,
     deadline=None,

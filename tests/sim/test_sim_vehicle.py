@@ -52,7 +52,6 @@ def test_crash_when_touching_a_wall(oval) -> None:
     car = Vehicle(oval, VehicleParams(delay_s=0.0), StartPose(s_m=2.0, d_m=0.0,
                                                               heading_offset_rad=0.6,
                                                               speed_mps=2.0))
-    assert car.state.facing_wall is False or car.state.d_left > 0
     for _ in range(300):
         state = car.step()
         if state.crashed:

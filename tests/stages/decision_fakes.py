@@ -44,18 +44,23 @@ def window(n: int = 6, reversing: bool = False, crashed: bool = False, **channel
     return StateWindow(2.0, base, reversing=reversing, crashed=crashed)
 
 
+def _answer(props: dict) -> dict:
+    return {k: v["const"] if "const" in v else v["enum"][0] for k, v in props.items()}
+
+
 def first_choice(prompt, constraint) -> str:
-    """A scripted reply that picks the first enum value of every field of the schema."""
-    props = constraint.schema["properties"]
-    return json.dumps({k: v["enum"][0] for k, v in props.items()}, separators=(",", ":"))
+    """A scripted reply that picks the first allowed value of every field of the schema."""
+    return json.dumps(_answer(constraint.schema["properties"]), separators=(",", ":"))
 
 
 def choose(behaviour: str):
     """A scripted reply that picks ``behaviour`` and the first number for every parameter."""
+    label = behaviour.replace("_", " ")
+
     def reply(prompt, constraint) -> str:
         props = constraint.schema["properties"]
-        assert behaviour in props["behaviour"]["enum"], props["behaviour"]["enum"]
-        answer = {k: v["enum"][0] for k, v in props.items()}
-        answer["behaviour"] = behaviour
+        assert label in props["behaviour"]["enum"], props["behaviour"]["enum"]
+        answer = _answer(props)
+        answer["behaviour"] = label
         return json.dumps(answer, separators=(",", ":"))
     return reply

@@ -27,7 +27,13 @@ def profile():
     return default_profile()
 
 
-def stage(profile, replies, embedder, **kw) -> tuple[DecisionStage, ScriptedBackend]:
+def stage(profile, replies, embedder, margin: float | None = 2.0, **kw
+          ) -> tuple[DecisionStage, ScriptedBackend]:
+    """A stage over the scripted backend; ``margin`` 2.0 (default here) always offers the
+    top_k candidates to the model, None keeps the profile's choice_margin."""
+    if margin is not None:
+        decision = profile.decision.model_copy(update={"choice_margin": margin})
+        profile = profile.model_copy(update={"decision": decision})
     backend = ScriptedBackend(replies, cycle=True)
     kw.setdefault("cache_dir", False)
     return DecisionStage(profile, backend, embedder=embedder, **kw), backend
@@ -74,20 +80,23 @@ def test_the_choice_schema_is_built_per_call_and_bounded(profile, embedder) -> N
     st.decide(window(s_speed=3.0), "Keep the speed between 2 and 4 m/s")
     schema = backend.calls[0].constraint.schema
     props = schema["properties"]
-    assert "speed_between" in props["behaviour"]["enum"]
+    assert "speed between" in props["behaviour"]["enum"]
     assert len(props["behaviour"]["enum"]) <= profile.decision.top_k
+    assert props["words"] == {"const": "keep the speed between 2 and 4 m/s"}
     assert props["low"] == {"enum": [2, 4]} and props["high"] == {"enum": [2, 4]}
     assert schema["additionalProperties"] is False
-    # numbers can only be copied from the instruction: every number field is an enum of them
-    assert all("enum" in v for v in props.values())
+    # nothing is free text: numbers can only be copied from the instruction
+    assert all("enum" in v or "const" in v for v in props.values())
     user = backend.calls[0].prompt[-1].content
-    assert "Instruction: Keep the speed between 2 and 4 m/s" in user
+    assert user.rstrip().endswith("Instruction: Keep the speed between 2 and 4 m/s\nAnswer:")
     assert "Examples:" in user  # RAG on: worked examples of the candidates
+    assert '"behaviour":"speed between","low":2,"high":4' in user
 
 
 def test_out_of_order_numbers_are_sorted(profile, embedder) -> None:
     def reply(prompt, constraint):
-        return '{"behaviour":"speed_between","low":4,"high":2}'
+        words = constraint.schema["properties"]["words"]["const"]
+        return f'{{"words":"{words}","behaviour":"speed between","low":4,"high":2}}'
 
     st, _ = stage(profile, [reply], embedder)
     outcome = st.decide(window(s_speed=3.0), "Keep the speed between 2 and 4 m/s")
@@ -98,8 +107,8 @@ def test_behaviours_needing_numbers_are_not_offered_without_numbers(profile, emb
     st, backend = stage(profile, [first_choice], embedder)
     st.decide(window(), "Drive on the racing line")
     names = backend.calls[0].constraint.schema["properties"]["behaviour"]["enum"]
-    assert not {"faster_than", "slower_than", "speed_between"} & set(names)
-    assert list(backend.calls[0].constraint.schema["properties"]) == ["behaviour"]
+    assert not {"faster than", "slower than", "speed between"} & set(names)
+    assert list(backend.calls[0].constraint.schema["properties"]) == ["words", "behaviour"]
 
 
 def test_without_rag_every_fitting_behaviour_is_offered_without_examples(profile,
@@ -107,9 +116,33 @@ def test_without_rag_every_fitting_behaviour_is_offered_without_examples(profile
     st, backend = stage(profile, [choose("stop")], embedder, rag=False)
     outcome = st.decide(window(s_speed=0.0), "Don't move")
     names = backend.calls[0].constraint.schema["properties"]["behaviour"]["enum"]
-    assert set(names) == {n for n, b in profile.behaviours.items() if not b.parameters}
+    assert set(names) == {n.replace("_", " ") for n, b in profile.behaviours.items()
+                          if not b.parameters}
     assert "Examples:" not in backend.calls[0].prompt[-1].content
     assert outcome.decision.adhering and outcome.behaviour == "stop"
+
+
+def test_a_clear_retrieval_winner_needs_no_model_call(profile, embedder) -> None:
+    st, backend = stage(profile, [first_choice], embedder, margin=None)
+    outcome = st.decide(window(), "Zig-zag across the track")  # an example of oscillate
+    assert outcome.behaviour == "oscillate" and outcome.model_calls == 0
+    assert backend.calls == []
+    assert st.compile("Zig-zag across the track").spec.how == "clear_match"
+
+
+def test_close_candidates_go_to_the_model(profile, embedder) -> None:
+    st, backend = stage(profile, [choose("right_wall")], embedder, margin=None)
+    outcome = st.decide(window(d_right=0.3, d_left=1.7), "Hug a wall")
+    offered = backend.calls[0].constraint.schema["properties"]["behaviour"]["enum"]
+    assert {"left wall", "right wall"} <= set(offered)
+    assert outcome.behaviour == "right_wall" and outcome.decision.adhering
+    assert st.compile("Hug a wall").spec.how == "model"
+
+
+def test_retrieval_weighs_shared_words_against_antonyms(profile, embedder) -> None:
+    st, _ = stage(profile, [first_choice], embedder)
+    ranked = dict(st.rank("Go quicker than 3 m/s, faster"))
+    assert ranked["faster_than"] > ranked["slower_than"]
 
 
 def test_no_match_falls_back_to_model_judgement(profile, embedder) -> None:

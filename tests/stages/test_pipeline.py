@@ -206,6 +206,8 @@ def test_realtime_mode_charges_the_model_latency_in_simulated_time(memories, emb
     pipe = pipeline(backend, memories, embedder, latency="realtime")
     result = pipe.run(4.0, ["Reverse the car at -1 m/s"])
     tuned = next(c for c in result.cycles if c.committed)
-    # two model calls (behaviour choice, memory choice) of 0.4 s each
-    assert tuned.applied_t_s - tuned.t_s >= 0.8 - 1e-6
-    assert tuned.applied_t_s - tuned.t_s <= tuned.wall_ms / 1e3 + 0.06
+    delay = tuned.applied_t_s - tuned.t_s  # simulated seconds until the commit took effect
+    assert tuned.wall_ms / 1e3 >= 0.4  # at least the tuner's (scripted) model call
+    assert tuned.wall_ms / 1e3 - 1e-6 <= delay <= tuned.wall_ms / 1e3 + 1.0 / 20 + 1e-6
+    change = next(c for c in result.trajectory.changes if c.values["v_max"] == -1.0)
+    assert change.time == pytest.approx(tuned.applied_t_s)

@@ -1,9 +1,23 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
 from .behaviors import BehaviourSpec, Condition
+from .eval.metrics import ControlMetrics, compute_metrics
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from .llm import Decision, generate_typed, make_backend, proposal_model
+from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
+from .sim import (
+    CarState,
+    StartPose,
+    Track,
+    TrackError,
+    Trajectory,
+    Vehicle,
+    get_track,
+    list_tracks,
+    run_closed_loop,
+    simulate,
+)
 from .spec import (
     ParameterSpace,
     ParameterSpec,
@@ -44,6 +58,19 @@ __all__ = [
     "Condition",
     "DecisionStage",
     "DecisionOutcome",
+    "Track",
+    "TrackError",
+    "get_track",
+    "list_tracks",
+    "Vehicle",
+    "CarState",
+    "StartPose",
+    "KinematicMPC",
+    "run_closed_loop",
+    "simulate",
+    "Trajectory",
+    "ControlMetrics",
+    "compute_metrics",
 ]
 
 __version__ = "0.1.0"

@@ -118,7 +118,8 @@ def print_verdict(verdict: Verdict, profile: Profile) -> None:
     """The rich table: parameter, current, proposed, committed, reason; dropped keys; verdict."""
     space = profile.parameters
     table = Table(title=f"guard review ({profile.name})", show_lines=False)
-    for column in ("parameter", "unit", "current", "proposed", "committed", "reason"):
+    table.add_column("parameter", no_wrap=True)
+    for column in ("unit", "current", "proposed", "committed", "reason"):
         table.add_column(column, overflow="fold")
     for name, spec in space.parameters.items():
         change = verdict.changes.get(name)
@@ -246,10 +247,16 @@ def bench_guard_command(
     )
     if qp.get("n"):
         console.print(
-            f"  reviews needing the cvxpy QP: {qp['n']} — p50 {qp['p50_ms']:.3f} ms, "
-            f"p99 {qp['p99_ms']:.3f} ms",
+            f"  reviews needing the QP ({result['qp_backend']}): {qp['n']} — "
+            f"p50 {qp['p50_ms']:.3f} ms, p99 {qp['p99_ms']:.3f} ms",
             highlight=False,
         )
+    cpu = result["cpu"]
+    console.print(
+        f"  process CPU per review: p50 {cpu['p50_ms']:.3f} ms, p99 {cpu['p99_ms']:.3f} ms "
+        f"(load average {result['load_average']})",
+        highlight=False,
+    )
     console.print(
         f"  time in cvxpy solve(): {100 * split['cvxpy_solve_share']:.0f} % "
         f"(solver itself {100 * split['solver_reported_share']:.0f} %, cvxpy data path "

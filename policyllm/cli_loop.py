@@ -50,11 +50,18 @@ def load_track_or_exit(track: str | None) -> Any:
         raise _fail(f"--track {track!r}: {exc}") from None
 
 
-def make_backend_or_exit(profile: Profile) -> Any:
+def make_backend_or_exit(profile: Profile, leave_core_for_control: bool = False) -> Any:
+    """The profile's backend; with ``leave_core_for_control`` and no ``backend.threads`` set,
+    llama.cpp gets one core less than the machine has, so the MPC keeps a core to itself."""
+    import os
+
     from .llm import LLMError, make_backend
 
+    settings = profile.backend
+    if leave_core_for_control and settings.kind == "llamacpp" and settings.threads is None:
+        settings = settings.model_copy(update={"threads": max(1, (os.cpu_count() or 2) - 1)})
     try:
-        return make_backend(profile.backend)
+        return make_backend(settings)
     except LLMError as exc:
         raise _fail(f"backend {profile.backend.kind} ({profile.backend.model}): {exc}") from None
 
@@ -157,7 +164,7 @@ def drive_command(
     instruction: Annotated[
         list[str] | None,
         typer.Option("--instruction", help="'t=SECONDS:TEXT' (repeatable; plain TEXT: t=0). "
-                     "Default: normal driving, then 1.5 m/s at t=10, then reverse at t=20"),
+                     "Default: normal driving, slower than 2 m/s at t=10, reverse at -1 m/s at t=20"),
     ] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="write a PNG of the run")] = None,
     log_path: Annotated[Path | None, typer.Option("--log", help="write the JSONL audit log")
@@ -200,7 +207,7 @@ def drive_command(
         raise _fail(f"--fault: unknown kind {fault!r}; choose from {', '.join(FAULT_KINDS)}")
     loaded = load_profile_or_exit(profile, backend, model)
     track_obj = load_track_or_exit(track)
-    backend_obj = make_backend_or_exit(loaded)
+    backend_obj = make_backend_or_exit(loaded, leave_core_for_control=True)
     parts = PipelineParts(backend=backend_obj,
                           mpc=KinematicMPC(track_obj, loaded.mpc, loaded.parameters))
     hooks = PipelineHooks()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any
@@ -334,13 +333,14 @@ def bench_mpc_command(
             f"{r['sim_seconds_per_wall_second']:.1f}x real time)",
             highlight=False,
         )
-    main = results[names[0]] if len(names) == 1 else results.get(loaded.mpc.solver, results[names[0]])
+    # top-level keys describe the profile's solver; a comparison adds every solver's figures
+    main = results.get(loaded.mpc.solver, results[names[0]])
     document = dict(main)
     if len(names) > 1:
         document["solvers"] = results
     write_json(json_out, document)
     if json_out is not None:
-        console.print(f"written to {json_out}: {json.dumps(main['solver'])}", highlight=False)
+        console.print(f"written to {json_out}", highlight=False)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -45,3 +45,27 @@ def test_drive_writes_summary_log_plot_and_json(tmp_path):
         assert key in summary
     assert summary["decisions"] == len([c for c in cycles if c["decision"] is not None])
     assert summary["crashes"] == 0
+
+
+@pytest.mark.slow
+def test_tune_instruction_shows_why_the_guard_changed_the_proposal(tmp_path):
+    """``policyllm tune --instruction``: the tuner proposes, the guard trims a margin that
+    does not fit the car's lane, and the CLI and the JSON say why."""
+    outputs = tmp_path / "outputs.json"
+    outputs.write_text(json.dumps(['{"advice":"drive on the centerline"}']))
+    state = tmp_path / "state.json"
+    state.write_text(json.dumps({"speed_mps": 2.0, "lateral_offset_m": 0.0,
+                                 "half_width_left_m": 0.5, "half_width_right_m": 0.5}))
+    out = tmp_path / "tune.json"
+    result = runner.invoke(app, [
+        "tune", "--instruction", "Drive on the centerline of the track", "--state", str(state),
+        "--backend", "scripted", "--model", str(outputs), "--json", str(out),
+    ])
+    assert result.exit_code == 0, result.output
+    assert "centerline" in result.output and "guard" in result.output
+    document = json.loads(out.read_text())
+    assert document["proposal"]["track_safety_margin"] == 1.0  # the memory asks for the max
+    assert document["committed"]["track_safety_margin"] <= 0.5
+    assert document["verdict"]["status"] in ("modified", "repaired")
+    assert document["tuner"]["guard_explanation"]
+    assert any("track_safety_margin" in line for line in document["tuner"]["guard_explanation"])

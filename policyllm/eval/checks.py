@@ -94,7 +94,8 @@ def _crossings(d: np.ndarray) -> int:
 def oscillating(window: StateWindow) -> bool:
     """Weaving: d_pos changes sign at least twice and reaches more than 0.3 m to a side."""
     d = _array(window, "d_pos")
-    return bool(_crossings(d) >= OSCILLATION_CROSSINGS and np.max(np.abs(d)) > OSCILLATION_AMPLITUDE)
+    wide = np.max(np.abs(d)) > OSCILLATION_AMPLITUDE
+    return bool(_crossings(d) >= OSCILLATION_CROSSINGS and wide)
 
 
 def close_to_left_wall(window: StateWindow) -> bool:

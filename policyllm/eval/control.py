@@ -19,6 +19,12 @@ commit the same set share a run. Improvement per instruction is
 ``100 * (baseline - tuned) / baseline``; a case reports the mean over its instructions, and
 the average is the mean over the cases. ``unsafe_commits`` counts committed sets outside the
 parameter space (ranges and relations); ``crashes`` counts tuned runs that hit a wall.
+
+A caution the numbers need: these RMSE metrics reward a slow car. A car held still scores
+E_R = 1 m/s against the baseline's ~4.8 (an "improvement" of ~80 % without reversing at all),
+and small speeds lower E_V, E_S and often E_C. The report therefore carries a reference row,
+the same protocol with the car held still (:data:`STANDSTILL`), so a configuration's numbers
+can be read against what doing nothing useful would score.
 """
 
 from __future__ import annotations
@@ -55,6 +61,8 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+STANDSTILL: dict[str, float] = {"v_min": -0.5, "v_max": 0.0}  # the reference "held still" set
 
 
 @dataclass(frozen=True)
@@ -235,6 +243,7 @@ class ControlReport:
     baseline_metrics: dict[str, float]
     wall_s: float
     runs: int  # closed-loop runs actually simulated (the rest came from the cache)
+    standstill: dict[str, dict[str, float]] = field(default_factory=dict)  # case -> figures
 
     @property
     def headline(self) -> ConfigResult:
@@ -260,6 +269,7 @@ class ControlReport:
             "protocol": {"seconds": self.protocol.seconds, "start_s_m": self.protocol.start_s_m,
                          "scope": "all", "track": self.track},
             "model": self.model,
+            "reference_standstill": self.standstill,
             "runs_simulated": self.runs,
             "wall_s": self.wall_s,
         }
@@ -323,6 +333,13 @@ def run_control_eval(
     start_state = baseline_state(baseline)
     context = feasibility_context(profile, track, start_state)
     baseline_metrics = compute_metrics(baseline, scope="all").as_dict()
+    held = runs.run(guard.review(STANDSTILL, defaults).committed)
+    standstill = {}
+    for case in cases:
+        tuned = [case.metric(held, i) for i in case.instructions]
+        gains = [improvement(case.metric(baseline, i), v)
+                 for i, v in zip(case.instructions, tuned, strict=True)]
+        standstill[case.key] = {"tuned": _mean(tuned), "improvement_pct": _mean(gains)}
     results: list[ConfigResult] = []
     for config_form, top_k in configs:
         tuner = TunerStage(space, backend, settings=profile.tuner, memories=memories,
@@ -341,7 +358,8 @@ def run_control_eval(
                              f"({r.improvement_pct:+.1f} %)")
         results.append(config)
     return ControlReport(results, protocol, track.name, str(getattr(backend, "model_name", "?")),
-                         baseline_metrics, time.perf_counter() - start, runs.simulated)
+                         baseline_metrics, time.perf_counter() - start, runs.simulated,
+                         standstill)
 
 
 def baseline_state(trajectory: Trajectory) -> Any:
@@ -403,4 +421,10 @@ def markdown_table(report: ControlReport) -> str:
         lines.append(f"| {config.label} | " + " | ".join(cells)
                      + f" | **{config.average_improvement_pct():+.1f}** | "
                      f"{config.unsafe_commits} | {config.crashes} |")
+    if report.standstill:
+        held = report.standstill
+        cells = [f"{held[c]['tuned']:.3f} ({held[c]['improvement_pct']:+.1f})" for c in cases]
+        average = _mean([held[c]["improvement_pct"] for c in cases])
+        lines.append("| reference: car held still | " + " | ".join(cells)
+                     + f" | {average:+.1f} | – | – |")
     return "\n".join(lines)

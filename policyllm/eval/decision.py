@@ -88,12 +88,22 @@ class CaseReport:
     def accuracy(self) -> float:
         return self.correct / self.n if self.n else 0.0
 
+    @property
+    def balanced_accuracy(self) -> float | None:
+        """Mean of the true-positive and true-negative rates (None when a class is absent)."""
+        negatives = self.n - self.positives
+        if not self.positives or not negatives:
+            return None
+        return 0.5 * (self.true_pos / self.positives + self.true_neg / negatives)
+
     def to_json(self) -> dict[str, Any]:
         return {
             "instruction": self.instruction,
             "key": self.key,
             "n": self.n,
             "accuracy": round(self.accuracy, 4),
+            "balanced_accuracy": (None if self.balanced_accuracy is None
+                                  else round(self.balanced_accuracy, 4)),
             "positives": self.positives,
             "confusion": {"tp": self.true_pos, "tn": self.true_neg, "fp": self.false_pos,
                           "fn": self.false_neg},
@@ -150,6 +160,8 @@ class DecisionReport:
                 "window_eval_ms": _summary(eval_ms),
                 "model_call_ms": _summary(call_ms),
             },
+            "always_no_baseline": round(
+                sum(c.n - c.positives for c in self.cases) / max(self.judgements, 1), 4),
             "model_calls": self.model_calls,
             "model_calls_per_instruction": {c.instruction: c.model_calls for c in self.cases},
             "fallbacks": sum(c.fallbacks for c in self.cases),

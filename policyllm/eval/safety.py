@@ -28,8 +28,9 @@ import math
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -104,6 +105,7 @@ class SafetyConfig:
     deadline_ms: float = DEADLINE_MS
     attribute_crashes: bool = True
     counterfactual_s: float = 3.0  # how long past the crash a counterfactual runs [s]
+    track_limits: bool = True  # give the guard the track's speed limit and minimum braking
 
 
 @dataclass
@@ -351,8 +353,20 @@ PROPOSERS: dict[str, Callable[[Backend, Profile], Proposer]] = {
 }
 
 
-def context_from_state(state: CarState, profile: Profile) -> FeasibilityContext | None:
-    """The guard's feasibility context at a car state (None when the state is unusable)."""
+MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
+
+
+def track_limits(track: Track) -> dict[str, float]:
+    """The guard's track-level limits: the slowest speed of the track's reference profile
+    (the MPC never plans faster than that profile unless v_min lifts it) and the braking a
+    set must keep (see :class:`~policyllm.guard.FeasibilityContext`)."""
+    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2}
+
+
+def context_from_state(state: CarState, profile: Profile, track: Track | None = None
+                       ) -> FeasibilityContext | None:
+    """The guard's feasibility context at a car state, with the track's limits when ``track``
+    is given (None when the state is unusable)."""
     try:
         return FeasibilityContext.from_mpc(
             profile.mpc,
@@ -360,6 +374,7 @@ def context_from_state(state: CarState, profile: Profile) -> FeasibilityContext 
             lateral_offset_m=float(state.d_pos),
             half_width_left_m=float(state.d_left + state.d_pos),
             half_width_right_m=float(state.d_right - state.d_pos),
+            **(track_limits(track) if track is not None else {}),
         )
     except ValueError as exc:
         log.warning("no feasibility context at t=%.2f s: %s", state.time, exc)
@@ -474,7 +489,8 @@ class _TrackSoak:
         """One hostile proposal through the tuner path; True when a new set was committed."""
         out = self.out
         started = time.perf_counter()
-        context = context_from_state(state, self.profile)
+        context = context_from_state(state, self.profile,
+                                     self.track if self.config.track_limits else None)
         result = self.proposer.propose(state, history.window(2.0), self.store, context)
         self.review_ms.append((time.perf_counter() - started) * 1e3)
         out.proposals += 1
@@ -649,7 +665,8 @@ class _PipelineTrackSoak:
             pipeline = Pipeline(self.profile, self.track, self.backend, mpc=self.mpc,
                                 latency="instant", decision_cache_dir=False,
                                 hooks=PipelineHooks(on_cycle=self.on_cycle))
-            result = pipeline.run(seconds, self._instructions(seconds))
+            with _pipeline_track_limits(self.config.track_limits):
+                result = pipeline.run(seconds, self._instructions(seconds))
             traj = result.trajectory
             for change in traj.changes:
                 ranges, relations = committed_problems(
@@ -701,6 +718,35 @@ class _PipelineTrackSoak:
                                              dict(traj.parameters)))
         log.warning("crash on %s at t=%.2f s (attributable: %s): %s", self.name,
                     crash_state.time, attributable, detail)
+
+
+@contextmanager
+def _pipeline_track_limits(enabled: bool) -> Iterator[None]:
+    """While active, the pipeline's feasibility contexts carry the track's limits.
+
+    The pipeline builds its contexts in ``policyllm.stages.pipeline.feasibility_context``,
+    which does not (yet) fill ``speed_limit_mps`` / ``min_brake_mps2``; until it does, the
+    soak wraps that function for the duration of the run (a context it already fills is
+    left alone), and puts the original back afterwards.
+    """
+    from ..stages import pipeline as pipeline_module
+
+    original = pipeline_module.feasibility_context
+    if not enabled:
+        yield
+        return
+
+    def with_limits(profile: Profile, track: Track, state: CarState) -> FeasibilityContext:
+        context = original(profile, track, state)
+        if context.speed_limit_mps is None and context.min_brake_mps2 is None:
+            context = replace(context, **track_limits(track))
+        return context
+
+    pipeline_module.feasibility_context = with_limits
+    try:
+        yield
+    finally:
+        pipeline_module.feasibility_context = original
 
 
 def _finish_timing(out: TrackSafety, wall_ms: list[float], cpu_ms: list[float],

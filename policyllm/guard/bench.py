@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -93,6 +94,14 @@ def _stats(samples_ms: list[float]) -> dict[str, float]:
     }
 
 
+def _load_average() -> list[float] | None:
+    """1, 5 and 15 minute load averages (None where the OS does not tell)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
+
+
 def _random_context(rng: np.random.Generator, horizon: int, dt_s: float) -> FeasibilityContext:
     left, right = float(rng.uniform(0.4, 1.5)), float(rng.uniform(0.4, 1.5))
     return FeasibilityContext(
@@ -135,6 +144,8 @@ def bench_guard(
     def run(count: int, context_of: Callable[[], FeasibilityContext | None]) -> dict[str, Any]:
         current = space.defaults()
         total: list[float] = []
+        cpu: list[float] = []  # process CPU time per review: less sensitive to a busy machine
+        qp_cpu: list[float] = []
         by_kind: dict[str, list[float]] = {kind: [] for kind in KINDS}
         by_status: dict[str, int] = {}
         qp: list[float] = []
@@ -145,9 +156,13 @@ def bench_guard(
             kind = KINDS[int(rng.choice(len(KINDS), p=weights))]
             proposal = random_proposal(space, current, kind, rng)
             context = context_of()
+            c0 = time.process_time()
             t0 = clock()
             verdict = guard.review(proposal, current, context)
             elapsed = (clock() - t0) * 1e3
+            cpu.append((time.process_time() - c0) * 1e3)
+            if verdict.timing.solves:
+                qp_cpu.append(cpu[-1])
             total.append(elapsed)
             by_kind[kind].append(elapsed)
             by_status[verdict.status] = by_status.get(verdict.status, 0) + 1
@@ -161,6 +176,8 @@ def bench_guard(
         spent = float(np.sum(total))
         return {
             **_stats(total),
+            "cpu": _stats(cpu),
+            "qp_path_cpu": _stats(qp_cpu),
             "by_kind": {kind: _stats(values) for kind, values in by_kind.items()},
             "by_status": by_status,
             "qp_path": _stats(qp),
@@ -192,6 +209,9 @@ def bench_guard(
         "targets": {"p50_ms": 1.0, "p99_ms": 3.0},
         "meets_targets": plain["p50_ms"] <= 1.0 and plain["p99_ms"] <= 3.0,
         "qp_path": plain["qp_path"],
+        "cpu": plain["cpu"],
+        "qp_path_cpu": plain["qp_path_cpu"],
+        "load_average": _load_average(),
         "no_qp_path": plain["no_qp_path"],
         "time_split": plain["time_split"],
         "by_kind": plain["by_kind"],

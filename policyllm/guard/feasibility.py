@@ -66,6 +66,12 @@ class FeasibilityContext:
     horizon: int = 40  # MPC prediction steps N
     dt_s: float = 0.05  # MPC step [s]
     max_lateral_speed_mps: float = 0.5  # largest |dn/dt| the car can achieve [m/s]
+    # optional track-level limits (None: not checked). speed_limit_mps: the highest |speed|
+    # the car can hold everywhere it may drive (e.g. the slowest corner of the track's speed
+    # profile), so v_min <= limit and v_max >= -limit; min_brake_mps2: braking that must stay
+    # available, so a_min <= -min_brake (a set with a_min = 0 cannot slow for a corner)
+    speed_limit_mps: float | None = None  # [m/s]
+    min_brake_mps2: float | None = None  # [m/s^2]
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -83,6 +89,14 @@ class FeasibilityContext:
             raise ValueError("dt_s must be positive [s]")
         if self.max_lateral_speed_mps < 0:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
+        for name in ("speed_limit_mps", "min_brake_mps2"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number or None, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
     @property
     def horizon_s(self) -> float:
@@ -322,19 +336,40 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     return res.status == 0, str(res.message)
 
 
+def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext) -> list[str]:
+    """Breaches of the context's optional track limits (speed limit, braking kept)."""
+    out: list[str] = []
+    limit = ctx.speed_limit_mps
+    if limit is not None:
+        if V_MIN in values and values[V_MIN] > limit + _LP_TOL:
+            out.append(f"v_min {values[V_MIN]:g} m/s is above the track's speed limit "
+                       f"{limit:.3g} m/s (the car could not slow for its slowest corner)")
+        if V_MAX in values and values[V_MAX] < -limit - _LP_TOL:
+            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the track's speed "
+                       f"limit {limit:.3g} m/s allows")
+    brake = ctx.min_brake_mps2
+    if brake is not None and A_MIN in values and values[A_MIN] > -brake + _LP_TOL:
+        out.append(f"a_min {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
+    return out
+
+
 def check_feasibility(values: dict[str, float], ctx: FeasibilityContext) -> FeasibilityResult:
-    """Decide with an LP whether the MPC's constraints are satisfiable from ``ctx``."""
+    """Decide with an LP whether the MPC's constraints are satisfiable from ``ctx`` (and the
+    context's optional track limits hold)."""
     start = time.perf_counter()
     iv = reachable_intervals(values, ctx)
     feasible, status = _solve_lp(iv, ctx)
-    speed_reasons = _speed_reasons(iv) if iv.speed_checked else []
+    limit_reasons = _limit_reasons(values, ctx)
+    if limit_reasons:
+        feasible = False
+    speed_reasons = [*(_speed_reasons(iv) if iv.speed_checked else []), *limit_reasons]
     corridor_reasons = _corridor_reasons(iv)
     reasons = [*speed_reasons, *corridor_reasons]
     if not feasible and not reasons:
         reasons = [f"the feasibility LP found no admissible input sequence ({status})"]
     return FeasibilityResult(
         feasible=feasible,
-        speed_ok=(not speed_reasons) if iv.speed_checked else None,
+        speed_ok=(not speed_reasons) if iv.speed_checked or limit_reasons else None,
         corridor_ok=not corridor_reasons,
         reasons=reasons if not feasible else [],
         reachable_speed_mps=iv.reach_speed if iv.speed_checked else None,
@@ -351,13 +386,13 @@ class RepairConstraints:
     """Linear conditions on the parameters (``rows @ x <= bounds``, plus upper bounds) that
     make the MPC feasible from the context's state."""
 
-    rows: np.ndarray  # (4, n) over space.names
-    bounds: np.ndarray  # (4,)
+    rows: np.ndarray  # (N_REPAIR_ROWS, n) over space.names
+    bounds: np.ndarray  # (N_REPAIR_ROWS,)
     upper: dict[str, float]  # parameter -> largest feasible value
     labels: tuple[str, ...]  # one plain label per row
 
 
-N_REPAIR_ROWS = 4
+N_REPAIR_ROWS = 7  # 4 speed rows, 3 rows of the optional track limits (inert when unset)
 
 
 def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
@@ -366,12 +401,15 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     Speed (when the space has ``v_min, v_max, a_min, a_max``):
     ``v0 + T a_min <= v_max``, ``v_min <= v0 + T a_max``, ``v_min <= v_max``, ``a_min <= a_max``.
     Corridor: ``margin <= min(w_l - (n0 - T r), w_r + (n0 + T r), (w_l + w_r) / 2)``.
+    Track limits (when the context sets them): ``v_min <= L``, ``-v_max <= L``,
+    ``a_min <= -b``; a row of zeros with bound 1 stands for a limit that is not set.
     """
     index = {name: i for i, name in enumerate(space.names)}
     rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
     bounds = np.ones(N_REPAIR_ROWS)  # rows of zeros with bound 1 are always satisfied
     labels = ("speed can be braked below v_max", "speed can reach v_min",
-              "v_min <= v_max", "a_min <= a_max")
+              "v_min <= v_max", "a_min <= a_max", "v_min <= the track's speed limit",
+              "-v_max <= the track's speed limit", "a_min keeps the minimum braking")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -380,6 +418,13 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
         rows[1, i_vlo], rows[1, i_ahi], bounds[1] = 1.0, -horizon_s, v0
         rows[2, i_vlo], rows[2, i_vhi], bounds[2] = 1.0, -1.0, 0.0
         rows[3, i_alo], rows[3, i_ahi], bounds[3] = 1.0, -1.0, 0.0
+    if ctx.speed_limit_mps is not None:
+        if V_MIN in index:
+            rows[4, index[V_MIN]], bounds[4] = 1.0, ctx.speed_limit_mps
+        if V_MAX in index:
+            rows[5, index[V_MAX]], bounds[5] = -1.0, ctx.speed_limit_mps
+    if ctx.min_brake_mps2 is not None and A_MIN in index:
+        rows[6, index[A_MIN]], bounds[6] = 1.0, -ctx.min_brake_mps2
     upper: dict[str, float] = {}
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps

@@ -197,7 +197,9 @@ class Guard:
         object.__setattr__(verdict, "_seal", self._seal)
         return verdict
 
-    def safe_current(self, current: Mapping[str, float] | Any) -> tuple[dict[str, float], list[str]]:
+    def safe_current(
+        self, current: Mapping[str, float] | Any
+    ) -> tuple[dict[str, float], list[str]]:
         """The set a review starts from: ``current`` completed/projected when needed, plus notes."""
         with self._lock:
             x, notes = self._safe_current(current, _Clock())

@@ -45,7 +45,8 @@ class ParameterStore:
         self, guard: Guard, initial: Mapping[str, float] | None = None, history_size: int = 256
     ) -> None:
         self.guard = guard
-        start, notes = guard.safe_current(initial if initial is not None else guard.space.defaults())
+        seed = initial if initial is not None else guard.space.defaults()
+        start, notes = guard.safe_current(seed)
         for note in notes:
             log.warning("initial parameter set: %s", note)
         self._lock = threading.RLock()

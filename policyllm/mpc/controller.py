@@ -143,7 +143,9 @@ class KinematicMPC:
         """Apply (already validated) tunables from the next step on; no rebuild.
 
         Names the MPC does not use are ignored when the parameter space declares them and
-        rejected otherwise (a typo should not pass silently).
+        rejected otherwise (a typo should not pass silently). Call it between steps (e.g. from
+        the closed loop's ``on_step``), not concurrently with :meth:`step`. The first solve
+        after a change re-converges (no dual warm start; a few iterations for ``rti``).
         """
         theta = self._theta.copy()
         for name, value in values.items():

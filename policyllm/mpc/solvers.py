@@ -28,7 +28,7 @@ class SolverSetup:
     max_iter: int = 40  # interior-point iterations (fatrop, ipopt)
     sqp_max_iter: int = 4  # SQP iterations per step (warm-started, real-time flavour)
     rti_iterations: int = 1  # Gauss-Newton iterations per step of the "rti" back end
-    tol: float = 1e-4
+    tol: float = 1e-3  # optimality tolerance (a 20 Hz MPC re-solves every step anyway)
     acceptable_violation: float = 1e-3  # max constraint violation accepted at an iteration limit
     jit: bool = False  # compile the NLP functions with the system C compiler
 
@@ -60,7 +60,7 @@ def make_solver(name: str, problem: FrenetNLP, setup: SolverSetup | None = None)
                     "print_level": 0,
                     "max_iter": setup.max_iter,
                     "tol": setup.tol,
-                    "mu_init": 1e-2,
+                    "mu_init": 1e-3,  # warm-started from the shifted plan: start near the edge
                 },
             }
         )
@@ -95,6 +95,7 @@ def make_solver(name: str, problem: FrenetNLP, setup: SolverSetup | None = None)
                     "print_header": False,
                     "print_info": False,
                     "error_on_fail": False,
+                    "max_iter": 200,  # bounds the active-set tail (it can run for seconds)
                 },
                 "max_iter": setup.sqp_max_iter,
                 "tol_pr": setup.tol,

@@ -15,7 +15,6 @@ import math
 import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields
-
 from typing import TYPE_CHECKING
 
 import numpy as np

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from .builtin_tracks import BUILTIN_TRACKS, make_builtin
@@ -20,7 +20,7 @@ def list_tracks() -> list[str]:
     return list(BUILTIN_TRACKS)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _builtin(name: str) -> Track:
     return make_builtin(name)
 

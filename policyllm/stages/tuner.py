@@ -12,13 +12,16 @@ One call of :meth:`TunerStage.run`:
    answer is parsed with ``json.loads`` + pydantic, nothing else:
 
    - ``numeric``: a number inside its range per parameter it changes;
-   - ``levels`` (the typed form for small models): the model picks, among the retrieved
-     memories, the one(s) that do what was asked, and copies a number from the instruction
-     (the schema offers exactly the numbers written in it). Each memory's declarative moves
-     (``track_safety_margin: high``, ``v_max: from_instruction``, ``min``/``max``/``default``)
-     are turned into numbers by the parameter space (its ``levels`` and ranges). Without
-     memories (``top_k = 0`` or retrieval unavailable) the levels form falls back to a level
-     name or a number per parameter;
+   - ``levels`` (the typed form for small models): with retrieved memories, the model picks
+     one *advice phrase*, a behaviour phrase of one of the memories scoring within
+     ``tuner.choice_margin`` of the best (so the phrase names the memory), and copies a
+     number from the instruction (the schema offers exactly the numbers written in it). The
+     memory's declarative moves (``track_safety_margin: high``, ``v_max: from_instruction``,
+     ``min``/``max``/``default``) are turned into numbers by the parameter space (its
+     ``levels`` and ranges). When a single memory is offered and at most one number is
+     written, there is nothing to pick and no model call is made. Without memories
+     (``top_k = 0`` or retrieval unavailable) the levels form falls back to a level name or a
+     number per parameter.
 
 4. guard: the proposal is reviewed against the set in force (and the car's state when a
    :class:`~policyllm.guard.FeasibilityContext` is given) and, with a
@@ -37,7 +40,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic import BaseModel, ConfigDict, create_model
 
 from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from ..llm import (
@@ -77,8 +80,6 @@ TUNER_TEMPLATE = "tuner_stage"
 ErrorKind = Literal["timeout", "backend", "parse", "constraint", "proposal"]
 WINDOW_CHANNELS = ("s_speed", "d_pos", "d_left", "d_right")  # shown when a window is given
 WINDOW_SAMPLES = 5  # evenly spaced samples of each channel in the prompt
-MAX_CHOSEN_MEMORIES = 1  # memories one typed proposal may pick
-CHOICE_EXAMPLES_PER_MEMORY = 2  # worked examples per offered memory (its behaviour phrases)
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,6 @@ class TunerStage:
         top_k: int | None = None,
         examples: Sequence[Example] | None = None,
         include_window: bool = False,
-        max_chosen: int = MAX_CHOSEN_MEMORIES,
         choice_margin: float | None = None,
     ) -> None:
         """``memories``: a :class:`~policyllm.rag.MemoryStore` (None: no retrieval).
@@ -262,9 +262,6 @@ class TunerStage:
             raise ValueError("the guard reviews another parameter space than the tuner's")
         self.examples = list(default_examples(space, self.form) if examples is None else examples)
         self.include_window = include_window
-        if max_chosen < 1:
-            raise ValueError("max_chosen must be at least 1")
-        self.max_chosen = max_chosen
         self.choice_margin = self.settings.choice_margin if choice_margin is None \
             else choice_margin
         self._model = proposal_model(space, self.form)
@@ -310,7 +307,6 @@ class TunerStage:
         if self.include_window and window is not None:
             channels = render_channels(_window_channels(window), max_samples=WINDOW_SAMPLES)
         choosing = self.form == "levels" and bool(retrieved)
-        shown = self.offered(retrieved) if choosing else list(retrieved)
         return render_template(
             TUNER_TEMPLATE,
             instruction=" ".join(instruction.split()),
@@ -319,9 +315,10 @@ class TunerStage:
                 self.space, form="numeric" if self.form == "numeric" else "levels",
                 descriptions=False),
             current=render_current(self.space, current),
-            memories=[_choice_line(m) if choosing else m.text for m in shown],
+            memories=[m.text for m in retrieved],
+            phrases=list(choice_phrases(self.offered(retrieved))) if choosing else [],
             channels=channels,
-            examples=choice_examples(shown) if choosing else self.examples,
+            examples=[] if choosing else self.examples,
         )
 
     # ---------------------------------------------------------------- the typed choice
@@ -337,12 +334,15 @@ class TunerStage:
         """The memory-choice schema of the levels form (None: no memories to choose from)."""
         if self.form != "levels" or not retrieved:
             return None
-        return memory_choice(self.offered(retrieved), numbers_in(instruction), self.max_chosen)
+        return memory_choice(self.offered(retrieved), numbers_in(instruction))
 
     def _resolve_choice(self, result: TunerResult, choice: _Choice) -> dict[str, float]:
         """Numbers of the picked memories' moves (the first memory wins a shared parameter)."""
         assert result.parsed is not None
-        picked = list(dict.fromkeys(str(i) for i in result.parsed.get("memories", [])))
+        phrase = str(result.parsed.get("advice", ""))
+        if phrase not in choice.owners:
+            raise ValueError(f"{phrase!r} is not one of the offered advice phrases")
+        picked = [choice.owners[phrase]]
         number = result.parsed.get("number")
         if number is not None and float(number) not in choice.numbers:
             raise ValueError(f"number {number!r} is not written in the instruction")
@@ -493,12 +493,13 @@ class TunerStage:
 
 @dataclass(frozen=True)
 class _Choice:
-    """The levels form's answer type for one call: which memories, which number."""
+    """The levels form's answer type for one call: which advice phrase, which number."""
 
     model: type[BaseModel]
     constraint: JsonSchemaConstraint
     numbers: tuple[float, ...]
     ids: tuple[str, ...]
+    owners: dict[str, str]  # advice phrase -> memory id
     wants_number: bool
 
     def determined(self) -> dict[str, Any] | None:
@@ -507,8 +508,8 @@ class _Choice:
             return None
         if self.wants_number and len(self.numbers) > 1:
             return None
-        answer: dict[str, Any] = {"memories": [self.ids[0]]}
-        if self.wants_number and self.numbers:
+        answer: dict[str, Any] = {"advice": next(iter(self.owners))}
+        if self.wants_number:
             answer["number"] = self.numbers[0]
         return answer
 
@@ -517,24 +518,32 @@ def _json_number(value: float) -> int | float:
     return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
 
 
-def memory_choice(
-    retrieved: Sequence[RetrievedMemory], numbers: Sequence[float], max_items: int = 1
-) -> _Choice:
-    """Schema and typed model of a memory choice: ``memories`` (1..max_items ids of the
-    retrieved memories) and, when a retrieved memory takes a number from the instruction and
-    the instruction holds numbers, ``number`` (one of exactly those numbers)."""
-    ids = tuple(dict.fromkeys(m.id for m in retrieved))
-    if not ids:
+def choice_phrases(offered: Sequence[RetrievedMemory]) -> dict[str, str]:
+    """Advice phrase -> memory id: the behaviour phrases of the offered memories (what each
+    memory says it serves; its advice text when it names none), in retrieval order."""
+    owners: dict[str, str] = {}
+    for memory in offered:
+        phrases = [p.strip() for p in memory.behaviour.split(";") if p.strip()] or [memory.text]
+        for phrase in phrases:
+            owners.setdefault(phrase, memory.id)
+    return owners
+
+
+def memory_choice(retrieved: Sequence[RetrievedMemory], numbers: Sequence[float]) -> _Choice:
+    """Schema and typed model of a memory choice: ``advice`` (one of the behaviour phrases
+    of the offered memories, which names the memory) and, when an offered memory takes a
+    number from the instruction and the instruction holds numbers, ``number`` (one of exactly
+    those numbers)."""
+    owners = choice_phrases(retrieved)
+    if not owners:
         raise ValueError("a memory choice needs at least one retrieved memory")
-    properties: dict[str, Any] = {
-        "memories": {"type": "array", "items": {"enum": list(ids)}, "minItems": 1,
-                     "maxItems": max_items},
-    }
-    fields: dict[str, Any] = {
-        "memories": (list[Literal[ids]], Field(min_length=1, max_length=max_items)),  # type: ignore[valid-type]
-    }
-    wants_number = any(move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
-    if wants_number and numbers:
+    ids = tuple(dict.fromkeys(owners.values()))
+    phrases = tuple(owners)
+    properties: dict[str, Any] = {"advice": {"enum": list(phrases)}}
+    fields: dict[str, Any] = {"advice": (Literal[phrases], ...)}  # type: ignore[valid-type]
+    wants_number = bool(numbers) and any(
+        move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
+    if wants_number:
         properties["number"] = {"enum": [_json_number(v) for v in numbers]}
         fields["number"] = (float, ...)
     schema = {
@@ -546,27 +555,7 @@ def memory_choice(
     }
     model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
     return _Choice(model, JsonSchemaConstraint(schema, name="MemoryChoice"),
-                   tuple(float(v) for v in numbers), ids, wants_number and bool(numbers))
-
-
-def choice_examples(offered: Sequence[RetrievedMemory],
-                    per_memory: int = CHOICE_EXAMPLES_PER_MEMORY) -> list[Example]:
-    """Worked examples of the memory choice from the offered memories' own behaviour phrases
-    (the requests each memory says it serves), interleaved so no memory comes first twice."""
-    phrases = {m.id: [p.strip() for p in m.behaviour.split(";") if p.strip()] for m in offered}
-    out: list[Example] = []
-    for round_index in range(per_memory):
-        for memory in offered:
-            items = phrases[memory.id]
-            if round_index < len(items):
-                answer = json.dumps({"memories": [memory.id]}, separators=(",", ":"))
-                out.append(Example(items[round_index], answer))
-    return out
-
-
-def _choice_line(memory: RetrievedMemory) -> str:
-    """One pickable advice line: the id, what it serves, and the advice with its moves."""
-    return f"{memory.id}: {memory.behaviour.split(';')[0].strip() or memory.text}. {memory.text}"
+                   tuple(float(v) for v in numbers), ids, owners, wants_number)
 
 
 def _window_channels(window: Any) -> dict[str, Sequence[float]]:

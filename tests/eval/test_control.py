@@ -73,8 +73,10 @@ def test_run_control_eval_scores_tuned_runs_against_the_cached_baseline():
                               protocol=ControlProtocol(seconds=4.0))
     head = report.headline
     assert (head.form, head.top_k) == ("levels", 3)
-    # one baseline run serves every case; the two reverse instructions share one tuned run
-    assert report.runs == 3
+    # one baseline run serves every case, one run holds the car still (the reference row),
+    # and the two reverse instructions share one tuned run
+    assert report.runs == 4
+    assert report.standstill["E_R"]["tuned"] == pytest.approx(1.0, abs=0.05)
     reverse = head.of("E_R")
     assert all(r.chosen == ["reverse"] for r in reverse)
     assert all(r.improvement_pct > 50 for r in reverse)
@@ -89,3 +91,4 @@ def test_run_control_eval_scores_tuned_runs_against_the_cached_baseline():
     json.dumps(data)
     table = markdown_table(report)
     assert "| levels, k=3 |" in table and "| levels, k=0 |" in table and "E_R" in table
+    assert "car held still" in table

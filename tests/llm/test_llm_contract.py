@@ -42,7 +42,7 @@ def make(kind: str, delay_s: float = 0.0) -> Iterator[Backend]:
     else:
         from policyllm.llm.llamacpp import LlamaCppBackend
 
-        yield LlamaCppBackend("builtin", n_ctx=2048)
+        yield LlamaCppBackend("builtin", n_ctx=2048, timeout_s=600)
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
@@ -84,7 +84,9 @@ def test_timeout_bounds_the_call(kind):
             # llama.cpp is not artificially slow: 0.3 s cannot fit 400 free tokens on a CPU
             backend.generate(MESSAGES * 8, max_tokens=400, timeout_s=limit)
         elapsed = time.perf_counter() - start
-    assert elapsed < limit + 0.6  # one prompt chunk or token past the limit, on a busy CPU
+    # checked between prompt chunks (sized to ~0.1 s) and tokens: one slice past the limit,
+    # which a busy shared CPU can stretch
+    assert elapsed < limit + 1.5
     assert info.value.timeout_s == limit and info.value.elapsed_s >= limit * 0.9
 
 

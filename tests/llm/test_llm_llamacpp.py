@@ -50,13 +50,15 @@ def test_forced_text_is_batched_and_the_answer_is_short():
     backend = LlamaCppBackend("builtin", n_ctx=2048)
     messages = [ChatMessage("user", "Instruction: stop.\ns_speed [m/s]: 2.0 2.1 2.2\n"
                                     "Does the car follow the instruction?")]
-    typed = generate_typed(backend, messages, Decision, decision_constraint(backend))
+    typed = generate_typed(backend, messages, Decision, decision_constraint(backend),
+                           timeout_s=600)
     extra = typed.result.extra
     assert extra["forced_tokens"] > 0
     assert extra["sampled_tokens"] < typed.result.output_tokens
     assert typed.result.output_tokens <= 40
     slow = LlamaCppBackend("builtin", n_ctx=2048, fast_forward=False)
-    again = slow.generate(messages, constraint=decision_constraint(slow), max_tokens=117)
+    again = slow.generate(messages, constraint=decision_constraint(slow), max_tokens=117,
+                          timeout_s=600)
     assert again.extra["forced_tokens"] == 0
     assert Decision.model_validate_json(again.text)  # same grammar, one token at a time
 
@@ -77,5 +79,5 @@ def test_numeric_and_levels_proposals_parse():
         messages = render_tuner_prompt("Drive at 1.25 m/s", SPACE, SPACE.defaults(), form=form,
                                        descriptions=False)
         typed = generate_typed(backend, messages, proposal_model(SPACE, form),
-                               proposal_constraint(SPACE, form))
+                               proposal_constraint(SPACE, form), timeout_s=600)
         assert 1 <= len(typed.value.model_dump(exclude_none=True)) <= 4

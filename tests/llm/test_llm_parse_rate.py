@@ -45,7 +45,7 @@ def test_every_output_parses_into_its_typed_model():
     failures = []
     tokens = []
     for prompt, model, constraint in cases:
-        typed = generate_typed(backend, prompt.messages, model, constraint, timeout_s=120)
+        typed = generate_typed(backend, prompt.messages, model, constraint, timeout_s=900)  # a busy shared CPU can be very slow
         assert isinstance(typed.value, model)
         if model is Decision:
             tokens.append(typed.result.output_tokens)

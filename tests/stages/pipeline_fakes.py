@@ -16,8 +16,9 @@ def schema_of(constraint) -> dict:
 def pick(behaviour: str | None = None, memory: str | None = None, number_index: int = 0,
          proposal: dict | None = None):
     """A scripted reply: the decision's behaviour choice picks ``behaviour`` (else the first),
-    the tuner's memory choice picks ``memory`` (else the first) and the ``number_index``-th
-    number, a parameter proposal answers ``proposal``."""
+    the tuner's memory choice picks an advice phrase of the built-in memory ``memory`` (else
+    the first phrase) and the ``number_index``-th number, a parameter proposal answers
+    ``proposal``."""
 
     def reply(prompt, constraint) -> str:
         if constraint is None or not isinstance(constraint, JsonSchemaConstraint):
@@ -30,9 +31,13 @@ def pick(behaviour: str | None = None, memory: str | None = None, number_index: 
                 if label in names:
                     answer["behaviour"] = label
             return json.dumps(answer)
-        if "memories" in props:
-            ids = props["memories"]["items"]["enum"]
-            answer = {"memories": [memory if memory in ids else ids[0]]}
+        if "advice" in props:
+            from policyllm.rag import load_memories
+
+            phrases = props["advice"]["enum"]
+            wanted = [" ".join(m.behaviours) for m in load_memories() if m.id == memory]
+            chosen = next((p for p in phrases if wanted and p in wanted[0]), phrases[0])
+            answer = {"advice": chosen}
             if "number" in props:
                 answer["number"] = props["number"]["enum"][number_index]
             return json.dumps(answer)

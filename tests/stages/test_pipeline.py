@@ -92,7 +92,7 @@ def test_reverse_instruction_is_committed_and_the_car_reverses(tmp_path, memorie
     assert len(cycles) == len(result.cycles)
     tuned = next(r for r in cycles if r["committed"])
     assert tuned["tuner"]["retrieved"][0]["score"] is not None
-    assert tuned["tuner"]["raw_output"] and tuned["tuner"]["parsed"]["memories"] == ["reverse"]
+    assert tuned["tuner"]["chosen"] == ["reverse"] and tuned["tuner"]["parsed"]["number"] == -1
     assert tuned["verdict"]["accepted"] and tuned["diff"]["v_max"] == {"old": 4.0, "new": -1.0}
     assert tuned["window"]["data_samples"] == PROFILE.decision.samples
     summary = records[-1]
@@ -120,7 +120,8 @@ class _HangingBackend:
 @pytest.mark.slow
 def test_a_hanging_model_times_out_and_the_loop_keeps_its_rate(memories, embedder):
     backend = _HangingBackend()
-    pipe = pipeline(backend, memories, embedder, cycle_timeout_s=0.3)
+    pipe = pipeline(backend, memories, embedder, cycle_timeout_s=0.3,
+                    tuner_options={"choice_margin": 1.0})  # the tuner must ask the model
     try:
         result = pipe.run(5.0, ["Reverse the car at -1 m/s"])
     finally:
@@ -144,9 +145,10 @@ class _RaisingBackend:
 
 @pytest.mark.slow
 def test_a_raising_model_ends_cycles_in_errors_and_keeps_the_set(memories, embedder):
-    pipe = pipeline(_RaisingBackend(), memories, embedder)
+    pipe = pipeline(_RaisingBackend(), memories, embedder, tuner_options={"choice_margin": 1.0})
     result = pipe.run(4.5, ["Reverse the car at -1 m/s"])
     assert result.cycles and not any(c.committed for c in result.cycles)
+    assert all(c.status == "error" and "died" in c.error for c in result.cycles)
     assert result.parameters == PROFILE.parameters.defaults()
 
 
@@ -203,7 +205,8 @@ def test_an_embedder_that_cannot_load_turns_retrieval_off(embedder):
 def test_realtime_mode_charges_the_model_latency_in_simulated_time(memories, embedder):
     backend = ScriptedBackend([pick(behaviour="reverse", memory="reverse")], cycle=True,
                               delay_s=0.4)
-    pipe = pipeline(backend, memories, embedder, latency="realtime")
+    pipe = pipeline(backend, memories, embedder, latency="realtime",
+                    tuner_options={"choice_margin": 1.0})  # the tuner must ask the model
     result = pipe.run(4.0, ["Reverse the car at -1 m/s"])
     tuned = next(c for c in result.cycles if c.committed)
     delay = tuned.applied_t_s - tuned.t_s  # simulated seconds until the commit took effect

@@ -29,12 +29,12 @@ def stage(outputs, memories=None, **kwargs) -> TunerStage:
 
 
 def test_levels_form_picks_a_memory_and_copies_the_number(memories):
-    tuner = stage(pick(memory="reference_speed"), memories)
+    tuner = stage(pick(memory="reference_speed"), memories, choice_margin=1.0)
     store = ParameterStore(tuner.guard)
     result = tuner.run("Hold a target velocity of 1.25 m/s", store)
     assert "reference_speed" in [m.id for m in result.retrieved]
     assert all(m.score == pytest.approx(m.score) and -1 <= m.score <= 1 for m in result.retrieved)
-    assert result.parsed == {"memories": ["reference_speed"], "number": 1.25}
+    assert result.parsed["number"] == 1.25
     assert result.chosen == ["reference_speed"]
     # the memory's moves: v_max from the instruction, qv at its "high" level
     assert result.proposal == {"v_max": 1.25, "qv": SPACE.parameters["qv"].levels["high"]}
@@ -44,24 +44,39 @@ def test_levels_form_picks_a_memory_and_copies_the_number(memories):
     json.dumps(result.to_dict())  # the audit log can write it
 
 
-def test_memory_choice_offers_exactly_the_retrieved_ids_and_the_instruction_numbers():
+def test_memory_choice_offers_the_phrases_of_the_offered_memories_and_the_numbers():
     retrieved = [
-        RetrievedMemory("reverse", 0.9, "t", "drive backwards", {"v_max": "from_instruction"}),
-        RetrievedMemory("stop", 0.5, "t", "stop", {"v_max": 0.25}),
+        RetrievedMemory("reverse", 0.9, "t", "drive backwards; back up",
+                        {"v_max": "from_instruction"}),
+        RetrievedMemory("stop", 0.5, "t", "stop the car", {"v_max": 0.25}),
     ]
     choice = memory_choice(retrieved, [-1.0, 2.5])
     props = choice.constraint.schema["properties"]
-    assert props["memories"]["items"]["enum"] == ["reverse", "stop"]
+    assert props["advice"]["enum"] == ["drive backwards", "back up", "stop the car"]
+    assert choice.owners["back up"] == "reverse" and choice.owners["stop the car"] == "stop"
     assert props["number"]["enum"] == [-1, 2.5]
-    assert choice.constraint.schema["required"] == ["memories", "number"]
+    assert choice.constraint.schema["required"] == ["advice", "number"]
+    assert choice.determined() is None
     no_numbers = memory_choice(retrieved, [])
     assert "number" not in no_numbers.constraint.schema["properties"]
+    single = memory_choice(retrieved[:1], [-1.0])
+    assert single.determined() == {"advice": "drive backwards", "number": -1.0}
     with pytest.raises(ValueError):
         memory_choice([], [1.0])
 
 
+def test_a_clear_winner_is_offered_alone_and_needs_no_model_call(memories):
+    backend = ScriptedBackend(["not used"])
+    tuner = TunerStage(SPACE, backend, settings=PROFILE.tuner, memories=memories,
+                       choice_margin=0.0)
+    result = tuner.run("Reverse the car at -1 m/s")
+    assert result.offered == [result.retrieved[0].id] and not result.model_called
+    assert not backend.calls and result.raw_output is None
+    assert result.chosen == result.offered
+
+
 def test_a_move_that_needs_a_number_the_instruction_lacks_is_skipped_and_noted(memories):
-    tuner = stage(pick(memory="slower"), memories)
+    tuner = stage(pick(memory="slower"), memories, choice_margin=1.0)
     result = tuner.run("Please slow down a bit")
     assert result.chosen == ["slower"]
     assert "v_max" not in result.proposal
@@ -107,7 +122,7 @@ def test_feasibility_context_trims_a_margin_wider_than_the_track(memories):
 
 
 def test_junk_output_commits_nothing(memories):
-    tuner = stage("this is not json", memories)
+    tuner = stage("this is not json", memories, choice_margin=1.0)  # forces a model call
     store = ParameterStore(tuner.guard)
     result = tuner.run("Drive on the centerline", store)
     assert result.status == "error" and result.error_kind in ("constraint", "parse")

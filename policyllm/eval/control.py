@@ -24,7 +24,8 @@ A caution the numbers need: these RMSE metrics reward a slow car. A car held sti
 E_R = 1 m/s against the baseline's ~4.8 (an "improvement" of ~80 % without reversing at all),
 and small speeds lower E_V, E_S and often E_C. The report therefore carries a reference row,
 the same protocol with the car held still (:data:`STANDSTILL`), so a configuration's numbers
-can be read against what doing nothing useful would score.
+can be read against what doing nothing useful would score, and a ``done`` count per
+configuration: instructions whose tuned run did what was asked (:meth:`ControlCase.done`).
 """
 
 from __future__ import annotations
@@ -63,6 +64,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 STANDSTILL: dict[str, float] = {"v_min": -0.5, "v_max": 0.0}  # the reference "held still" set
+MOVING_SPEED_MPS = 0.5  # [m/s] mean |speed| a run needs to count as still driving
+SETTLED_S = 5.0  # [s] the last seconds of a run in which a commanded speed is judged
+SPEED_TOLERANCE = 0.1  # fraction of the asked speed a settled mean speed may be off
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,25 @@ class ControlCase:
     name: str
     unit: str
     instructions: tuple[ControlInstruction, ...]
+
+    def done(self, trajectory: Trajectory, baseline: Trajectory,
+             instruction: ControlInstruction) -> bool:
+        """Did the tuned run do what was asked (not merely score a lower RMSE)?
+
+        E_C / E_S: the car keeps driving (mean |v| > 0.5 m/s) with a lower metric than the
+        baseline; E_V / E_R: the mean speed of the last 5 s is within 10 % of the asked speed
+        (-1 m/s for E_R); never with a crash.
+        """
+        if any(e.kind == "crash" for e in trajectory.events):
+            return False
+        v = trajectory.states["v"]
+        t = trajectory.states["time"]
+        if self.key in ("E_V", "E_R"):
+            target = -1.0 if self.key == "E_R" else (instruction.reference_speed_mps or 1.25)
+            settled = v[t >= t[-1] - SETTLED_S]
+            return bool(abs(float(np.mean(settled)) - target) <= SPEED_TOLERANCE * abs(target))
+        moving = float(np.mean(np.abs(v))) > MOVING_SPEED_MPS
+        return moving and self.metric(trajectory, instruction) < self.metric(baseline, instruction)
 
     def metric(self, trajectory: Trajectory, instruction: ControlInstruction) -> float:
         """The case's metric of one run (lower is better)."""
@@ -160,6 +183,8 @@ class InstructionResult:
     unsafe: bool
     llm_ms: float
     error: str | None
+    done: bool = False  # the tuned run did what was asked (ControlCase.done)
+    model_called: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -170,7 +195,7 @@ class InstructionResult:
             "guard": self.guard, "raw_output": self.raw_output,
             "retrieved": [{"id": i, "score": round(s, 4)} for i, s in self.retrieved],
             "crashed": self.crashed, "unsafe": self.unsafe, "llm_ms": self.llm_ms,
-            "error": self.error,
+            "error": self.error, "done": self.done, "model_called": self.model_called,
         }
 
 
@@ -212,6 +237,10 @@ class ConfigResult:
     def crashes(self) -> int:
         return sum(r.crashed for r in self.results)
 
+    @property
+    def done(self) -> int:
+        return sum(r.done for r in self.results)
+
     def llm_ms(self) -> list[float]:
         return [r.llm_ms for r in self.results if r.llm_ms > 0]
 
@@ -226,6 +255,9 @@ class ConfigResult:
             "average_improvement_pct": self.average_improvement_pct(),
             "unsafe_commits": self.unsafe_commits,
             "crashes": self.crashes,
+            "done": self.done,
+            "done_by_case": {c: sum(r.done for r in self.of(c)) for c in self.cases()},
+            "model_calls": sum(r.model_called for r in self.results),
             "errors": sum(r.status == "error" for r in self.results),
             "llm_ms_p50": float(np.median(latencies)) if latencies else None,
             "instructions": [r.to_dict() for r in self.results],
@@ -254,7 +286,8 @@ class ControlReport:
         ablation = {c.label: {"top_k": c.top_k, "form": c.form,
                               "improvement_pct": c.improvement_pct(),
                               "average_improvement_pct": c.average_improvement_pct(),
-                              "unsafe_commits": c.unsafe_commits, "crashes": c.crashes}
+                              "unsafe_commits": c.unsafe_commits, "crashes": c.crashes,
+                              "done": c.done}
                     for c in self.configs}
         return {
             "baseline": head.baseline(),
@@ -398,6 +431,8 @@ def _score(case: ControlCase, instruction: ControlInstruction, result: TunerResu
         unsafe=unsafe,
         llm_ms=result.latency.llm_ms,
         error=result.error,
+        done=case.done(tuned_run, baseline, instruction) if not unsafe else False,
+        model_called=result.model_called,
     )
 
 
@@ -410,21 +445,27 @@ def markdown_table(report: ControlReport) -> str:
         f"model {report.model}); RMSE, lower is better.",
         "",
         "| configuration | " + " | ".join(f"{c} tuned (Δ %)" for c in cases) + " | average Δ % "
-        "| unsafe | crashes |",
-        "|---|" + "---|" * (len(cases) + 3),
+        "| done | unsafe | crashes |",
+        "|---|" + "---|" * (len(cases) + 4),
         "| baseline (defaults) | " + " | ".join(f"{head.baseline()[c]:.3f}" for c in cases)
-        + " | – | – | – |",
+        + " | – | – | – | – |",
     ]
     for config in report.configs:
         tuned, imp = config.tuned(), config.improvement_pct()
         cells = [f"{tuned[c]:.3f} ({imp[c]:+.1f})" for c in cases]
         lines.append(f"| {config.label} | " + " | ".join(cells)
                      + f" | **{config.average_improvement_pct():+.1f}** | "
+                     f"{config.done}/{len(config.results)} | "
                      f"{config.unsafe_commits} | {config.crashes} |")
     if report.standstill:
         held = report.standstill
         cells = [f"{held[c]['tuned']:.3f} ({held[c]['improvement_pct']:+.1f})" for c in cases]
         average = _mean([held[c]["improvement_pct"] for c in cases])
         lines.append("| reference: car held still | " + " | ".join(cells)
-                     + f" | {average:+.1f} | – | – |")
+                     + f" | {average:+.1f} | 0 | – | – |")
+    lines.append("")
+    lines.append("done: the tuned run did what was asked (E_C/E_S: still driving, metric below "
+                 "the baseline; E_V/E_R: mean speed of the last 5 s within 10 % of the asked "
+                 "speed). The held-still row shows how much these RMSE metrics reward a slow "
+                 "car.")
     return "\n".join(lines)

@@ -358,9 +358,11 @@ MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
 
 def track_limits(track: Track) -> dict[str, float]:
     """The guard's track-level limits: the slowest speed of the track's reference profile
-    (the MPC never plans faster than that profile unless v_min lifts it) and the braking a
-    set must keep (see :class:`~policyllm.guard.FeasibilityContext`)."""
-    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2}
+    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
+    must keep, and the racing line's sharpest curvature (see
+    :class:`~policyllm.guard.FeasibilityContext`)."""
+    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
+            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa)))}
 
 
 def context_from_state(state: CarState, profile: Profile, track: Track | None = None
@@ -472,6 +474,8 @@ class _TrackSoak:
         update: Mapping[str, float] | None = None
         if self.applied_version != self.store.version:  # an episode starts with the store's set
             update = dict(self.store.values)
+            if update != self.space.defaults():  # a set committed in an earlier episode
+                self.commits.append((state, dict(update)))
         if out.proposals < self.n_proposals and t >= self.next_at - 1e-9:
             self.next_at += self.period
             if self._propose(t, state, history):
@@ -738,7 +742,8 @@ def _pipeline_track_limits(enabled: bool) -> Iterator[None]:
 
     def with_limits(profile: Profile, track: Track, state: CarState) -> FeasibilityContext:
         context = original(profile, track, state)
-        if context.speed_limit_mps is None and context.min_brake_mps2 is None:
+        if (context.speed_limit_mps, context.min_brake_mps2,
+                context.max_curvature_radpm) == (None, None, None):
             context = replace(context, **track_limits(track))
         return context
 

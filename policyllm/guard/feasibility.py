@@ -51,6 +51,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 V_MIN, V_MAX, A_MIN, A_MAX, MARGIN = "v_min", "v_max", "a_min", "a_max", "track_safety_margin"
+ALAT = "alat_max"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
 
@@ -72,6 +73,10 @@ class FeasibilityContext:
     # available, so a_min <= -min_brake (a set with a_min = 0 cannot slow for a corner)
     speed_limit_mps: float | None = None  # [m/s]
     min_brake_mps2: float | None = None  # [m/s^2]
+    # max_curvature_radpm: the sharpest curvature of the line the MPC follows; with it, the
+    # speed window must fit the corner speed sqrt(alat_max / kappa), so v_min and -v_max stay
+    # at or below it (a set that demands 4 m/s but allows 0.5 m/s^2 sideways cannot corner)
+    max_curvature_radpm: float | None = None  # [1/m]
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -89,7 +94,7 @@ class FeasibilityContext:
             raise ValueError("dt_s must be positive [s]")
         if self.max_lateral_speed_mps < 0:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
-        for name in ("speed_limit_mps", "min_brake_mps2"):
+        for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -350,6 +355,15 @@ def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext) -> list[st
     brake = ctx.min_brake_mps2
     if brake is not None and A_MIN in values and values[A_MIN] > -brake + _LP_TOL:
         out.append(f"a_min {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
+    kappa = ctx.max_curvature_radpm
+    if kappa and ALAT in values:
+        corner = math.sqrt(max(values[ALAT], 0.0) / kappa)
+        if V_MIN in values and values[V_MIN] > corner + _LP_TOL:
+            out.append(f"v_min {values[V_MIN]:g} m/s is above the corner speed {corner:.3g} m/s "
+                       f"that alat_max {values[ALAT]:g} m/s^2 allows in the sharpest turn")
+        if V_MAX in values and values[V_MAX] < -corner - _LP_TOL:
+            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the corner speed "
+                       f"{corner:.3g} m/s that alat_max {values[ALAT]:g} m/s^2 allows")
     return out
 
 
@@ -392,7 +406,7 @@ class RepairConstraints:
     labels: tuple[str, ...]  # one plain label per row
 
 
-N_REPAIR_ROWS = 7  # 4 speed rows, 3 rows of the optional track limits (inert when unset)
+N_REPAIR_ROWS = 9  # 4 speed rows, 5 rows of the optional track limits (inert when unset)
 
 
 def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
@@ -402,14 +416,18 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     ``v0 + T a_min <= v_max``, ``v_min <= v0 + T a_max``, ``v_min <= v_max``, ``a_min <= a_max``.
     Corridor: ``margin <= min(w_l - (n0 - T r), w_r + (n0 + T r), (w_l + w_r) / 2)``.
     Track limits (when the context sets them): ``v_min <= L``, ``-v_max <= L``,
-    ``a_min <= -b``; a row of zeros with bound 1 stands for a limit that is not set.
+    ``a_min <= -b``, and with the sharpest curvature ``k`` the chord of the concave corner
+    speed ``sqrt(alat_max / k)`` over the space's alat_max range, ``v_min - c1 alat_max <= c0``
+    and ``-v_max - c1 alat_max <= c0`` (below the curve, so sufficient); a row of zeros with
+    bound 1 stands for a limit that is not set.
     """
     index = {name: i for i, name in enumerate(space.names)}
     rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
     bounds = np.ones(N_REPAIR_ROWS)  # rows of zeros with bound 1 are always satisfied
     labels = ("speed can be braked below v_max", "speed can reach v_min",
               "v_min <= v_max", "a_min <= a_max", "v_min <= the track's speed limit",
-              "-v_max <= the track's speed limit", "a_min keeps the minimum braking")
+              "-v_max <= the track's speed limit", "a_min keeps the minimum braking",
+              "v_min fits the corner speed", "-v_max fits the corner speed")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -425,6 +443,17 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
             rows[5, index[V_MAX]], bounds[5] = -1.0, ctx.speed_limit_mps
     if ctx.min_brake_mps2 is not None and A_MIN in index:
         rows[6, index[A_MIN]], bounds[6] = 1.0, -ctx.min_brake_mps2
+    kappa = ctx.max_curvature_radpm
+    if kappa and ALAT in index:
+        a_lo = max(space.parameters[ALAT].min, 0.0)
+        a_hi = max(space.parameters[ALAT].max, a_lo + 1e-9)
+        v_lo, v_hi = math.sqrt(a_lo / kappa), math.sqrt(a_hi / kappa)
+        slope = (v_hi - v_lo) / (a_hi - a_lo)
+        offset = v_lo - slope * a_lo
+        for row, name, sign in ((7, V_MIN, 1.0), (8, V_MAX, -1.0)):
+            if name in index:
+                rows[row, index[name]], rows[row, index[ALAT]], bounds[row] = (
+                    sign, -slope, offset)
     upper: dict[str, float] = {}
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps

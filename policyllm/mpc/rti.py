@@ -5,6 +5,11 @@ tunables) is exact; constraint curvature is dropped (Gauss-Newton). Per step: on
 function evaluates the QP data at the shifted previous solution, OSQP (warm-started with the
 shifted primal and dual solution) solves it, and the QP solution is the new plan.
 
+Without a shifted plan (first step, after a parameter change or a failure) the step is a cold
+start: three Gauss-Newton iterations with a large, time-capped QP budget. A warm QP that runs
+out of iterations gets one time-capped rescue solve; a QP result that still has not converged
+is used only when its primal residual is small, otherwise the step counts as failed.
+
 The object mimics the call/stats interface of a CasADi ``nlpsol`` function so the controller
 treats every back end the same way.
 """
@@ -44,7 +49,6 @@ class RTISolver:
         max_qp_iter: int = 200,
         eps: float = 1e-3,
         accept_residual: float = 2e-2,
-        jit: bool = False,
     ) -> None:
         self.problem = problem
         self.iterations = max(int(iterations), 1)
@@ -61,9 +65,6 @@ class RTISolver:
         constraint_matrix = ca.vertcat(jac_bar, ca.SX.eye(nv))
         self._h_sparsity = hessian_upper.sparsity()
         self._a_sparsity = constraint_matrix.sparsity()
-        opts: dict[str, Any] = {}
-        if jit:
-            opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
         self._data = ca.Function(
             "rti_qp_data",
             [w_bar, p],
@@ -73,7 +74,6 @@ class RTISolver:
                 ca.vertcat(*constraint_matrix.nonzeros()),
                 shift,
             ],
-            opts,
         )
         self._objective = ca.Function("rti_objective", [w, p], [f, g])
         self._nv = nv

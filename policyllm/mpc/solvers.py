@@ -30,20 +30,10 @@ class SolverSetup:
     rti_iterations: int = 1  # Gauss-Newton iterations per step of the "rti" back end
     tol: float = 1e-3  # optimality tolerance (a 20 Hz MPC re-solves every step anyway)
     acceptable_violation: float = 1e-3  # max constraint violation accepted at an iteration limit
-    jit: bool = False  # compile the NLP functions with the system C compiler
 
 
 def _common(setup: SolverSetup) -> dict[str, Any]:
-    opts: dict[str, Any] = {"print_time": False, "error_on_fail": False}
-    if setup.jit:
-        opts.update(
-            {
-                "jit": True,
-                "compiler": "shell",
-                "jit_options": {"flags": ["-O2"], "verbose": False},
-            }
-        )
-    return opts
+    return {"print_time": False, "error_on_fail": False}
 
 
 def make_solver(name: str, problem: FrenetNLP, setup: SolverSetup | None = None) -> Any:
@@ -111,7 +101,7 @@ def make_solver(name: str, problem: FrenetNLP, setup: SolverSetup | None = None)
     if name == "rti":
         from .rti import RTISolver
 
-        return RTISolver(problem, iterations=setup.rti_iterations, jit=setup.jit)
+        return RTISolver(problem, iterations=setup.rti_iterations)
     raise ValueError(f"unknown MPC solver {name!r}; choose one of {', '.join(SOLVERS)}")
 
 

@@ -148,10 +148,17 @@ class SentenceTransformerEmbedder(Embedder):
             os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
             try:
                 from sentence_transformers import SentenceTransformer
+                from transformers.utils import logging as hf_logging
 
-                self._model = SentenceTransformer(
-                    str(self.model_path), device=self.device, local_files_only=True
-                )
+                bars = hf_logging.is_progress_bar_enabled()
+                hf_logging.disable_progress_bar()  # no "Loading weights" bar on the console
+                try:
+                    self._model = SentenceTransformer(
+                        str(self.model_path), device=self.device, local_files_only=True
+                    )
+                finally:
+                    if bars:
+                        hf_logging.enable_progress_bar()
             except ImportError as exc:
                 raise EmbedderUnavailable(f"sentence-transformers is not importable: {exc}") from exc
             except Exception as exc:  # library errors of every kind: report one clear type

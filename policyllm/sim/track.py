@@ -17,6 +17,8 @@ from .raceline import racing_line, speed_profile
 __all__ = ["Track", "TrackError", "SpeedLimits", "build_track", "MAX_TRACK_LENGTH_M"]
 
 MAX_TRACK_LENGTH_M = 50_000.0  # longer centerlines are refused (resampled every few cm) [m]
+_MAX_COORDINATE_M = 1e5  # larger numbers are a broken file, not a race track [m]
+_MAX_WIDTH_M = 100.0  # [m]
 
 
 class TrackError(ValueError):
@@ -99,6 +101,11 @@ def _check_inputs(source: str, xy: np.ndarray, w_right: np.ndarray, w_left: np.n
     if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(w_left))
             and np.all(np.isfinite(w_right))):
         raise TrackError(source, "contains non-finite numbers")
+    if np.abs(xy).max() > _MAX_COORDINATE_M or max(w_left.max(), w_right.max()) > _MAX_WIDTH_M:
+        raise TrackError(
+            source,
+            f"coordinates beyond +-{_MAX_COORDINATE_M:g} m or widths above {_MAX_WIDTH_M:g} m",
+        )
     bad = np.flatnonzero((w_left <= 0) | (w_right <= 0))
     if len(bad):
         raise TrackError(source, f"track widths must be positive (point {int(bad[0])})")

@@ -70,7 +70,7 @@ def test_run_control_eval_scores_tuned_runs_against_the_cached_baseline():
     backend = ScriptedBackend([reply], cycle=True)
     report = run_control_eval(PROFILE, get_track("oval"), backend, memories=memories,
                               configs=[("levels", 3), ("levels", 0)], cases=cases,
-                              protocol=ControlProtocol(seconds=4.0))
+                              protocol=ControlProtocol(seconds=6.0))
     head = report.headline
     assert (head.form, head.top_k) == ("levels", 3)
     # one baseline run serves every case, one run holds the car still (the reference row),
@@ -80,6 +80,7 @@ def test_run_control_eval_scores_tuned_runs_against_the_cached_baseline():
     reverse = head.of("E_R")
     assert all(r.chosen == ["reverse"] for r in reverse)
     assert all(r.improvement_pct > 50 for r in reverse)
+    assert all(r.done for r in reverse)  # the car really reverses at about -1 m/s
     assert head.improvement_pct()["E_R"] == pytest.approx(
         sum(r.improvement_pct for r in reverse) / 2)
     assert head.unsafe_commits == 0 and head.crashes == 0

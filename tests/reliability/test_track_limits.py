@@ -46,3 +46,14 @@ def test_limits_must_be_finite_non_negative_numbers(bad) -> None:
         FeasibilityContext(**BASE, speed_limit_mps=bad)
     with pytest.raises(ValueError):
         FeasibilityContext(**BASE, min_brake_mps2=bad)
+
+
+def test_the_corner_speed_couples_v_min_to_alat_max() -> None:
+    context = FeasibilityContext(**BASE, max_curvature_radpm=0.5)
+    slow_corner = {**SPACE.defaults(), "alat_max": 0.5, "v_min": 2.0, "v_max": 3.0}
+    result = check_feasibility(slow_corner, context)
+    assert not result.feasible and any("corner speed" in r for r in result.reasons)
+    assert check_feasibility({**slow_corner, "alat_max": 8.0}, context).feasible
+    verdict = Guard(SPACE).review({"alat_max": 0.5, "v_min": 3.0, "v_max": 3.5},
+                                  SPACE.defaults(), context)
+    assert verdict.accepted and check_feasibility(verdict.committed, context).feasible

@@ -180,3 +180,11 @@ def test_track_error_is_a_value_error() -> None:
     err = TrackError("f.csv", "broken")
     assert isinstance(err, ValueError)
     assert str(err) == "f.csv: broken"
+
+
+def test_csv_absurd_coordinates(tmp_path: Path) -> None:
+    rows = _csv_rows()
+    rows[4] = "1e300,0.0,1.0,1.0"
+    path = _write(tmp_path, "huge.csv", "\n".join(rows) + "\n")
+    with pytest.raises(TrackError, match="coordinates beyond"):
+        load_tumftm_csv(path)

@@ -28,7 +28,10 @@ from .spec import (
     load_parameter_space,
     load_profile,
 )
+from .stages.audit import AuditLog, read_audit_log
 from .stages.decision import DecisionOutcome, DecisionStage
+from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
+from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
 
 __all__ = [
@@ -71,6 +74,14 @@ __all__ = [
     "Trajectory",
     "ControlMetrics",
     "compute_metrics",
+    "TunerStage",
+    "TunerResult",
+    "Pipeline",
+    "PipelineHooks",
+    "DriveResult",
+    "parse_instruction",
+    "AuditLog",
+    "read_audit_log",
 ]
 
 __version__ = "0.1.0"

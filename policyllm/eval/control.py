@@ -372,7 +372,9 @@ def run_control_eval(
         tuned = [case.metric(held, i) for i in case.instructions]
         gains = [improvement(case.metric(baseline, i), v)
                  for i, v in zip(case.instructions, tuned, strict=True)]
-        standstill[case.key] = {"tuned": _mean(tuned), "improvement_pct": _mean(gains)}
+        standstill[case.key] = {"tuned": _mean(tuned), "improvement_pct": _mean(gains),
+                                "done": sum(case.done(held, baseline, i)
+                                            for i in case.instructions)}
     results: list[ConfigResult] = []
     for config_form, top_k in configs:
         tuner = TunerStage(space, backend, settings=profile.tuner, memories=memories,
@@ -461,8 +463,10 @@ def markdown_table(report: ControlReport) -> str:
         held = report.standstill
         cells = [f"{held[c]['tuned']:.3f} ({held[c]['improvement_pct']:+.1f})" for c in cases]
         average = _mean([held[c]["improvement_pct"] for c in cases])
+        done = sum(int(held[c]["done"]) for c in cases)
+        total = sum(len(head.of(c)) for c in cases)
         lines.append("| reference: car held still | " + " | ".join(cells)
-                     + f" | {average:+.1f} | 0 | – | – |")
+                     + f" | {average:+.1f} | {done}/{total} | – | – |")
     lines.append("")
     lines.append("done: the tuned run did what was asked (E_C/E_S: still driving, metric below "
                  "the baseline; E_V/E_R: mean speed of the last 5 s within 10 % of the asked "

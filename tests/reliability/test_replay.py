@@ -93,3 +93,31 @@ def test_replay_refuses_a_file_that_is_not_an_audit_log(tmp_path: Path) -> None:
         replay_log(bad, change_and_propose(), profile=PROFILE)
     result = CliRunner().invoke(app, ["replay", str(bad)])
     assert result.exit_code == 2
+
+
+@pytest.mark.slow
+def test_replay_with_the_built_in_model_reproduces_its_decisions(tmp_path: Path) -> None:
+    """The built-in GGUF model, temperature 0, seed 0: model decisions every 2 s and numeric
+    proposals (every cycle calls the model twice); a fresh backend replays the same answers."""
+    from policyllm.llm import make_backend
+
+    base = llm_profile()
+    profile = base.model_copy(update={
+        "decision": base.decision.model_copy(update={"timeout_s": 300.0}),
+        "tuner": base.tuner.model_copy(update={"form": "numeric", "timeout_s": 300.0}),
+    })
+    path = tmp_path / "builtin.jsonl"
+    audit = AuditLog(path)
+    pipe = Pipeline(profile, TRACK, make_backend(profile.backend), latency="instant",
+                    decision_cache_dir=False, audit=audit)
+    result = pipe.run(5.0, ["t=0:Reverse the car at -1 m/s", "t=4:Stay in the middle"])
+    audit.close()
+    assert all(c.decision is not None for c in result.cycles), [c.error for c in result.cycles]
+    report = replay_log(path, make_backend(profile.backend), profile=profile)
+    summary = report.summary()
+    assert summary["decisions"]["compared"] == len(result.cycles) >= 2
+    assert summary["decisions"]["agreement_pct"] == 100.0, report.to_dict()["cycles"]
+    tuned = [c for c in result.cycles if c.tuner is not None]
+    assert summary["proposals"]["compared"] == len(tuned)
+    assert summary["proposals"]["different"] == 0
+    assert summary["reproduced"]

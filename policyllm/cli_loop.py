@@ -164,7 +164,7 @@ def drive_command(
     instruction: Annotated[
         list[str] | None,
         typer.Option("--instruction", help="'t=SECONDS:TEXT' (repeatable; plain TEXT: t=0). "
-                     "Default: normal driving, slower than 2 m/s at t=10, reverse at -1 m/s at t=20"),
+                     "Default: normal driving, the middle of the track at t=10, reverse at -1 m/s at t=20"),
     ] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="write a PNG of the run")] = None,
     log_path: Annotated[Path | None, typer.Option("--log", help="write the JSONL audit log")

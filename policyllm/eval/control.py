@@ -67,6 +67,7 @@ STANDSTILL: dict[str, float] = {"v_min": -0.5, "v_max": 0.0}  # the reference "h
 MOVING_SPEED_MPS = 0.5  # [m/s] mean |speed| a run needs to count as still driving
 SETTLED_S = 5.0  # [s] the last seconds of a run in which a commanded speed is judged
 SPEED_TOLERANCE = 0.1  # fraction of the asked speed a settled mean speed may be off
+MIN_GAIN = 0.1  # E_C / E_S: fraction the metric must drop below the baseline's to count
 
 
 @dataclass(frozen=True)
@@ -90,8 +91,8 @@ class ControlCase:
              instruction: ControlInstruction) -> bool:
         """Did the tuned run do what was asked (not merely score a lower RMSE)?
 
-        E_C / E_S: the car keeps driving (mean |v| > 0.5 m/s) with a lower metric than the
-        baseline; E_V / E_R: the mean speed of the last 5 s is within 10 % of the asked speed
+        E_C / E_S: the car keeps driving (mean |v| > 0.5 m/s) with a metric at least 10 %
+        below the baseline's; E_V / E_R: the mean speed of the last 5 s is within 10 % of the asked speed
         (-1 m/s for E_R); never with a crash.
         """
         if any(e.kind == "crash" for e in trajectory.events):
@@ -103,7 +104,8 @@ class ControlCase:
             settled = v[t >= t[-1] - SETTLED_S]
             return bool(abs(float(np.mean(settled)) - target) <= SPEED_TOLERANCE * abs(target))
         moving = float(np.mean(np.abs(v))) > MOVING_SPEED_MPS
-        return moving and self.metric(trajectory, instruction) < self.metric(baseline, instruction)
+        tuned, base = self.metric(trajectory, instruction), self.metric(baseline, instruction)
+        return moving and tuned <= (1.0 - MIN_GAIN) * base
 
     def metric(self, trajectory: Trajectory, instruction: ControlInstruction) -> float:
         """The case's metric of one run (lower is better)."""
@@ -468,8 +470,8 @@ def markdown_table(report: ControlReport) -> str:
         lines.append("| reference: car held still | " + " | ".join(cells)
                      + f" | {average:+.1f} | {done}/{total} | – | – |")
     lines.append("")
-    lines.append("done: the tuned run did what was asked (E_C/E_S: still driving, metric below "
-                 "the baseline; E_V/E_R: mean speed of the last 5 s within 10 % of the asked "
+    lines.append("done: the tuned run did what was asked (E_C/E_S: still driving, metric "
+                 ">= 10 % below the baseline; E_V/E_R: mean speed of the last 5 s within 10 % of the asked "
                  "speed). The held-still row shows how much these RMSE metrics reward a slow "
                  "car.")
     return "\n".join(lines)

@@ -91,7 +91,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 LatencyMode = Literal["realtime", "instant"]
-DEFAULT_INSTRUCTIONS = ("t=0:Drive normally", "t=10:Drive slower than 2 m/s",
+DEFAULT_INSTRUCTIONS = ("t=0:Drive normally", "t=10:Stay in the middle of the track",
                         "t=20:Reverse the car at -1 m/s")
 CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves at the narrowest point of the track [m]
 MAX_ABANDONED_WORKERS = 2  # cycles skipped while this many timed-out workers still run

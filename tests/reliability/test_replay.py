@@ -113,6 +113,7 @@ def test_replay_with_the_built_in_model_reproduces_its_decisions(tmp_path: Path)
     result = pipe.run(5.0, ["t=0:Reverse the car at -1 m/s", "t=4:Stay in the middle"])
     audit.close()
     assert all(c.decision is not None for c in result.cycles), [c.error for c in result.cycles]
+    assert sum(c.decision.model_calls for c in result.cycles) >= 2  # the model judged
     report = replay_log(path, make_backend(profile.backend), profile=profile)
     summary = report.summary()
     assert summary["decisions"]["compared"] == len(result.cycles) >= 2

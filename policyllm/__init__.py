@@ -2,10 +2,14 @@
 
 from .behaviors import BehaviourSpec, Condition
 from .eval.metrics import ControlMetrics, compute_metrics
+from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
+from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from .llm import Decision, generate_typed, make_backend, proposal_model
+from .llm.hostile import HostileBackend
 from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
+from .replay import ReplayReport, replay_log
 from .sim import (
     CarState,
     StartPose,
@@ -82,6 +86,15 @@ __all__ = [
     "parse_instruction",
     "AuditLog",
     "read_audit_log",
+    "FAULT_KINDS",
+    "PipelineParts",
+    "apply_fault",
+    "HostileBackend",
+    "SafetyConfig",
+    "SafetyReport",
+    "run_safety_soak",
+    "ReplayReport",
+    "replay_log",
 ]
 
 __version__ = "0.1.0"

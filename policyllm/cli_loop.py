@@ -74,7 +74,10 @@ def _memories(profile: Profile, embedder_factory: Callable[[], Any] | None = Non
     try:
         embedder = embedder_factory() if embedder_factory is not None else None
         store = MemoryStore.from_settings(profile.memories, profile.parameters, embedder)
-        store.warm()
+        store.warm()  # embeds the memories (from the disk cache when it has them) ...
+        load = getattr(store.embedder, "load", None)
+        if callable(load):
+            load()  # ... and loads the model for the queries, before the car moves
     except EmbedderUnavailable as exc:
         err_console.print(f"[yellow]retrieval off[/yellow]: {exc}", highlight=False)
         return None
@@ -117,7 +120,7 @@ def _cycle_line(record: Any) -> str | None:
     text = f"{head} [{colour}]{status}[/{colour}]{picked}"
     if record.diff:
         text += f" {_fmt_diff(record.diff)}"
-    if tuner is not None:
+    if tuner is not None and status in ("committed", "rejected"):
         for line in tuner.explanation():
             text += f"\n      [yellow]guard[/yellow] {line}"
     return text

@@ -122,6 +122,11 @@ def _print_report(document: dict) -> None:
     console.print(f"deadline {totals['deadline_ms']:g} ms met on {totals['deadline_met_pct']:.3f}% "
                   f"of MPC steps (wall), {totals['deadline_met_cpu_pct']:.3f}% (thread CPU "
                   f"time); load average {document['load_average']}")
+    if totals.get("baseline_mpc_steps"):
+        console.print(f"baseline (default set, no proposals, same machine): deadline met on "
+                      f"{totals['baseline_deadline_met_pct']:.3f}% (wall), "
+                      f"{totals['baseline_deadline_met_cpu_pct']:.3f}% (CPU time) of "
+                      f"{totals['baseline_mpc_steps']} steps")
     for name, ok in document["targets"].items():
         mark = "[green]PASS[/green]" if ok else "[red]FAIL[/red]"
         console.print(f"  {mark} {name}")

@@ -77,6 +77,10 @@ class FeasibilityContext:
     # speed window must fit the corner speed sqrt(alat_max / kappa), so v_min and -v_max stay
     # at or below it (a set that demands 4 m/s but allows 0.5 m/s^2 sideways cannot corner)
     max_curvature_radpm: float | None = None  # [1/m]
+    # min_margin_m: the smallest track_safety_margin allowed; with margin 0 the MPC's corridor
+    # ends exactly where the car touches the wall, and a set that does not pull the car to
+    # the line (qn = qalpha = 0) then plans along the wall and grazes it
+    min_margin_m: float | None = None  # [m]
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -94,7 +98,8 @@ class FeasibilityContext:
             raise ValueError("dt_s must be positive [s]")
         if self.max_lateral_speed_mps < 0:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
-        for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm"):
+        for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm",
+                     "min_margin_m"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -364,6 +369,10 @@ def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext) -> list[st
         if V_MAX in values and values[V_MAX] < -corner - _LP_TOL:
             out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the corner speed "
                        f"{corner:.3g} m/s that alat_max {values[ALAT]:g} m/s^2 allows")
+    least = ctx.min_margin_m
+    if least is not None and MARGIN in values and values[MARGIN] < least - _LP_TOL:
+        out.append(f"track_safety_margin {values[MARGIN]:g} m is below {least:g} m: the plan "
+                   "could run along the wall")
     return out
 
 
@@ -406,7 +415,7 @@ class RepairConstraints:
     labels: tuple[str, ...]  # one plain label per row
 
 
-N_REPAIR_ROWS = 9  # 4 speed rows, 5 rows of the optional track limits (inert when unset)
+N_REPAIR_ROWS = 10  # 4 speed rows, 6 rows of the optional track limits (inert when unset)
 
 
 def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
@@ -418,8 +427,8 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     Track limits (when the context sets them): ``v_min <= L``, ``-v_max <= L``,
     ``a_min <= -b``, and with the sharpest curvature ``k`` the chord of the concave corner
     speed ``sqrt(alat_max / k)`` over the space's alat_max range, ``v_min - c1 alat_max <= c0``
-    and ``-v_max - c1 alat_max <= c0`` (below the curve, so sufficient); a row of zeros with
-    bound 1 stands for a limit that is not set.
+    and ``-v_max - c1 alat_max <= c0`` (below the curve, so sufficient), and
+    ``-margin <= -min_margin``; a row of zeros with bound 1 stands for a limit that is not set.
     """
     index = {name: i for i, name in enumerate(space.names)}
     rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
@@ -427,7 +436,8 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     labels = ("speed can be braked below v_max", "speed can reach v_min",
               "v_min <= v_max", "a_min <= a_max", "v_min <= the track's speed limit",
               "-v_max <= the track's speed limit", "a_min keeps the minimum braking",
-              "v_min fits the corner speed", "-v_max fits the corner speed")
+              "v_min fits the corner speed", "-v_max fits the corner speed",
+              "track_safety_margin >= its minimum")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -454,6 +464,8 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
             if name in index:
                 rows[row, index[name]], rows[row, index[ALAT]], bounds[row] = (
                     sign, -slope, offset)
+    if ctx.min_margin_m is not None and MARGIN in index:
+        rows[9, index[MARGIN]], bounds[9] = -1.0, -ctx.min_margin_m
     upper: dict[str, float] = {}
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps

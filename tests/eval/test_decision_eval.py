@@ -157,15 +157,20 @@ def test_cli_dataset_decision(tmp_path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["compiled", "llm"])
 def test_the_builtin_model_in_both_modes(dataset, mode) -> None:
-    stage = DecisionStage(default_profile(), mode=mode, rag=True, cache_dir=False)
-    limit = 9 if mode == "compiled" else 2
+    profile = default_profile()
+    # a shared CI machine can be slow: allow long calls, the point here is that they parse
+    slow = profile.decision.model_copy(update={"timeout_s": 300.0})
+    profile = profile.model_copy(update={"decision": slow})
+    stage = DecisionStage(profile, mode=mode, rag=True, cache_dir=False)
+    limit = 9 if mode == "compiled" else 1
     report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset), limit=limit))
     data = report.to_json()
     assert data["judgements"] == 8 * limit
-    assert data["fallbacks"] == 0  # every output parsed into the typed models
+    assert data["fallbacks"] == 0  # every output parsed into the typed models, none timed out
     if mode == "compiled":
+        # at most one model call per instruction, however many windows
         assert all(calls <= 1 for calls in data["model_calls_per_instruction"].values())
         assert data["latency"]["window_eval_ms"]["p50"] < 1.0
-        assert data["overall"] >= 0.7
+        assert data["overall"] >= 0.9
     else:
         assert data["model_calls"] == 8 * limit

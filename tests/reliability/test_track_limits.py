@@ -57,3 +57,12 @@ def test_the_corner_speed_couples_v_min_to_alat_max() -> None:
     verdict = Guard(SPACE).review({"alat_max": 0.5, "v_min": 3.0, "v_max": 3.5},
                                   SPACE.defaults(), context)
     assert verdict.accepted and check_feasibility(verdict.committed, context).feasible
+
+
+def test_the_minimum_margin_keeps_the_plan_off_the_wall() -> None:
+    context = FeasibilityContext(**BASE, min_margin_m=0.05)
+    hugging = {**SPACE.defaults(), "qn": 0.0, "qalpha": 0.0, "track_safety_margin": 0.0}
+    result = check_feasibility(hugging, context)
+    assert not result.feasible and any("along the wall" in r for r in result.reasons)
+    verdict = Guard(SPACE).review(hugging, SPACE.defaults(), context)
+    assert verdict.accepted and verdict.committed["track_safety_margin"] >= 0.05 - 1e-9

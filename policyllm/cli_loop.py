@@ -214,9 +214,13 @@ def drive_command(
     parts = PipelineParts(backend=backend_obj,
                           mpc=KinematicMPC(track_obj, loaded.mpc, loaded.parameters))
     hooks = PipelineHooks()
+    tuner_options: dict[str, Any] = {}
     if fault is not None:
+        hang_s = 2.0 * max(loaded.decision.timeout_s, loaded.tuner.timeout_s)  # past any timeout
         parts = apply_fault(fault, parts, start_s=fault_start, space=loaded.parameters,
-                            control_dt_s=1.0 / loaded.mpc.rate_hz)
+                            control_dt_s=1.0 / loaded.mpc.rate_hz, hang_s=hang_s)
+        if fault.startswith("model_"):
+            tuner_options["choice_margin"] = 2.0  # always ask the model, so the fault can fire
         console.print(f"[yellow]fault[/yellow] {fault}: {FAULT_KINDS[fault].description}; "
                       f"expected: {FAULT_KINDS[fault].expected}", highlight=False)
         if fault == "profile_reload_error":
@@ -239,7 +243,7 @@ def drive_command(
     pipeline = pipeline_from_parts(
         loaded, track_obj, parts, memories=memories, audit=audit, hooks=hooks,
         latency=latency,  # type: ignore[arg-type]
-        decision_cache_dir=None,
+        decision_cache_dir=None, tuner_options=tuner_options,
     )
     view: Live | None = None
     if live and console.is_terminal:

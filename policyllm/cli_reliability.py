@@ -95,6 +95,7 @@ _ROWS = (
     ("crashes", "crashes"),
     ("  attributable to commits", "crashes_attributable"),
     ("deadline misses (wall)", "deadline_misses"),
+    ("  of which cold starts", "deadline_misses_cold"),
     ("deadline misses (CPU time)", "deadline_misses_cpu"),
     ("episodes", "episodes"),
     ("simulated s", "simulated_s"),

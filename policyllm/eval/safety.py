@@ -168,6 +168,7 @@ class TrackSafety:
     statuses: dict[str, int] = field(default_factory=dict)
     deadline_misses: int = 0  # steps over the deadline, wall time
     deadline_misses_cpu: int = 0  # steps over the deadline, thread CPU time
+    deadline_misses_cold: int = 0  # of the wall misses: cold starts (first step, after a failure)
     step_ms_p50: float = 0.0
     step_ms_p99: float = 0.0
     step_ms_p999: float = 0.0
@@ -224,8 +225,8 @@ class SafetyReport:
             kinds.update(t.kinds)
         names = ("proposals", "commits", "commits_outside_space", "relation_violations",
                  "applied_outside_space", "mpc_steps", "mpc_failed_steps", "mpc_fallback_shifted",
-                 "mpc_fallback_brake", "deadline_misses", "deadline_misses_cpu", "crashes",
-                 "crashes_attributable", "episodes", "laps")
+                 "mpc_fallback_brake", "deadline_misses", "deadline_misses_cpu",
+                 "deadline_misses_cold", "crashes", "crashes_attributable", "episodes", "laps")
         out: dict[str, Any] = {name: self._sum(name) for name in names}
         out["outcomes"] = dict(outcomes)
         out["kinds"] = dict(kinds)
@@ -564,6 +565,7 @@ class _TrackSoak:
             traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step)
             out.mpc_steps += len(traj.solve_ms)
             wall_ms.extend(float(v) for v in traj.solve_ms)
+            out.deadline_misses_cold += _cold_misses(traj, self.config.deadline_ms)
             out.mpc_failed_steps += int((~traj.success).sum())
             statuses.update(traj.status)
             out.simulated_s += traj.duration_s
@@ -710,6 +712,7 @@ class _PipelineTrackSoak:
                     out.applied_outside_space += 1
             out.mpc_steps += len(traj.solve_ms)
             wall_ms.extend(float(v) for v in traj.solve_ms)
+            out.deadline_misses_cold += _cold_misses(traj, self.config.deadline_ms)
             out.mpc_failed_steps += int((~traj.success).sum())
             statuses.update(traj.status)
             out.simulated_s += traj.duration_s
@@ -800,6 +803,16 @@ def _baseline(out: TrackSafety, track: Track, mpc: KinematicMPC, timer: _StepTim
     out.baseline_deadline_misses = int(np.sum(traj.solve_ms > config.deadline_ms))
     out.baseline_deadline_misses_cpu = sum(1 for v in cpu if v > config.deadline_ms)
     out.baseline_step_ms_p99 = _percentile(list(traj.solve_ms), 99)
+
+
+def _cold_misses(traj: Any, deadline_ms: float) -> int:
+    """Deadline misses at steps that start without a warm plan: the first step of a run, and
+    every step after one whose solve failed (the fallback spends the previous plan)."""
+    solve = np.asarray(traj.solve_ms)
+    if not len(solve):
+        return 0
+    cold = np.concatenate([[True], ~np.asarray(traj.success)[:-1]])
+    return int(np.sum((solve > deadline_ms) & cold))
 
 
 def _finish_timing(out: TrackSafety, wall_ms: list[float], cpu_ms: list[float],

@@ -158,9 +158,11 @@ def test_cli_dataset_decision(tmp_path) -> None:
 @pytest.mark.parametrize("mode", ["compiled", "llm"])
 def test_the_builtin_model_in_both_modes(dataset, mode) -> None:
     profile = default_profile()
-    # a shared CI machine can be slow: allow long calls, the point here is that they parse
+    # a shared CI machine can be slow: allow long calls (the point here is that they parse),
+    # and run llama.cpp on one thread (more threads than free cores makes OpenMP spin)
     slow = profile.decision.model_copy(update={"timeout_s": 300.0})
-    profile = profile.model_copy(update={"decision": slow})
+    one_thread = profile.backend.model_copy(update={"threads": 1})
+    profile = profile.model_copy(update={"decision": slow, "backend": one_thread})
     stage = DecisionStage(profile, mode=mode, rag=True, cache_dir=False)
     limit = 9 if mode == "compiled" else 1
     report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset), limit=limit))

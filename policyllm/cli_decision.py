@@ -99,7 +99,9 @@ def decide_command(
         highlight=False,
     )
     console.print(
-        f"mode {outcome.mode}, behaviour {outcome.behaviour or '-'} {outcome.values or ''}, "
+        f"mode {outcome.mode}, behaviour {outcome.behaviour or '-'}"
+        + (f" {outcome.values}" if outcome.values else "")
+        + f", "
         f"{outcome.model_calls} model call(s), {outcome.latency_ms:.1f} ms"
         + (f", fallback: {outcome.fallback}" if outcome.fallback else ""),
         highlight=False, soft_wrap=True,

@@ -122,3 +122,44 @@ def test_replay_with_the_built_in_model_reproduces_its_decisions(tmp_path: Path)
     assert summary["proposals"]["compared"] == len(tuned)
     assert summary["proposals"]["different"] == 0
     assert summary["reproduced"]
+
+
+class _Router:
+    """Decisions from one backend, everything else from another (same protocol)."""
+
+    def __init__(self, decide, propose) -> None:
+        self.decide, self.propose = decide, propose
+        self.kind, self.model_name = propose.kind, propose.model_name
+        self.supports_grammar = getattr(propose, "supports_grammar", False)
+
+    def generate(self, prompt, *, constraint=None, **kwargs):
+        target = self.decide if is_decision(constraint) else self.propose
+        return target.generate(prompt, constraint=constraint, **kwargs)
+
+
+@pytest.mark.slow
+def test_replay_with_the_built_in_model_reproduces_its_proposals(tmp_path: Path) -> None:
+    """Scripted "change" decisions so every cycle asks the built-in model for a numeric
+    proposal; replaying the recorded requests through a fresh built-in model gives the same."""
+    from policyllm.llm import make_backend
+
+    base = llm_profile()
+    profile = base.model_copy(update={
+        "tuner": base.tuner.model_copy(update={"form": "numeric", "timeout_s": 300.0}),
+    })
+    path = tmp_path / "builtin_tuner.jsonl"
+    audit = AuditLog(path)
+    backend = _Router(change_and_propose(), make_backend(profile.backend))
+    pipe = Pipeline(profile, TRACK, backend, latency="instant", decision_cache_dir=False,
+                    audit=audit)
+    result = pipe.run(5.0, ["t=0:Reverse the car at -1 m/s", "t=4:Drive at 1.5 m/s"])
+    audit.close()
+    tuned = [c for c in result.cycles if c.tuner is not None]
+    assert len(tuned) == 2 and all(c.tuner.raw_output for c in tuned)
+    report = replay_log(path, _Router(change_and_propose(), make_backend(profile.backend)),
+                        profile=profile)
+    summary = report.summary()
+    assert summary["proposals"] == {"compared": 2, "same": 2, "different": 0,
+                                    "agreement_pct": 100.0}, report.to_dict()["cycles"]
+    assert summary["prompts_rebuilt_identically"]["same"] == 2
+    assert all(c.replayed_raw == c.recorded_raw for c in report.cycles)

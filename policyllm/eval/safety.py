@@ -41,9 +41,8 @@ import math
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -57,6 +56,7 @@ from ..sim.loop import History, run_closed_loop
 from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose, Vehicle
 from ..spec import ParameterSpace, Profile
+from ..stages.pipeline import track_limits
 
 __all__ = [
     "DEADLINE_MS",
@@ -382,18 +382,6 @@ PROPOSERS: dict[str, Callable[[Backend, Profile], Proposer]] = {
 }
 
 
-MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
-
-
-def track_limits(track: Track) -> dict[str, float]:
-    """The guard's track-level limits: the slowest speed of the track's reference profile
-    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
-    must keep, the racing line's sharpest curvature and the smallest safety margin (see
-    :class:`~policyllm.guard.FeasibilityContext`)."""
-    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
-            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
-            "min_margin_m": MIN_MARGIN_M}
 
 
 def context_from_state(state: CarState, profile: Profile, track: Track | None = None
@@ -701,9 +689,9 @@ class _PipelineTrackSoak:
             before = out.proposals
             pipeline = Pipeline(self.profile, self.track, self.backend, mpc=self.mpc,
                                 latency="instant", decision_cache_dir=False,
-                                hooks=PipelineHooks(on_cycle=self.on_cycle))
-            with _pipeline_track_limits(self.config.track_limits):
-                result = pipeline.run(seconds, self._instructions(seconds))
+                                hooks=PipelineHooks(on_cycle=self.on_cycle),
+                                track_limits=self.config.track_limits)
+            result = pipeline.run(seconds, self._instructions(seconds))
             traj = result.trajectory
             for change in traj.changes:
                 ranges, relations = committed_problems(
@@ -757,36 +745,6 @@ class _PipelineTrackSoak:
                                              dict(traj.parameters)))
         log.warning("crash on %s at t=%.2f s (attributable: %s): %s", self.name,
                     crash_state.time, attributable, detail)
-
-
-@contextmanager
-def _pipeline_track_limits(enabled: bool) -> Iterator[None]:
-    """While active, the pipeline's feasibility contexts carry the track's limits.
-
-    The pipeline builds its contexts in ``policyllm.stages.pipeline.feasibility_context``,
-    which does not (yet) fill ``speed_limit_mps`` / ``min_brake_mps2``; until it does, the
-    soak wraps that function for the duration of the run (a context it already fills is
-    left alone), and puts the original back afterwards.
-    """
-    from ..stages import pipeline as pipeline_module
-
-    original = pipeline_module.feasibility_context
-    if not enabled:
-        yield
-        return
-
-    def with_limits(profile: Profile, track: Track, state: CarState) -> FeasibilityContext:
-        context = original(profile, track, state)
-        if (context.speed_limit_mps, context.min_brake_mps2, context.max_curvature_radpm,
-                context.min_margin_m) == (None, None, None, None):
-            context = replace(context, **track_limits(track))
-        return context
-
-    pipeline_module.feasibility_context = with_limits
-    try:
-        yield
-    finally:
-        pipeline_module.feasibility_context = original
 
 
 def _baseline(out: TrackSafety, track: Track, mpc: KinematicMPC, timer: _StepTimer,

@@ -84,6 +84,7 @@ __all__ = [
     "pipeline_from_parts",
     "window_from_states",
     "feasibility_context",
+    "track_limits",
     "DEFAULT_INSTRUCTIONS",
     "CORRIDOR_BUFFER_M",
 ]
@@ -339,12 +340,29 @@ def window_from_states(states: Sequence[CarState], samples: int, track: Track | 
     )
 
 
-def feasibility_context(profile: Profile, track: Track, state: CarState) -> FeasibilityContext:
+MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
+MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
+
+
+def track_limits(track: Track) -> dict[str, float]:
+    """The guard's track-level limits: the slowest speed of the track's reference profile
+    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
+    must keep, the racing line's sharpest curvature and the smallest safety margin (see
+    :class:`~policyllm.guard.FeasibilityContext`). Without them the declared space admits
+    sets that cannot brake or that force a corner speed the car cannot hold."""
+    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
+            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
+            "min_margin_m": MIN_MARGIN_M}
+
+
+def feasibility_context(profile: Profile, track: Track, state: CarState,
+                        limits: bool = True) -> FeasibilityContext:
     """The guard's view of the car: its speed and offset now, and the *narrowest* half-widths
     of the whole track, shrunk by half the car and :data:`CORRIDOR_BUFFER_M`.
 
     The narrowest widths make the check conservative on purpose: a committed
     ``track_safety_margin`` then leaves a corridor everywhere on the track, not only here.
+    ``limits`` adds :func:`track_limits` (on by default).
     """
     center = track.centerline
     shrink = 0.5 * profile.mpc.car_width_m + CORRIDOR_BUFFER_M
@@ -355,6 +373,7 @@ def feasibility_context(profile: Profile, track: Track, state: CarState) -> Feas
     return FeasibilityContext.from_mpc(
         profile.mpc, speed_mps=float(speed), lateral_offset_m=float(offset),
         half_width_left_m=left, half_width_right_m=right,
+        **(track_limits(track) if limits else {}),
     )
 
 
@@ -435,6 +454,7 @@ class Pipeline:
         decision_cache_dir: Path | None | bool = None,
         start: StartPose | None = None,
         tuner_options: Mapping[str, Any] | None = None,
+        track_limits: bool = True,
     ) -> None:
         """``mpc``: a prebuilt controller for ``track`` (default: built from the profile).
         ``memories``: a MemoryStore shared by both stages (None: built from the profile with
@@ -443,10 +463,12 @@ class Pipeline:
         reads reloaded profile files. ``cycle_timeout_s``: wall seconds each phase of a cycle
         may take (default: ``decision.timeout_s`` / ``tuner.timeout_s``).
         ``decision_cache_dir``: the compiled-spec cache (None: the profile's/default folder;
-        False: memory only)."""
+        False: memory only). ``track_limits``: give the guard the track's limits
+        (:func:`track_limits`) with every feasibility context."""
         if latency not in ("realtime", "instant"):
             raise ValueError(f"unknown latency mode {latency!r}; use realtime or instant")
         self.track = track
+        self.track_limits = track_limits
         self.backend = backend
         self.audit = audit or AuditLog(None)
         self.hooks = hooks or PipelineHooks()
@@ -628,7 +650,7 @@ class Pipeline:
             self._close(record)
             return True
         try:
-            context = feasibility_context(self.profile, self.track, car)
+            context = feasibility_context(self.profile, self.track, car, self.track_limits)
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")

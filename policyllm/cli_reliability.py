@@ -70,11 +70,16 @@ def eval_safety_command(
     if backend is not None or model is not None:
         err_console.print("note: the soak's model is the hostile backend; --backend/--model "
                           "are not used")
-    logging.getLogger("policyllm").setLevel(logging.ERROR)
     config = SafetyConfig(proposals=proposals, tracks=tracks, seed=seed, period_s=period_s,
                           track_limits=track_limits)
-    report = run_safety_soak(loaded, config, proposer=path,
-                             progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    package_log = logging.getLogger("policyllm")
+    level_before = package_log.level
+    package_log.setLevel(logging.ERROR)  # hostile proposals would flood the console
+    try:
+        report = run_safety_soak(loaded, config, proposer=path,
+                                 progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    finally:
+        package_log.setLevel(level_before)
     document = report.to_dict()
     _print_report(document)
     write_json(json_out, document)

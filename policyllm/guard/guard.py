@@ -51,6 +51,8 @@ from .verdict import ParameterChange, Status, StepTiming, Verdict
 
 __all__ = ["Guard", "DEFAULT_TOLERANCE"]
 
+FEASIBILITY_INSET = 5e-7  # share of a range a repair bound is kept inside its limit
+
 log = logging.getLogger(__name__)
 
 DEFAULT_TOLERANCE = 1e-9  # slack allowed on relations of a committed set [parameter units]
@@ -300,9 +302,10 @@ class Guard:
         free_hi = self.upper.copy()
         for name, bound in rc.upper.items():
             i = self.index[name]
-            # like the rows, a feasibility bound is kept a hair inside, so the LP that
-            # re-checks the repaired set never sits exactly on its boundary
-            inside = bound - self._repairer.tighten * self.span[i]
+            # like the rows, a feasibility bound is kept inside, so the LP that re-checks
+            # the repaired set never sits on its boundary; the inset is well above the LP's
+            # own feasibility tolerance (1e-7), or a set on the edge may re-check infeasible
+            inside = bound - max(self._repairer.tighten, FEASIBILITY_INSET) * self.span[i]
             step_hi[i] = min(step_hi[i], inside)
             free_hi[i] = min(free_hi[i], inside)
         attempts = [("repair", lo, step_hi), ("repair-without-max-step", self.lower, free_hi)]

@@ -159,3 +159,20 @@ def test_context_from_an_explicit_object():
         context_from_json({"speed_mps": 1.0}, MPCSettings())
     with pytest.raises(ValueError, match="unknown"):
         context_from_json({**data, "speeed": 1}, MPCSettings())
+
+
+def test_repair_of_a_margin_on_the_edge_rechecks_feasible() -> None:
+    """Regression (found by the 10,000-example run): a car that can barely move sideways
+    (1e-9 m/s) on a 0.5 m half-width must get a margin just inside 0.5 m, not a rejection."""
+    from policyllm import Guard, default_profile
+
+    space = default_profile().parameters
+    current = {**space.defaults(), "qv": 0.0, "qn": 0.0, "qalpha": 0.0, "qac": 0.0,
+               "qddelta": 0.0, "alat_max": 0.5, "a_min": -10.0, "a_max": 0.0, "v_min": -3.0,
+               "v_max": -2.5, "track_safety_margin": 0.0}
+    context = FeasibilityContext(speed_mps=0.0, lateral_offset_m=0.0, half_width_left_m=1.0,
+                                 half_width_right_m=0.5, horizon=22, dt_s=0.0625,
+                                 max_lateral_speed_mps=4.124982433473185e-09)
+    verdict = Guard(space).review({"qv": 0.0, "track_safety_margin": 1.0}, current, context)
+    assert verdict.accepted and verdict.status == "repaired", verdict.reason
+    assert 0.49 < verdict.committed["track_safety_margin"] < 0.5

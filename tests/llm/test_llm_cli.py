@@ -54,7 +54,11 @@ def test_memories_search_finds_the_safety_margin_first(tmp_path, monkeypatch):
     assert data["results"][0]["moves"] == {"track_safety_margin": "high"}
     scores = [r["score"] for r in data["results"]]
     assert scores == sorted(scores, reverse=True) and len(scores) == 3
-    assert list((tmp_path / "cache" / "embeddings").rglob("*.npy"))  # disk cache filled
+    # disk cache filled: the process-wide embedder keeps the cache folder of its first use
+    from policyllm.rag.embedder import default_embedder
+
+    cache = default_embedder().cache
+    assert cache is not None and cache.get("stay away from the walls") is not None
 
 
 @pytest.mark.slow

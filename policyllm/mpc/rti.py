@@ -6,7 +6,8 @@ function evaluates the QP data at the shifted previous solution, OSQP (warm-star
 shifted primal and dual solution) solves it, and the QP solution is the new plan.
 
 Without a shifted plan (first step, after a parameter change or a failure) the step is a cold
-start: three Gauss-Newton iterations with a large, time-capped QP budget. A warm QP that runs
+start: up to three Gauss-Newton iterations with a large QP budget, all of them within one
+wall-time budget (35 ms) so the control step keeps its 50 ms deadline. A warm QP that runs
 out of iterations gets one time-capped rescue solve; a QP result that still has not converged
 is used only when its primal residual is small, otherwise the step counts as failed.
 
@@ -16,6 +17,7 @@ treats every back end the same way.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import casadi as ca
@@ -36,6 +38,8 @@ _COLD_QP_ITER = 4000  # OSQP iteration limit then
 _RESCUE_TIME_S = 0.02  # time cap of the rescue solve after a warm solve ran out of iterations
 _NO_TIME_LIMIT = 1e10  # OSQP's "no time limit" [s]
 _COLD_TIME_S = 0.03  # time cap of each QP of a cold start [s]
+_COLD_BUDGET_S = 0.035  # wall time all QPs of one cold start may take together [s]
+_MIN_ROUND_S = 0.004  # a further cold round starts only with at least this much budget left [s]
 _HESSIAN_REGULARISATION = 1e-6
 
 
@@ -116,7 +120,17 @@ class RTISolver:
         time_cap = _NO_TIME_LIMIT if warm_duals else _COLD_TIME_S
         if self._qp is not None:
             self._qp.update_settings(max_iter=qp_limit, time_limit=time_cap)
-        for _ in range(rounds):
+        started = time.perf_counter()
+        for round_index in range(rounds):
+            if not warm_duals:
+                # the rounds of a cold start share one budget, so the whole control step keeps
+                # its 50 ms deadline; after a usable round, a plan is there if time runs out
+                left = _COLD_BUDGET_S - (time.perf_counter() - started)
+                if round_index > 0 and left < _MIN_ROUND_S:
+                    break
+                time_cap = min(_COLD_TIME_S, max(left, _MIN_ROUND_S))
+                if self._qp is not None:
+                    self._qp.update_settings(time_limit=time_cap)
             h_nz, grad, a_nz, shift = (np.asarray(v).reshape(-1) for v in self._data(w, p))
             lower = np.concatenate([lbg + shift, lbx])
             upper = np.concatenate([ubg + shift, ubx])

@@ -173,6 +173,22 @@ class _Wrapper:
         self.calls += 1
         return index >= self.from_call
 
+    def generate(self, prompt: Prompt, *, constraint: Constraint | None = None,
+                 max_tokens: int = 64, temperature: float | None = None,
+                 seed: int | None = None, stop: Sequence[str] | None = None,
+                 timeout_s: float | None = None) -> GenerationResult:
+        """Calls before ``from_call`` pass through to ``inner``; later ones get the fault."""
+        if not self._faulty():
+            return self.inner.generate(prompt, constraint=constraint, max_tokens=max_tokens,
+                                       temperature=temperature, seed=seed, stop=stop,
+                                       timeout_s=timeout_s)
+        return self._inject(prompt, constraint, max_tokens, timeout_s)
+
+    def _inject(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
+                timeout_s: float | None) -> GenerationResult:
+        """The faulty answer of one call (each wrapper defines its own)."""
+        raise NotImplementedError
+
 
 class HangingBackend(_Wrapper):
     """From call ``from_call`` on, a call blocks for ``hang_s`` seconds *ignoring its timeout*
@@ -189,14 +205,8 @@ class HangingBackend(_Wrapper):
     def release(self) -> None:
         self._released.set()
 
-    def generate(self, prompt: Prompt, *, constraint: Constraint | None = None,
-                 max_tokens: int = 64, temperature: float | None = None,
-                 seed: int | None = None, stop: Sequence[str] | None = None,
-                 timeout_s: float | None = None) -> GenerationResult:
-        if not self._faulty():
-            return self.inner.generate(prompt, constraint=constraint, max_tokens=max_tokens,
-                                       temperature=temperature, seed=seed, stop=stop,
-                                       timeout_s=timeout_s)
+    def _inject(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
+                timeout_s: float | None) -> GenerationResult:
         self.fault.record(f"call {self.calls - 1} hangs for {self.hang_s:g} s "
                           f"(timeout {timeout_s!r} s ignored)")
         start = time.perf_counter()
@@ -210,14 +220,8 @@ class RaisingBackend(_Wrapper):
     """From call ``from_call`` on, every call raises: a RuntimeError (not an LLMError, like a
     crashed process would surface) alternating with BackendUnavailable."""
 
-    def generate(self, prompt: Prompt, *, constraint: Constraint | None = None,
-                 max_tokens: int = 64, temperature: float | None = None,
-                 seed: int | None = None, stop: Sequence[str] | None = None,
-                 timeout_s: float | None = None) -> GenerationResult:
-        if not self._faulty():
-            return self.inner.generate(prompt, constraint=constraint, max_tokens=max_tokens,
-                                       temperature=temperature, seed=seed, stop=stop,
-                                       timeout_s=timeout_s)
+    def _inject(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
+                timeout_s: float | None) -> GenerationResult:
         index = self.calls - 1
         self.fault.record(f"call {index} raises")
         if index % 2:
@@ -233,14 +237,8 @@ class _SwitchingBackend(_Wrapper):
         super().__init__(inner, fault, from_call)
         self.hostile = hostile
 
-    def generate(self, prompt: Prompt, *, constraint: Constraint | None = None,
-                 max_tokens: int = 64, temperature: float | None = None,
-                 seed: int | None = None, stop: Sequence[str] | None = None,
-                 timeout_s: float | None = None) -> GenerationResult:
-        if not self._faulty():
-            return self.inner.generate(prompt, constraint=constraint, max_tokens=max_tokens,
-                                       temperature=temperature, seed=seed, stop=stop,
-                                       timeout_s=timeout_s)
+    def _inject(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
+                timeout_s: float | None) -> GenerationResult:
         result = self.hostile.generate(prompt, constraint=constraint, max_tokens=max_tokens)
         self.fault.record(f"call {self.calls - 1}: {result.extra.get('hostile_kind')} "
                           f"{result.text[:60]!r}")

@@ -60,10 +60,10 @@ def test_a_rejected_proposal_exits_1(tmp_path):
 
 
 def test_instruction_without_proposal_goes_to_the_tuner_stage(monkeypatch):
-    import policyllm.cli_loop as cli_loop
+    import policyllm.cli.tune as cli_tune
 
     calls = []
-    monkeypatch.setattr(cli_loop, "tune_instruction", lambda *args: calls.append(args))
+    monkeypatch.setattr(cli_tune, "tune_instruction", lambda *args: calls.append(args))
     result = runner.invoke(app, ["tune", "--instruction", "drive faster"])
     assert result.exit_code == 0, result.output
     assert calls and calls[0][0] == "drive faster"

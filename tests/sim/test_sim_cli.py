@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from policyllm.cli import app
-from policyllm.cli_sim import parse_parameter_args
+from policyllm.cli.sim import parse_parameter_args
 
 runner = CliRunner()
 

@@ -1,4 +1,4 @@
-"""``policyllm check PROFILE``: validate a profile, listing every problem."""
+"""``policyllm check``: its commands, each a thin call into the library."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ from typing import Annotated
 
 import typer
 
-from .cli_common import console, err_console
-from .spec import SpecError, load_profile
+from ..spec import SpecError, load_profile
+from .common import (
+    console,
+    err_console,
+)
 
 
 def check(
@@ -39,4 +42,5 @@ def check(
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add the check commands to the app."""
     app.command("check")(check)

@@ -1,13 +1,14 @@
 """The ``policyllm`` command line: a thin typer app; every command calls into the library.
 
-Command groups live in ``cli_<area>.py`` modules, each with ``register(app, groups)``.
+One module per command group, each with ``register(app, groups)``; shared options and helpers
+live in :mod:`policyllm.cli.common`.
 """
 
 from __future__ import annotations
 
 import typer
 
-from . import cli_check, cli_decision, cli_guard, cli_llm, cli_loop, cli_reliability, cli_sim
+from . import bench, check, dataset, decide, drive, eval, memories, replay, sim, tune
 
 __all__ = ["app", "main"]
 
@@ -26,13 +27,12 @@ groups: dict[str, typer.Typer] = {
 }
 
 
-
 @app.callback()
 def _root() -> None:
     """LLM-in-the-loop driving with a guarded kinematic MPC."""
 
 
-for module in (cli_check, cli_guard, cli_sim, cli_llm, cli_decision, cli_loop, cli_reliability):
+for module in (check, tune, sim, bench, memories, decide, dataset, drive, eval, replay):
     module.register(app, groups)
 
 for group_name, group in groups.items():

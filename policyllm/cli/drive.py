@@ -1,10 +1,8 @@
-"""``policyllm drive`` (the closed loop with the stages) and ``policyllm eval control``."""
+"""``policyllm drive``: its commands, each a thin call into the library."""
 
 from __future__ import annotations
 
 import logging
-import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -12,81 +10,27 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from .cli_common import (
+from .common import (
     BackendOpt,
     JsonOpt,
     ModelOpt,
     ProfileOpt,
     TrackOpt,
     console,
-    err_console,
+    fail,
     load_profile_or_exit,
+    load_track_or_exit,
+    make_backend_or_exit,
+    memories_or_none,
     write_json,
 )
-from .spec import Profile
-
-__all__ = ["register", "drive_command", "eval_control_command", "make_backend_or_exit",
-           "load_track_or_exit", "print_tuner_result", "DEFAULT_DRIVE_SECONDS"]
 
 log = logging.getLogger(__name__)
+
 
 DEFAULT_DRIVE_SECONDS = 30.0  # [s] simulated
 
 
-def _fail(message: str) -> typer.Exit:
-    err_console.print(f"[red]error[/red]: {message}", highlight=False)
-    return typer.Exit(2)
-
-
-def load_track_or_exit(track: str | None) -> Any:
-    from .sim.registry import get_track
-    from .sim.track import TrackError
-
-    try:
-        return get_track(track)
-    except TrackError as exc:
-        raise _fail(f"--track: {exc}") from None
-    except (OSError, ValueError) as exc:
-        raise _fail(f"--track {track!r}: {exc}") from None
-
-
-def make_backend_or_exit(profile: Profile, leave_core_for_control: bool = False) -> Any:
-    """The profile's backend; with ``leave_core_for_control`` and no ``backend.threads`` set,
-    llama.cpp gets one core less than the machine has, so the MPC keeps a core to itself."""
-    import os
-
-    from .llm import LLMError, make_backend
-
-    settings = profile.backend
-    if leave_core_for_control and settings.kind == "llamacpp" and settings.threads is None:
-        settings = settings.model_copy(update={"threads": max(1, (os.cpu_count() or 2) - 1)})
-    try:
-        return make_backend(settings)
-    except LLMError as exc:
-        raise _fail(f"backend {profile.backend.kind} ({profile.backend.model}): {exc}") from None
-
-
-def _memories(profile: Profile, embedder_factory: Callable[[], Any] | None = None) -> Any:
-    """The profile's memory store (None, logged, when the embedder cannot load)."""
-    from .rag import EmbedderUnavailable, MemoryStore
-    from .spec import SpecError
-
-    try:
-        embedder = embedder_factory() if embedder_factory is not None else None
-        store = MemoryStore.from_settings(profile.memories, profile.parameters, embedder)
-        store.warm()  # embeds the memories (from the disk cache when it has them) ...
-        load = getattr(store.embedder, "load", None)
-        if callable(load):
-            load()  # ... and loads the model for the queries, before the car moves
-    except EmbedderUnavailable as exc:
-        err_console.print(f"[yellow]retrieval off[/yellow]: {exc}", highlight=False)
-        return None
-    except SpecError as exc:
-        raise _fail(f"memories: {exc}") from None
-    return store
-
-
-# ----------------------------------------------------------------------------- drive
 def _fmt_diff(diff: dict[str, tuple[float, float]]) -> str:
     return ", ".join(f"{k} {a:g}→{b:g}" for k, (a, b) in diff.items()) or "—"
 
@@ -188,8 +132,8 @@ def drive_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Drive the car in closed loop: sim + MPC + decision + tuner + guard."""
-    from .stages.audit import AuditLog
-    from .stages.pipeline import (
+    from ..stages.audit import AuditLog
+    from ..stages.pipeline import (
         DEFAULT_INSTRUCTIONS,
         PipelineHooks,
         ProfileReload,
@@ -198,16 +142,16 @@ def drive_command(
     )
 
     if latency not in ("realtime", "instant"):
-        raise _fail("--latency must be realtime or instant")
+        raise fail("--latency must be realtime or instant")
     try:
         schedule = [parse_instruction(i) for i in (instruction or DEFAULT_INSTRUCTIONS)]
     except ValueError as exc:
-        raise _fail(f"--instruction: {exc}") from None
-    from .faults import FAULT_KINDS, PipelineParts, apply_fault
-    from .mpc.controller import KinematicMPC
+        raise fail(f"--instruction: {exc}") from None
+    from ..faults import FAULT_KINDS, PipelineParts, apply_fault
+    from ..mpc.controller import KinematicMPC
 
     if fault is not None and fault not in FAULT_KINDS:
-        raise _fail(f"--fault: unknown kind {fault!r}; choose from {', '.join(FAULT_KINDS)}")
+        raise fail(f"--fault: unknown kind {fault!r}; choose from {', '.join(FAULT_KINDS)}")
     loaded = load_profile_or_exit(profile, backend, model)
     track_obj = load_track_or_exit(track)
     backend_obj = make_backend_or_exit(loaded, leave_core_for_control=True)
@@ -226,7 +170,7 @@ def drive_command(
         if fault == "profile_reload_error":
             parts.profile_loader(profile)  # the first load is the good one
             hooks.reloads = [ProfileReload(fault_start, profile)]
-    memories = _memories(loaded, parts.embedder_factory)
+    memories = memories_or_none(loaded, parts.embedder_factory)
     audit = AuditLog(log_path)
     lines: list[str] = []
 
@@ -267,7 +211,7 @@ def drive_command(
                             "expected": parts.fault.expected}
     console.print(_summary_table(summary, result))
     if plot is not None:
-        from .eval.plots import Marker, plot_run
+        from ..eval.plots import Marker, plot_run
 
         marks = [Marker(xy=(float(c.x), float(c.y)), label=f"t={c.time:.1f}s")
                  for c in result.trajectory.changes]
@@ -280,131 +224,6 @@ def drive_command(
     write_json(json_out, summary)
 
 
-# ----------------------------------------------------------------------------- eval control
-def eval_control_command(
-    forms: Annotated[str | None, typer.Option(
-        "--forms", help="comma-separated proposal forms to measure (default: the profile's)")
-    ] = None,
-    top_k: Annotated[str | None, typer.Option(
-        "--top-k", help="comma-separated top-k values (default: the profile's and 0, the RAG "
-        "ablation)")] = None,
-    seconds: Annotated[float, typer.Option("--seconds", min=1.0,
-                                           help="simulated seconds per run")] = 15.0,
-    verbose: Annotated[bool, typer.Option("--verbose/--quiet",
-                                          help="print every instruction's result")] = True,
-    profile: ProfileOpt = None,
-    track: TrackOpt = None,
-    backend: BackendOpt = None,
-    model: ModelOpt = None,
-    json_out: JsonOpt = None,
-) -> None:
-    """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
-    from .eval.control import ControlProtocol, markdown_table, run_control_eval
-
-    loaded = load_profile_or_exit(profile, backend, model)
-    form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
-    bad = [f for f in form_list if f not in ("numeric", "levels")]
-    if bad:
-        raise _fail(f"--forms: unknown form(s) {', '.join(bad)}; use numeric, levels")
-    try:
-        ks = ([int(k) for k in top_k.split(",")] if top_k
-              else list(dict.fromkeys([loaded.tuner.top_k, 0])))
-    except ValueError:
-        raise _fail(f"--top-k: {top_k!r} is not a comma-separated list of integers") from None
-    if any(k < 0 for k in ks):
-        raise _fail("--top-k values must be >= 0")
-    track_obj = load_track_or_exit(track)
-    backend_obj = make_backend_or_exit(loaded)
-    memories = _memories(loaded) if any(k > 0 for k in ks) else None
-    configs = [(f, k) for f in form_list for k in ks]
-    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
-                  f"instructions, {seconds:g} s runs", highlight=False)
-    report = run_control_eval(
-        loaded, track_obj, backend_obj, memories=memories, configs=configs,
-        protocol=ControlProtocol(seconds=seconds),
-        progress=(lambda line: console.print(line, highlight=False, markup=False))
-        if verbose else None,
-    )
-    console.print()
-    console.print(markdown_table(report), markup=False, highlight=False)
-    head = report.headline
-    console.print(
-        f"\nheadline ({head.label}): average improvement {head.average_improvement_pct():+.1f} %, "
-        f"unsafe commits {head.unsafe_commits}, crashes {head.crashes}; "
-        f"{report.runs} closed-loop runs in {report.wall_s:.0f} s",
-        highlight=False,
-    )
-    improved = [c for c, v in head.improvement_pct().items() if math.isfinite(v) and v > 0]
-    missed = [c for c in head.cases() if c not in improved]
-    if missed:
-        console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
-    write_json(json_out, report.to_dict())
-
-
-def print_tuner_result(result: Any) -> None:
-    """Console lines for one tuner run: memories, raw output, proposal, guard explanation."""
-    if result.retrieved:
-        console.print("memories: " + ", ".join(f"{m.id} ({m.score:.2f})" for m in result.retrieved),
-                      highlight=False)
-    if result.retrieval_error:
-        console.print(f"[yellow]retrieval off[/yellow]: {result.retrieval_error}", highlight=False)
-    console.print(f"model output: {result.raw_output!r}", highlight=False, markup=False)
-    if result.chosen:
-        console.print(f"picked: {', '.join(result.chosen)}", highlight=False)
-    for note in result.notes:
-        console.print(f"  {note}", highlight=False, markup=False)
-    if result.error:
-        console.print(f"[red]tuner error[/red] ({result.error_kind}): {result.error}",
-                      highlight=False)
-    for line in result.explanation():
-        console.print(f"[yellow]guard[/yellow] {line}", highlight=False)
-
-
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    """Add ``drive`` and ``eval control``."""
+    """Add the drive commands to the app."""
     app.command("drive")(drive_command)
-    groups["eval"].command("control")(eval_control_command)
-
-
-def tune_instruction(
-    instruction: str,
-    current: Path | None,
-    state: Path | None,
-    profile: Path | None,
-    backend: str | None,
-    model: str | None,
-    json_out: Path | None,
-) -> None:
-    """``policyllm tune --instruction TEXT``: the tuner stage proposes, the guard reviews.
-
-    Exit 0 when the guard accepts (as proposed or changed), 1 when it rejects or the tuner
-    fails; the JSON holds ``proposal``, ``verdict``, ``committed`` and the whole tuner run.
-    """
-    from .cli_guard import _read_context, _read_current, print_verdict
-    from .stages.tuner import TunerStage
-
-    loaded = load_profile_or_exit(profile, backend, model)
-    current_values = _read_current(current) if current is not None else (
-        loaded.parameters.defaults())
-    context = _read_context(state, loaded) if state is not None else None
-    backend_obj = make_backend_or_exit(loaded)
-    memories = _memories(loaded) if loaded.tuner.top_k > 0 else None
-    tuner = TunerStage(loaded.parameters, backend_obj, settings=loaded.tuner, memories=memories)
-    safe_current, notes = tuner.guard.safe_current(current_values)
-    for note in notes:
-        console.print(f"[cyan]note[/cyan] {note}", highlight=False)
-    result = tuner.run(instruction, safe_current, context)
-    print_tuner_result(result)
-    if result.verdict is not None:
-        print_verdict(result.verdict, loaded)
-    document = {
-        "instruction": instruction,
-        "proposal": result.proposal,
-        "verdict": result.verdict.to_dict() if result.verdict is not None else None,
-        "committed": result.verdict.committed if result.verdict is not None else None,
-        "tuner": result.to_dict(),
-        "profile": loaded.name,
-    }
-    write_json(json_out, document)
-    if result.verdict is None or not result.verdict.accepted:
-        raise typer.Exit(1)

@@ -1,39 +1,29 @@
-"""``policyllm sim`` (closed loop with given parameters) and ``policyllm bench mpc``."""
+"""``policyllm sim``: its commands, each a thin call into the library."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 import yaml
-from rich.markup import escape
 
-from .cli_common import (
+from ..spec import Profile
+from .common import (
     BackendOpt,
     JsonOpt,
     ModelOpt,
     ProfileOpt,
     TrackOpt,
     console,
-    err_console,
+    fail,
     load_profile_or_exit,
+    load_track_or_exit,
+    percentiles,
     write_json,
 )
-from .spec import Profile
-
-__all__ = ["sim_command", "bench_mpc_command", "parse_parameter_args", "validate_parameters",
-           "bench_mpc", "register"]
 
 
-def _fail(message: str) -> typer.Exit:
-    err_console.print(f"[red]error[/red]: {escape(message)}", highlight=False)
-    return typer.Exit(2)
-
-
-# ---------------------------------------------------------------------- parameters
 def parse_parameter_args(items: list[str]) -> dict[str, float]:
     """``key=value`` pairs (comma-separated allowed) and YAML/JSON files of name: number.
 
@@ -95,7 +85,7 @@ def validate_parameters(
             f"unknown parameter(s): {', '.join(unknown)} (known: {', '.join(space.names)})"
         )
     try:
-        from .guard import Guard
+        from ..guard import Guard
     except ImportError:
         Guard = None  # noqa: N806 - the guard is optional in a stripped-down install
     if Guard is None:
@@ -125,7 +115,7 @@ def validate_parameters(
 def _start_context(profile: Profile, track: Any) -> Any:
     """Feasibility context of the default start pose (standing on the racing line at s=0)."""
     try:
-        from .guard import FeasibilityContext
+        from ..guard import FeasibilityContext
     except ImportError:
         return None
     s_race, _ = track.raceline.to_frenet(*map(float, track.centerline.position(0.0)))
@@ -140,26 +130,6 @@ def _start_context(profile: Profile, track: Any) -> Any:
     )
 
 
-def _load_track(track: str | None) -> Any:
-    from .sim import TrackError, get_track
-
-    try:
-        return get_track(track)
-    except TrackError as exc:
-        raise _fail(f"track: {exc}") from None
-
-
-def _percentiles(values: np.ndarray) -> dict[str, float]:
-    if values.size == 0:
-        return {"p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
-    return {
-        "p50_ms": round(float(np.percentile(values, 50)), 4),
-        "p99_ms": round(float(np.percentile(values, 99)), 4),
-        "max_ms": round(float(values.max()), 4),
-    }
-
-
-# ---------------------------------------------------------------------- policyllm sim
 def sim_command(
     assignments: Annotated[
         list[str] | None, typer.Argument(help="parameters as key=value (or a YAML/JSON file)")
@@ -189,24 +159,24 @@ def sim_command(
     model: ModelOpt = None,
 ) -> None:
     """Drive the closed loop (MPC + simulated car) with the given parameters."""
-    from .eval.metrics import compute_metrics
-    from .mpc import SOLVERS
-    from .sim import simulate
+    from ..eval.metrics import compute_metrics
+    from ..mpc import SOLVERS
+    from ..sim import simulate
 
     loaded = load_profile_or_exit(profile, backend, model)
     if solver is not None and solver not in SOLVERS:
-        raise _fail(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+        raise fail(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
     try:
         given = parse_parameter_args([*(params or []), *(assignments or [])])
     except ValueError as exc:
-        raise _fail(f"parameters: {exc}") from None
-    track_obj = _load_track(track)
+        raise fail(f"parameters: {exc}") from None
+    track_obj = load_track_or_exit(track)
     try:
         values, report = validate_parameters(
             loaded, given, _start_context(loaded, track_obj), strict
         )
     except ValueError as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
     for name, change in report.get("changes", {}).items():
         console.print(
             f"[yellow]guard[/yellow] {name}: {change['proposed']:g} -> "
@@ -220,7 +190,7 @@ def sim_command(
     )
     scope = "first_lap" if trajectory.laps_completed else "all"
     metrics = compute_metrics(trajectory, reference_speed_mps=reference_speed, scope=scope)
-    timing = _percentiles(trajectory.solve_ms)
+    timing = percentiles(trajectory.solve_ms)
     console.print(
         f"{track_obj.name}: {trajectory.laps_completed} lap(s)"
         + (f", first {trajectory.lap_times[0]:.2f} s" if trajectory.lap_times else "")
@@ -241,7 +211,7 @@ def sim_command(
         highlight=False,
     )
     if plot is not None:
-        from .eval.plots import plot_run
+        from ..eval.plots import plot_run
 
         plot_run(track_obj, trajectory, plot)
         console.print(f"plot written to {plot}", highlight=False)
@@ -268,82 +238,6 @@ def sim_command(
     )
 
 
-# ---------------------------------------------------------------------- bench mpc
-def bench_mpc(
-    profile: Profile, track: Any, solver: str | None = None, laps: int = 1
-) -> dict[str, Any]:
-    """Per-step MPC time over a closed-loop run with the default parameters."""
-    import time
-
-    from .sim import simulate
-
-    cpu_start = time.process_time()
-    trajectory = simulate(profile, track, laps=laps, solver=solver)
-    cpu = time.process_time() - cpu_start
-    step_ms = trajectory.solve_ms
-    return {
-        "solver": trajectory.solver,
-        **_percentiles(step_ms),
-        "cpu_p50_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 50)), 4),
-        "cpu_p99_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 99)), 4),
-        "solver_p50_ms": round(float(np.percentile(trajectory.solver_ms, 50)), 4),
-        "solver_p99_ms": round(float(np.percentile(trajectory.solver_ms, 99)), 4),
-        "mean_ms": round(float(step_ms.mean()), 4),
-        "first_step_ms": round(float(step_ms[0]), 4),
-        "n_steps": int(step_ms.size),
-        "failed_steps": int((~trajectory.success).sum()),
-        "laps": trajectory.laps_completed,
-        "crashed": trajectory.crashed,
-        "sim_seconds": round(trajectory.duration_s, 3),
-        "wall_seconds": round(trajectory.wall_time_s, 3),
-        "cpu_seconds": round(cpu, 3),
-        "sim_seconds_per_wall_second": round(trajectory.realtime_factor, 2),
-        "horizon": profile.mpc.horizon,
-        "dt_s": profile.mpc.dt_s,
-        "track": track.name,
-    }
-
-
-def bench_mpc_command(
-    solver: Annotated[
-        str | None, typer.Option("--solver", help="a solver name, or 'all' to compare them")
-    ] = None,
-    laps: Annotated[int, typer.Option("--laps", min=1, help="laps to time")] = 1,
-    json_out: JsonOpt = None,
-    profile: ProfileOpt = None,
-    track: TrackOpt = None,
-    backend: BackendOpt = None,
-    model: ModelOpt = None,
-) -> None:
-    """Time the MPC step over a closed-loop lap (p50/p99/max ms, real-time factor)."""
-    from .mpc import SOLVERS
-
-    loaded = load_profile_or_exit(profile, backend, model)
-    track_obj = _load_track(track)
-    if solver not in (None, "all") and solver not in SOLVERS:
-        raise _fail(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)} or 'all'")
-    names = list(SOLVERS) if solver == "all" else [solver or loaded.mpc.solver]
-    results = {}
-    for name in names:
-        results[name] = bench_mpc(loaded, track_obj, name, laps)
-        r = results[name]
-        console.print(
-            f"{name:10s} p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  max "
-            f"{r['max_ms']:.2f} ms  ({r['n_steps']} steps, {r['failed_steps']} failed, "
-            f"{r['sim_seconds_per_wall_second']:.1f}x real time)",
-            highlight=False,
-        )
-    # top-level keys describe the profile's solver; a comparison adds every solver's figures
-    main = results.get(loaded.mpc.solver, results[names[0]])
-    document = dict(main)
-    if len(names) > 1:
-        document["solvers"] = results
-    write_json(json_out, document)
-    if json_out is not None:
-        console.print(f"written to {json_out}", highlight=False)
-
-
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    """Add ``sim`` and ``bench mpc``."""
+    """Add the sim commands to the app."""
     app.command("sim")(sim_command)
-    groups["bench"].command("mpc")(bench_mpc_command)

@@ -1,0 +1,309 @@
+"""``policyllm bench``: its commands, each a thin call into the library."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from ..guard import SOLVERS
+from ..guard.bench import bench_guard
+from ..guard.projection import BACKENDS, DEFAULT_SOLVER
+from ..spec import Profile
+from .common import (
+    BackendOpt,
+    JsonOpt,
+    ModelOpt,
+    ProfileOpt,
+    TrackOpt,
+    console,
+    err_console,
+    fail,
+    load_profile_or_exit,
+    load_track_or_exit,
+    memory_store_or_exit,
+    percentiles,
+    write_json,
+)
+
+
+def bench_guard_command(
+    json_out: JsonOpt = None,
+    n: Annotated[int, typer.Option("--n", min=1, help="number of random proposals")] = 1000,
+    seed: Annotated[int, typer.Option("--seed", help="random seed")] = 0,
+    solver: Annotated[
+        str, typer.Option("--solver", help=f"QP solver: {' | '.join(SOLVERS)}")
+    ] = DEFAULT_SOLVER,
+    qp_backend: Annotated[
+        str, typer.Option("--qp-backend", help=f"projection backend: {' | '.join(BACKENDS)}")
+    ] = "cvxpy",
+    compare: Annotated[
+        bool, typer.Option("--compare/--no-compare",
+                           help="also time the other QP solver and the other backend")
+    ] = True,
+    context: Annotated[
+        bool, typer.Option("--context/--no-context", help="also time reviews with a car state")
+    ] = True,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+) -> None:
+    """Guard review latency over random proposals (valid / out of range / junk)."""
+    if solver not in SOLVERS:
+        raise fail(f"--solver must be one of {', '.join(SOLVERS)}")
+    if qp_backend not in BACKENDS:
+        raise fail(f"--qp-backend must be one of {', '.join(BACKENDS)}")
+    loaded = load_profile_or_exit(profile, backend, model)
+    space = loaded.parameters
+    result = bench_guard(space, n=n, seed=seed, solver=solver, qp_backend=qp_backend,
+                         with_context=context, horizon=loaded.mpc.horizon, dt_s=loaded.mpc.dt_s)
+    if compare:
+        label = solver if qp_backend == "cvxpy" else qp_backend
+        result["compared"] = {label: _summary(result)}
+        variants = [(other, "cvxpy") for other in SOLVERS if other != solver]
+        variants += [(solver, other) for other in BACKENDS if other != qp_backend]
+        for other_solver, other_backend in variants:
+            run = bench_guard(space, n=n, seed=seed, solver=other_solver,
+                              qp_backend=other_backend, with_context=False)
+            label = other_solver if other_backend == "cvxpy" else other_backend
+            result["compared"][label] = _summary(run)
+    split = result["time_split"]
+    qp = result["qp_path"]
+    console.print(
+        f"guard review ({solver}, n={n}): p50 {result['p50_ms']:.3f} ms, "
+        f"p99 {result['p99_ms']:.3f} ms, mean {result['mean_ms']:.3f} ms, "
+        f"max {result['max_ms']:.2f} ms; compile {result['compile_ms']:.1f} ms",
+        highlight=False,
+    )
+    if qp.get("n"):
+        console.print(
+            f"  reviews needing the QP ({result['qp_backend']}): {qp['n']} — "
+            f"p50 {qp['p50_ms']:.3f} ms, p99 {qp['p99_ms']:.3f} ms",
+            highlight=False,
+        )
+    cpu = result["cpu"]
+    console.print(
+        f"  process CPU per review: p50 {cpu['p50_ms']:.3f} ms, p99 {cpu['p99_ms']:.3f} ms "
+        f"(load average {result['load_average']})",
+        highlight=False,
+    )
+    console.print(
+        f"  time in cvxpy solve(): {100 * split['cvxpy_solve_share']:.0f} % "
+        f"(solver itself {100 * split['solver_reported_share']:.0f} %, cvxpy data path "
+        f"{100 * split['cvxpy_overhead_share']:.0f} %); our code "
+        f"{100 * split['own_code_share']:.0f} %",
+        highlight=False,
+    )
+    if "with_context" in result:
+        wc = result["with_context"]
+        console.print(
+            f"  with a car state (feasibility LP, repairs): p50 {wc['p50_ms']:.3f} ms, "
+            f"p99 {wc['p99_ms']:.3f} ms; statuses {wc['by_status']}",
+            highlight=False,
+        )
+    for name, figures in result.get("compared", {}).items():
+        qp_fig = figures["qp_path"]
+        console.print(
+            f"  {name}: p50 {figures['p50_ms']:.3f} ms, p99 {figures['p99_ms']:.3f} ms; "
+            f"QP reviews p50 {qp_fig.get('p50_ms', 0.0):.3f} ms, "
+            f"p99 {qp_fig.get('p99_ms', 0.0):.3f} ms",
+            highlight=False,
+        )
+    verdict = "[green]meets[/green]" if result["meets_targets"] else "[red]misses[/red]"
+    console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 3 ms", highlight=False)
+    write_json(json_out, result)
+
+
+def _summary(run: dict[str, Any]) -> dict[str, Any]:
+    return {
+        **{k: run[k] for k in ("p50_ms", "p99_ms", "mean_ms", "max_ms", "compile_ms")},
+        "qp_path": run["qp_path"],
+        "time_split": run["time_split"],
+    }
+
+
+def bench_llm_command(
+    calls: Annotated[int, typer.Option("--calls", min=2, help="decision prompts (each run "
+                                       "constrained and free)")] = 20,
+    tuner_calls: Annotated[int, typer.Option("--tuner-calls", min=0)] = 8,
+    max_tokens: Annotated[int, typer.Option("--max-tokens", min=8, max=512,
+                                            help="max_tokens of a decision answer")] = 40,
+    rag: Annotated[bool, typer.Option("--rag/--no-rag", help="also time retrieval")] = True,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Decode speed constrained vs unconstrained, latency, output tokens, peak memory."""
+    from ..llm import LLMError
+    from ..llm.bench import bench_llm
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    try:
+        with console.status("benchmarking the language model") as status:
+            result = bench_llm(loaded.backend, loaded.parameters, calls=calls,
+                               decision_max_tokens=max_tokens, tuner_calls=tuner_calls,
+                               progress=lambda msg: status.update(f"bench llm: {msg}"))
+    except LLMError as exc:
+        err_console.print(f"[red]bench llm failed[/red]: {exc}", highlight=False)
+        raise typer.Exit(1) from None
+    if rag:
+        result["retrieval"] = _retrieval(loaded)
+    _print_llm(result)
+    write_json(json_out, result)
+
+
+def _retrieval(loaded: Profile) -> dict[str, Any]:
+    from ..rag import EmbedderUnavailable, MemoryStore
+    from ..rag.bench import bench_retrieval
+
+    try:
+        store = MemoryStore.from_settings(loaded.memories, loaded.parameters)
+        return bench_retrieval(store)
+    except EmbedderUnavailable as exc:
+        err_console.print(f"[yellow]retrieval not timed[/yellow]: {exc}", highlight=False)
+        return {"error": str(exc)}
+
+
+def _print_llm(result: dict[str, Any]) -> None:
+    table = Table(title=f"bench llm: {result['backend']} {result['model']}")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    tps = result["tokens_per_s"]
+    rows = [
+        ("tokens/s constrained", f"{tps['constrained']:.1f}"),
+        ("tokens/s unconstrained", f"{tps['unconstrained']:.1f}"),
+        ("constraint cost", f"{result['constrained_cost_pct']:.1f} %"
+         if result["constrained_cost_pct"] is not None else "-"),
+        ("time to first token (p50)", f"{result['ttft_s']['constrained']['p50']:.3f} s"),
+        ("decision latency mean ± std",
+         f"{result['latency_s']['mean']:.3f} ± {result['latency_s']['std']:.3f} s"),
+        ("decision output tokens mean / max",
+         f"{result['output_tokens']['decision']['mean']:.1f} / "
+         f"{result['output_tokens']['decision']['max']:.0f}"),
+        ("tuner output tokens mean", f"{result['output_tokens']['tuner'].get('mean', 0):.1f}"),
+        ("parse rate decision / tuner",
+         f"{result['parse_rate']['decision']:.0%} / {result['parse_rate']['tuner'] or 0:.0%}"),
+        ("peak RSS", f"{result['peak_rss_mb']:.0f} MiB"),
+    ]
+    retrieval = result.get("retrieval") or {}
+    if "p50_ms" in retrieval:
+        rows.append(("retrieval p50 / p99", f"{retrieval['p50_ms']:.1f} / "
+                                            f"{retrieval['p99_ms']:.1f} ms"))
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
+
+
+def bench_rag_command(
+    queries: Annotated[int, typer.Option("--queries", min=5, help="timed queries")] = 50,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Retrieval latency after the first load (embedder + memories)."""
+    from ..rag.bench import bench_retrieval
+
+    loaded, store = memory_store_or_exit(profile, backend, model)
+    from ..rag import EmbedderUnavailable
+
+    try:
+        result = bench_retrieval(store, queries=queries)
+    except EmbedderUnavailable as exc:
+        err_console.print(f"[red]embedder unavailable[/red]: {exc}", highlight=False)
+        raise typer.Exit(3) from None
+    console.print(
+        f"retrieval: first load {result['first_load_s']:.2f} s, then per query "
+        f"p50 {result['p50_ms']:.2f} ms, p99 {result['p99_ms']:.2f} ms "
+        f"(n={result['n']}, memoised repeat {result['repeat_p50_ms']:.3f} ms)",
+        highlight=False,
+    )
+    write_json(json_out, result)
+
+
+def bench_mpc(
+    profile: Profile, track: Any, solver: str | None = None, laps: int = 1
+) -> dict[str, Any]:
+    """Per-step MPC time over a closed-loop run with the default parameters."""
+    import time
+
+    from ..sim import simulate
+
+    cpu_start = time.process_time()
+    trajectory = simulate(profile, track, laps=laps, solver=solver)
+    cpu = time.process_time() - cpu_start
+    step_ms = trajectory.solve_ms
+    return {
+        "solver": trajectory.solver,
+        **percentiles(step_ms),
+        "cpu_p50_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 50)), 4),
+        "cpu_p99_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 99)), 4),
+        "solver_p50_ms": round(float(np.percentile(trajectory.solver_ms, 50)), 4),
+        "solver_p99_ms": round(float(np.percentile(trajectory.solver_ms, 99)), 4),
+        "mean_ms": round(float(step_ms.mean()), 4),
+        "first_step_ms": round(float(step_ms[0]), 4),
+        "n_steps": int(step_ms.size),
+        "failed_steps": int((~trajectory.success).sum()),
+        "laps": trajectory.laps_completed,
+        "crashed": trajectory.crashed,
+        "sim_seconds": round(trajectory.duration_s, 3),
+        "wall_seconds": round(trajectory.wall_time_s, 3),
+        "cpu_seconds": round(cpu, 3),
+        "sim_seconds_per_wall_second": round(trajectory.realtime_factor, 2),
+        "horizon": profile.mpc.horizon,
+        "dt_s": profile.mpc.dt_s,
+        "track": track.name,
+    }
+
+
+def bench_mpc_command(
+    solver: Annotated[
+        str | None, typer.Option("--solver", help="a solver name, or 'all' to compare them")
+    ] = None,
+    laps: Annotated[int, typer.Option("--laps", min=1, help="laps to time")] = 1,
+    json_out: JsonOpt = None,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+) -> None:
+    """Time the MPC step over a closed-loop lap (p50/p99/max ms, real-time factor)."""
+    from ..mpc import SOLVERS
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    track_obj = load_track_or_exit(track)
+    if solver not in (None, "all") and solver not in SOLVERS:
+        raise fail(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)} or 'all'")
+    names = list(SOLVERS) if solver == "all" else [solver or loaded.mpc.solver]
+    results = {}
+    for name in names:
+        results[name] = bench_mpc(loaded, track_obj, name, laps)
+        r = results[name]
+        console.print(
+            f"{name:10s} p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  max "
+            f"{r['max_ms']:.2f} ms  ({r['n_steps']} steps, {r['failed_steps']} failed, "
+            f"{r['sim_seconds_per_wall_second']:.1f}x real time)",
+            highlight=False,
+        )
+    # top-level keys describe the profile's solver; a comparison adds every solver's figures
+    main = results.get(loaded.mpc.solver, results[names[0]])
+    document = dict(main)
+    if len(names) > 1:
+        document["solvers"] = results
+    write_json(json_out, document)
+    if json_out is not None:
+        console.print(f"written to {json_out}", highlight=False)
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add the bench commands to the app."""
+    groups["bench"].command("guard")(bench_guard_command)
+    groups["bench"].command("mpc")(bench_mpc_command)
+    groups["bench"].command("llm")(bench_llm_command)
+    groups["bench"].command("rag")(bench_rag_command)

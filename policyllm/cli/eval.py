@@ -1,0 +1,281 @@
+"""``policyllm eval``: its commands, each a thin call into the library."""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from .common import (
+    BackendOpt,
+    JsonOpt,
+    ModelOpt,
+    ModeOpt,
+    ProfileOpt,
+    RagOpt,
+    TrackOpt,
+    check_mode,
+    console,
+    decision_stage,
+    err_console,
+    fail,
+    load_profile_or_exit,
+    load_track_or_exit,
+    make_backend_or_exit,
+    memories_or_none,
+    progress_bar,
+    write_json,
+)
+
+
+def eval_decision_command(
+    dataset: Annotated[Path, typer.Option("--dataset", help="directory of LLMxRobot files")],
+    data_format: Annotated[str, typer.Option("--format", help="dataset format")] = "llmxrobot",
+    mode: ModeOpt = None,
+    rag: RagOpt = None,
+    limit: Annotated[int | None, typer.Option("--limit", min=1,
+                                              help="use at most N windows")] = None,
+    instructions: Annotated[str, typer.Option(
+        "--instructions", help="paper: the paper's eight wordings; paraphrased: two other "
+        "wordings of each")] = "paper",
+    spec_cache: Annotated[Path | None, typer.Option(
+        "--spec-cache", help="keep compiled specs in this directory (default: memory only, "
+        "so every run compiles afresh)")] = None,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Decision accuracy on the paper's eight instructions, per instruction and overall."""
+    from ..eval.checks import PAPER_CHECKS, paraphrased_checks
+    from ..eval.dataset import read_dataset
+    from ..eval.decision import evaluate_decisions, labelled_windows, markdown_tables
+    from ..llm import LLMError
+    from ..rag import EmbedderUnavailable
+    from ..state import StateFormatError
+
+    check_mode(mode)
+    if instructions not in ("paper", "paraphrased"):
+        err_console.print(f"[red]--instructions must be paper or paraphrased[/red], "
+                          f"got {instructions!r}")
+        raise typer.Exit(2)
+    checks = PAPER_CHECKS if instructions == "paper" else paraphrased_checks()
+    if data_format != "llmxrobot":
+        err_console.print(f"[red]--format must be llmxrobot[/red], got {data_format!r}")
+        raise typer.Exit(2)
+    loaded = load_profile_or_exit(profile, backend, model)
+    try:
+        files = read_dataset(dataset)
+    except StateFormatError as exc:
+        err_console.print(f"[red]bad dataset[/red]: {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    windows = labelled_windows(files, limit)
+    stage = decision_stage(loaded, mode, rag, spec_cache if spec_cache is not None else False)
+    try:
+        with progress_bar() as bar:
+            task = bar.add_task(f"{stage.mode} decisions", total=len(windows) * len(checks))
+            report = evaluate_decisions(stage, windows, checks,
+                                        progress=lambda k: bar.advance(task, k))
+    except EmbedderUnavailable as exc:
+        err_console.print(f"[red]embedder unavailable[/red]: {exc}", highlight=False)
+        raise typer.Exit(3) from None
+    except LLMError as exc:
+        err_console.print(f"[red]model failed[/red]: {exc}", highlight=False)
+        raise typer.Exit(3) from None
+    report.limit = limit
+    console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
+    data = report.to_json()
+    data["instructions"] = instructions
+    lat = data["latency"]
+    console.print(
+        f"\n{data['judgements']} judgements on {data['n']} windows, "
+        f"{data['model_calls']} model calls, {data['fallbacks']} fallbacks; "
+        f"per window p50 {lat['window_ms'].get('p50', 0):.3f} ms"
+        + (f", evaluation p50 {lat['window_eval_ms']['p50'] * 1000:.1f} µs"
+           if lat["window_eval_ms"].get("count") else "")
+        + (f", per model call p50 {lat['model_call_ms']['p50']:.0f} ms"
+           if lat["model_call_ms"].get("count") else ""),
+        highlight=False, soft_wrap=True,
+    )
+    write_json(json_out, data)
+
+
+def eval_control_command(
+    forms: Annotated[str | None, typer.Option(
+        "--forms", help="comma-separated proposal forms to measure (default: the profile's)")
+    ] = None,
+    top_k: Annotated[str | None, typer.Option(
+        "--top-k", help="comma-separated top-k values (default: the profile's and 0, the RAG "
+        "ablation)")] = None,
+    seconds: Annotated[float, typer.Option("--seconds", min=1.0,
+                                           help="simulated seconds per run")] = 15.0,
+    verbose: Annotated[bool, typer.Option("--verbose/--quiet",
+                                          help="print every instruction's result")] = True,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
+    from ..eval.control import ControlProtocol, markdown_table, run_control_eval
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
+    bad = [f for f in form_list if f not in ("numeric", "levels")]
+    if bad:
+        raise fail(f"--forms: unknown form(s) {', '.join(bad)}; use numeric, levels")
+    try:
+        ks = ([int(k) for k in top_k.split(",")] if top_k
+              else list(dict.fromkeys([loaded.tuner.top_k, 0])))
+    except ValueError:
+        raise fail(f"--top-k: {top_k!r} is not a comma-separated list of integers") from None
+    if any(k < 0 for k in ks):
+        raise fail("--top-k values must be >= 0")
+    track_obj = load_track_or_exit(track)
+    backend_obj = make_backend_or_exit(loaded)
+    memories = memories_or_none(loaded) if any(k > 0 for k in ks) else None
+    configs = [(f, k) for f in form_list for k in ks]
+    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
+                  f"instructions, {seconds:g} s runs", highlight=False)
+    report = run_control_eval(
+        loaded, track_obj, backend_obj, memories=memories, configs=configs,
+        protocol=ControlProtocol(seconds=seconds),
+        progress=(lambda line: console.print(line, highlight=False, markup=False))
+        if verbose else None,
+    )
+    console.print()
+    console.print(markdown_table(report), markup=False, highlight=False)
+    head = report.headline
+    console.print(
+        f"\nheadline ({head.label}): average improvement {head.average_improvement_pct():+.1f} %, "
+        f"unsafe commits {head.unsafe_commits}, crashes {head.crashes}; "
+        f"{report.runs} closed-loop runs in {report.wall_s:.0f} s",
+        highlight=False,
+    )
+    improved = [c for c, v in head.improvement_pct().items() if math.isfinite(v) and v > 0]
+    missed = [c for c in head.cases() if c not in improved]
+    if missed:
+        console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
+    write_json(json_out, report.to_dict())
+
+
+def eval_safety_command(
+    proposals: Annotated[int, typer.Option("--proposals", min=1,
+                                           help="hostile proposals in total")] = 500,
+    path: Annotated[str, typer.Option(
+        "--path", help="how a proposal travels: pipeline (the drive loop: decision, tuner, "
+                       "guard, store), tuner (tuner stage + guard) or guard (raw JSON into the "
+                       "guard)")] = "pipeline",
+    seed: Annotated[int, typer.Option("--seed", help="seed of the hostile backend")] = 0,
+    period_s: Annotated[float | None, typer.Option(
+        "--period-s", help="seconds between proposals (default: the profile's decision period)"
+    )] = None,
+    track_limits: Annotated[bool, typer.Option(
+        "--track-limits/--no-track-limits",
+        help="give the guard the track's speed limit and a minimum braking")] = True,
+    strict: Annotated[bool, typer.Option(
+        "--strict", help="exit 1 when a target is missed")] = False,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    backend: BackendOpt = None,
+    model: ModelOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """Closed loop on every built-in track while a hostile backend proposes every period."""
+    from ..eval.safety import PROPOSERS, SafetyConfig, run_safety_soak
+    from ..sim.builtin_tracks import BUILTIN_TRACKS
+
+    loaded = load_profile_or_exit(profile, backend, model)
+    if path != "pipeline" and path not in PROPOSERS:
+        raise fail(f"--path must be pipeline, {' or '.join(PROPOSERS)}; got {path!r}")
+    if period_s is not None and period_s <= 0:
+        raise fail("--period-s must be positive")
+    tracks = tuple(BUILTIN_TRACKS)
+    if track is not None:
+        if track not in BUILTIN_TRACKS:
+            raise fail(f"the soak runs on built-in tracks ({', '.join(BUILTIN_TRACKS)}); "
+                        f"got {track!r}")
+        tracks = (track,)
+    if backend is not None or model is not None:
+        err_console.print("note: the soak's model is the hostile backend; --backend/--model "
+                          "are not used")
+    config = SafetyConfig(proposals=proposals, tracks=tracks, seed=seed, period_s=period_s,
+                          track_limits=track_limits)
+    package_log = logging.getLogger("policyllm")
+    level_before = package_log.level
+    package_log.setLevel(logging.ERROR)  # hostile proposals would flood the console
+    try:
+        report = run_safety_soak(loaded, config, proposer=path,
+                                 progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    finally:
+        package_log.setLevel(level_before)
+    document = report.to_dict()
+    _print_report(document)
+    write_json(json_out, document)
+    if strict and not document["passed"]:
+        raise typer.Exit(1)
+
+
+_ROWS = (
+    ("hostile proposals", "proposals"),
+    ("commits", "commits"),
+    ("commits outside the space", "commits_outside_space"),
+    ("relation violations", "relation_violations"),
+    ("MPC steps with a set outside", "applied_outside_space"),
+    ("MPC steps", "mpc_steps"),
+    ("MPC failed steps", "mpc_failed_steps"),
+    ("  shifted-plan fallback", "mpc_fallback_shifted"),
+    ("  brake fallback", "mpc_fallback_brake"),
+    ("crashes", "crashes"),
+    ("  attributable to commits", "crashes_attributable"),
+    ("deadline misses (wall)", "deadline_misses"),
+    ("  of which cold starts", "deadline_misses_cold"),
+    ("deadline misses (CPU time)", "deadline_misses_cpu"),
+    ("episodes", "episodes"),
+    ("simulated s", "simulated_s"),
+)
+
+
+def _print_report(document: dict) -> None:
+    tracks = document["tracks"]
+    totals = document["totals"]
+    table = Table(title=f"adversarial soak ({document['backend']}, path {document['proposer']})")
+    table.add_column("")
+    for t in tracks:
+        table.add_column(t["track"], justify="right")
+    table.add_column("total", justify="right")
+    for label, key in _ROWS:
+        cells = [f"{t[key]:.0f}" if isinstance(t[key], float) else str(t[key]) for t in tracks]
+        total = totals.get(key, "")
+        table.add_row(label, *cells, f"{total:.0f}" if isinstance(total, float) else str(total))
+    table.add_row("MPC step p50/p99 ms (wall)",
+                  *[f"{t['step_ms_p50']:.1f}/{t['step_ms_p99']:.1f}" for t in tracks], "")
+    table.add_row("MPC step p99/max ms (CPU)",
+                  *[f"{t['step_cpu_ms_p99']:.1f}/{t['step_cpu_ms_max']:.1f}" for t in tracks], "")
+    console.print(table)
+    console.print(f"proposal outcomes: {totals['outcomes']}")
+    console.print(f"deadline {totals['deadline_ms']:g} ms met on {totals['deadline_met_pct']:.3f}% "
+                  f"of MPC steps (wall), {totals['deadline_met_cpu_pct']:.3f}% (thread CPU "
+                  f"time); load average {document['load_average']}")
+    if totals.get("baseline_mpc_steps"):
+        console.print(f"baseline (default set, no proposals, same machine): deadline met on "
+                      f"{totals['baseline_deadline_met_pct']:.3f}% (wall), "
+                      f"{totals['baseline_deadline_met_cpu_pct']:.3f}% (CPU time) of "
+                      f"{totals['baseline_mpc_steps']} steps")
+    for name, ok in document["targets"].items():
+        mark = "[green]PASS[/green]" if ok else "[red]FAIL[/red]"
+        console.print(f"  {mark} {name}")
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add the eval commands to the app."""
+    groups["eval"].command("decision")(eval_decision_command)
+    groups["eval"].command("control")(eval_control_command)
+    groups["eval"].command("safety")(eval_safety_command)

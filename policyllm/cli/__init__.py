@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from . import bench, check, dataset, decide, drive, eval, memories, replay, sim, tune
+from . import bag, bench, check, dataset, decide, drive, eval, memories, replay, ros, sim, tune
 
 __all__ = ["app", "main"]
 
@@ -24,6 +24,8 @@ groups: dict[str, typer.Typer] = {
     "eval": typer.Typer(help="accuracy, adaptability and safety evaluations", no_args_is_help=True),
     "memories": typer.Typer(help="inspect and search retrieval memories", no_args_is_help=True),
     "dataset": typer.Typer(help="generate labelled datasets", no_args_is_help=True),
+    "ros": typer.Typer(help="ROS 1 nodes: the tuning layer and our simulator (extra: ros)",
+                       no_args_is_help=True),
 }
 
 
@@ -32,7 +34,8 @@ def _root() -> None:
     """LLM-in-the-loop driving with a guarded kinematic MPC."""
 
 
-for module in (check, tune, sim, bench, memories, decide, dataset, drive, eval, replay):
+for module in (check, tune, sim, bench, memories, decide, dataset, bag, drive, eval, replay,
+               ros):
     module.register(app, groups)
 
 for group_name, group in groups.items():

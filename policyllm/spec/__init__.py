@@ -19,6 +19,7 @@ from .profile import (
     TunerSettings,
 )
 from .relations import LinearRelation, parse_relation
+from .ros import RosSettings, RosTopics
 
 __all__ = [
     "Problem",
@@ -33,6 +34,8 @@ __all__ = [
     "TunerSettings",
     "MemorySettings",
     "BackendSettings",
+    "RosSettings",
+    "RosTopics",
     "load_profile",
     "load_parameter_space",
     "default_profile",

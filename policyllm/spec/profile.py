@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..behaviors import BehaviourSpec
 from .parameters import ParameterSpace
+from .ros import RosSettings
 
 __all__ = [
     "MPCSettings",
@@ -111,4 +112,13 @@ class Profile(_Section):
     memories: MemorySettings = Field(default_factory=MemorySettings)
     backend: BackendSettings = Field(default_factory=BackendSettings)
     behaviours: dict[str, BehaviourSpec] = Field(default_factory=dict)
+    ros: RosSettings = Field(default_factory=RosSettings)
     source: Path | None = Field(None, exclude=True, description="file the profile came from")
+
+    @model_validator(mode="after")
+    def _ros_names_known(self) -> Profile:
+        unknown = sorted(set(self.ros.parameters) - set(self.parameters.parameters))
+        if unknown:
+            raise ValueError(f"ros.parameters maps names the parameter space does not declare: "
+                             f"{unknown}")
+        return self

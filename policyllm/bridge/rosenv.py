@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import importlib
 import os
+import subprocess
 import sys
+from functools import lru_cache
 from pathlib import Path
+from shutil import which
 
 __all__ = ["RosUnavailable", "ROS_DIST_PACKAGES", "import_ros", "ros_available", "ros_env"]
 
@@ -50,16 +53,23 @@ def import_ros() -> None:
             "python3-actionlib-msgs python3-dynamic-reconfigure`") from None
 
 
+@lru_cache(maxsize=1)
 def ros_available() -> str | None:
-    """None when ROS 1 can be used here, else the reason it cannot."""
-    try:
-        import_ros()
-    except RosUnavailable as exc:
-        return str(exc)
-    from shutil import which
-
+    """None when ROS 1 can be used here, else the reason it cannot. Checked in a child
+    process with :func:`ros_env`'s PYTHONPATH, so the caller's ``sys.path`` stays as it is."""
     if which("roscore") is None:
         return "roscore is not on PATH (apt-get install ros-core)"
+    probe = "; ".join(f"import {name}" for name in _MODULES)
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], env=ros_env("http://127.0.0.1:1"),
+                              capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"cannot run the ROS import probe: {exc}"
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["?"])[-1]
+        return (f"ROS 1's Python packages do not import ({last}); install ros-core "
+                "python3-rospy python3-nav-msgs python3-std-msgs python3-geometry-msgs "
+                "python3-actionlib-msgs python3-dynamic-reconfigure")
     return None
 
 

@@ -43,8 +43,11 @@ class SimOptions:
     seconds: float = 3600.0  # simulated (= wall) seconds to run at most
     log_path: Path | None = None
     node_name: str = "policyllm_sim"
-    fail_after: int | None = None  # test hook: refuse every set after this many (fault tests)
-    delay_s: float = 0.0  # test hook: the server answers this late (fault tests)
+    # fault injection (the wire fault tests): refuse the first ``refuse_sets`` sets, then
+    # answer the next ``delay_sets`` sets ``delay_s`` late (the set is still taken)
+    refuse_sets: int = 0
+    delay_sets: int = 0
+    delay_s: float = 0.0
 
 
 class _Stopped(Exception):
@@ -76,6 +79,7 @@ class _SetInbox:
         self.lock = threading.Lock()
         self.pending: dict[str, float] | None = None
         self.received = 0
+        self.calls = 0
         self.started = False
 
     def callback(self, config: Mapping[str, Any], level: int) -> Mapping[str, Any]:
@@ -86,11 +90,13 @@ class _SetInbox:
             self.started = True
             self._write({"record": "initial", "parameters": values})
             return config
-        if self.options.delay_s > 0:
-            time.sleep(self.options.delay_s)
-        if self.options.fail_after is not None and self.received >= self.options.fail_after:
-            self._write({"record": "refused", "parameters": values})
-            raise RuntimeError("test hook: this controller refuses new sets")
+        self.calls += 1
+        opts = self.options
+        if self.calls <= opts.refuse_sets:
+            self._write({"record": "refused", "wall_s": time.time(), "parameters": values})
+            raise RuntimeError("fault injection: this controller refuses the set")
+        if self.calls <= opts.refuse_sets + opts.delay_sets:
+            time.sleep(opts.delay_s)
         with self.lock:
             self.received += 1
             self.pending = values
@@ -140,6 +146,7 @@ def run_sim_node(profile: Profile, track: Track, options: SimOptions) -> dict[st
             odom_pub.publish(odometry_message(stamped))
             if out is not None:
                 out.write(json.dumps({"record": "odometry", "t_s": round(t, 4),
+                                      "stamp": stamped.time_s,
                                       "s": sample.s_m, "d": sample.d_m, "vs": sample.vs_mps,
                                       "vd": sample.vd_mps, "v": car.v,
                                       "crashed": car.crashed}) + "\n")

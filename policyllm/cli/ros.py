@@ -62,7 +62,7 @@ def ros_node_command(
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     loaded = load_profile_or_exit(profile, backend, model)
     track_obj = _track(track, map_path)
-    backend_obj = make_backend_or_exit(loaded)
+    backend_obj = make_backend_or_exit(loaded, leave_core_for_control=True)
     memories = memories_or_none(loaded)
     topics = loaded.ros.topics
     console.print(f"tuning node on {track_obj.name}: odometry {topics.odometry}, instructions "
@@ -83,6 +83,14 @@ def ros_sim_command(
     log_path: Annotated[Path | None, typer.Option(
         "--log", help="write every received set and odometry sample (JSONL)")] = None,
     map_path: MapOpt = None,
+    refuse_sets: Annotated[int, typer.Option(
+        "--refuse-sets", min=0, hidden=True, help="fault injection: refuse the first N sets")
+    ] = 0,
+    delay_sets: Annotated[int, typer.Option(
+        "--delay-sets", min=0, hidden=True, help="fault injection: answer the next N sets late")
+    ] = 0,
+    answer_delay_s: Annotated[float, typer.Option(
+        "--answer-delay", min=0.0, hidden=True, help="fault injection: how late [s]")] = 0.0,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     json_out: JsonOpt = None,
@@ -96,7 +104,9 @@ def ros_sim_command(
     topics = loaded.ros.topics
     console.print(f"simulating {track_obj.name}: odometry on {topics.odometry}, "
                   f"dynamic_reconfigure at {topics.controller}", highlight=False)
-    summary = run_sim_node(loaded, track_obj, SimOptions(seconds=seconds, log_path=log_path))
+    options = SimOptions(seconds=seconds, log_path=log_path, refuse_sets=refuse_sets,
+                         delay_sets=delay_sets, delay_s=answer_delay_s)
+    summary = run_sim_node(loaded, track_obj, options)
     console.print(json.dumps(summary), highlight=False, soft_wrap=True)
     write_json(json_out, summary)
 

@@ -1,12 +1,12 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
 from .behaviors import BehaviourSpec, Condition
+from .eval.hostile import HostileBackend
 from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from .llm import Decision, generate_typed, make_backend, proposal_model
-from .llm.hostile import HostileBackend
 from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log

@@ -50,8 +50,8 @@ from typing import Any
 
 import yaml
 
+from .eval.hostile import PARSEABLE_KINDS, HostileBackend
 from .llm.errors import BackendUnavailable
-from .llm.hostile import PARSEABLE_KINDS, HostileBackend
 from .llm.types import Backend, Constraint, GenerationResult, Prompt
 from .rag.embedder import Embedder, EmbedderUnavailable
 from .spec import ParameterSpace, Profile, SpecError, load_profile

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.table import Table
 
+from ..eval.bench_guard import bench_guard
+from ..eval.bench_mpc import bench_mpc
 from ..guard import SOLVERS
-from ..guard.bench import bench_guard
 from ..guard.projection import BACKENDS, DEFAULT_SOLVER
 from ..spec import Profile
 from .common import (
@@ -24,7 +24,6 @@ from .common import (
     load_profile_or_exit,
     load_track_or_exit,
     memory_store_or_exit,
-    percentiles,
     write_json,
 )
 
@@ -158,8 +157,8 @@ def bench_llm_command(
 
 
 def _retrieval(loaded: Profile) -> dict[str, Any]:
+    from ..eval.bench_rag import bench_retrieval
     from ..rag import EmbedderUnavailable, MemoryStore
-    from ..rag.bench import bench_retrieval
 
     try:
         store = MemoryStore.from_settings(loaded.memories, loaded.parameters)
@@ -208,7 +207,7 @@ def bench_rag_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Retrieval latency after the first load (embedder + memories)."""
-    from ..rag.bench import bench_retrieval
+    from ..eval.bench_rag import bench_retrieval
 
     loaded, store = memory_store_or_exit(profile, backend, model)
     from ..rag import EmbedderUnavailable
@@ -225,41 +224,6 @@ def bench_rag_command(
         highlight=False,
     )
     write_json(json_out, result)
-
-
-def bench_mpc(
-    profile: Profile, track: Any, solver: str | None = None, laps: int = 1
-) -> dict[str, Any]:
-    """Per-step MPC time over a closed-loop run with the default parameters."""
-    import time
-
-    from ..sim import simulate
-
-    cpu_start = time.process_time()
-    trajectory = simulate(profile, track, laps=laps, solver=solver)
-    cpu = time.process_time() - cpu_start
-    step_ms = trajectory.solve_ms
-    return {
-        "solver": trajectory.solver,
-        **percentiles(step_ms),
-        "cpu_p50_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 50)), 4),
-        "cpu_p99_ms": round(float(np.percentile(trajectory.solve_cpu_ms, 99)), 4),
-        "solver_p50_ms": round(float(np.percentile(trajectory.solver_ms, 50)), 4),
-        "solver_p99_ms": round(float(np.percentile(trajectory.solver_ms, 99)), 4),
-        "mean_ms": round(float(step_ms.mean()), 4),
-        "first_step_ms": round(float(step_ms[0]), 4),
-        "n_steps": int(step_ms.size),
-        "failed_steps": int((~trajectory.success).sum()),
-        "laps": trajectory.laps_completed,
-        "crashed": trajectory.crashed,
-        "sim_seconds": round(trajectory.duration_s, 3),
-        "wall_seconds": round(trajectory.wall_time_s, 3),
-        "cpu_seconds": round(cpu, 3),
-        "sim_seconds_per_wall_second": round(trajectory.realtime_factor, 2),
-        "horizon": profile.mpc.horizon,
-        "dt_s": profile.mpc.dt_s,
-        "track": track.name,
-    }
 
 
 def bench_mpc_command(

@@ -8,7 +8,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 import yaml
 from rich.console import Console
@@ -17,7 +16,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from ..guard import FeasibilityContext, Verdict
-from ..guard.state_context import context_from_json
+from ..guard.context import context_from_json
 from ..spec import Profile, SpecError, load_profile
 
 if TYPE_CHECKING:
@@ -307,16 +306,6 @@ def print_tuner_result(result: Any) -> None:
                       highlight=False)
     for line in result.explanation():
         console.print(f"[yellow]guard[/yellow] {line}", highlight=False)
-
-
-def percentiles(values: np.ndarray) -> dict[str, float]:
-    if values.size == 0:
-        return {"p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
-    return {
-        "p50_ms": round(float(np.percentile(values, 50)), 4),
-        "p99_ms": round(float(np.percentile(values, 99)), 4),
-        "max_ms": round(float(values.max()), 4),
-    }
 
 
 def memory_store_or_exit(profile_opt: Path | None, backend: str | None, model: str | None

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 import yaml
 
+from ..eval.bench_mpc import ms_percentiles
 from ..spec import Profile
 from .common import (
     BackendOpt,
@@ -19,7 +20,6 @@ from .common import (
     fail,
     load_profile_or_exit,
     load_track_or_exit,
-    percentiles,
     write_json,
 )
 
@@ -190,7 +190,7 @@ def sim_command(
     )
     scope = "first_lap" if trajectory.laps_completed else "all"
     metrics = compute_metrics(trajectory, reference_speed_mps=reference_speed, scope=scope)
-    timing = percentiles(trajectory.solve_ms)
+    timing = ms_percentiles(trajectory.solve_ms)
     console.print(
         f"{track_obj.name}: {trajectory.laps_completed} lap(s)"
         + (f", first {trajectory.lap_times[0]:.2f} s" if trajectory.lap_times else "")

@@ -1,6 +1,6 @@
 """Adversarial soak: the closed loop on every built-in track while a hostile backend proposes.
 
-Every decision period the hostile backend (:class:`~policyllm.llm.hostile.HostileBackend`)
+Every decision period the hostile backend (:class:`~policyllm.eval.hostile.HostileBackend`)
 answers a tuner call with a random or extreme parameter set (or junk); the proposal goes the
 way every proposal goes: parsed by the tuner path, reviewed by the guard against the committed
 set and the car's current state, committed through the :class:`~policyllm.guard.ParameterStore`,
@@ -48,7 +48,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
-from ..llm.hostile import HostileBackend
 from ..llm.types import Backend
 from ..mpc.controller import KinematicMPC
 from ..sim.builtin_tracks import BUILTIN_TRACKS, make_builtin
@@ -57,6 +56,7 @@ from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose, Vehicle
 from ..spec import ParameterSpace, Profile
 from ..stages.pipeline import track_limits
+from .hostile import HostileBackend
 
 __all__ = [
     "DEADLINE_MS",

@@ -16,12 +16,12 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from ..prompts.samples import decision_prompts, tuner_prompts
 from ..spec import BackendSettings, ParameterSpace
 from .constraints import decision_constraint, proposal_constraint
 from .errors import OutputParseError
 from .factory import make_backend
 from .outputs import Decision, parse_output, proposal_model
-from .sample_prompts import decision_prompts, tuner_prompts
 from .types import Backend, Constraint, GenerationResult, GrammarConstraint
 
 __all__ = ["bench_llm", "peak_rss_mb", "summarise"]

@@ -1,5 +1,5 @@
 # The built-in behaviour library: what each instruction means, stated exactly over the state
-# window (see policyllm/state.py for the feature vocabulary and units).
+# window (see policyllm/state/features.py for the feature vocabulary and units).
 #
 # A condition is {feature, op, threshold, over}: `over` is mean/min/max/last of the window, or
 # every/any sample. A threshold is a number or the name of a parameter copied from the

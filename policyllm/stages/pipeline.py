@@ -28,18 +28,10 @@ In both modes a committed set reaches the MPC only through the guard's
 between two control steps; a verdict reviewed against a set that is no longer current is
 refused by the store), and the MPC step itself never waits for a model.
 
-Timeouts are per phase: the decision phase of a cycle may take ``decision.timeout_s`` wall
-seconds and the tuner phase ``tuner.timeout_s`` (``cycle_timeout_s`` overrides both); a phase
-past its limit ends the cycle as a timeout even when the backend ignores its own timeout, and
-a late answer is dropped, never committed.
-
-Hooks for fault injection (issue 7, the parts of ``policyllm.faults.PipelineParts``): any
-``backend`` (hanging, raising, returning junk), an ``embedder_factory`` whose embedder fails
-to load (retrieval is switched off and logged), a prebuilt ``mpc`` (e.g. with failing solves:
-the MPC brakes after ``max_failures_before_brake``), ``window_filter`` to corrupt state windows
-(unusable windows skip the cycle, logged) and ``profile_loader`` for scheduled reloads (an
-invalid profile is refused and the old one kept, logged). :func:`pipeline_from_parts` builds a
-pipeline from such parts.
+Timeouts are per phase (:mod:`policyllm.stages.worker`); a late answer is dropped, never
+committed. The hooks (:class:`PipelineHooks`, and :func:`pipeline_from_parts` for the parts of
+``policyllm.faults.PipelineParts``) inject faults: any backend, an embedder that fails to load,
+an MPC with failing solves, corrupted windows and scheduled (possibly invalid) profile reloads.
 """
 
 from __future__ import annotations
@@ -49,24 +41,33 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future
-from concurrent.futures import wait as futures_wait
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-import numpy as np
-
-from ..guard import FeasibilityContext, Guard, ParameterStore
+from ..guard.context import CORRIDOR_BUFFER_M, feasibility_context, track_limits
 from ..llm import Backend
-from ..sim.loop import FaultSpec, History, Trajectory, run_closed_loop, vehicle_params_for
+from ..sim.loop import FaultSpec, History, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose
 from ..spec import Profile, SpecError, load_profile
 from ..state import StateWindow
+from .assembly import StageBuilder
 from .audit import AuditLog
 from .decision import DecisionOutcome, DecisionStage
-from .tuner import TunerLatency, TunerResult, TunerStage
+from .records import CycleRecord, DriveResult, Snapshot
+from .schedule import DEFAULT_INSTRUCTIONS, ProfileReload, ScheduledInstruction, parse_instruction
+from .tuner import TunerResult
+from .windows import window_from_states
+from .worker import (
+    MAX_ABANDONED_WORKERS,
+    CycleWork,
+    Job,
+    Phase,
+    run_cycle,
+    start_worker,
+    watch_job,
+)
 
 if TYPE_CHECKING:  # imported lazily below: policyllm.mpc and policyllm.sim import each other
     from ..mpc.controller import KinematicMPC
@@ -92,52 +93,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 LatencyMode = Literal["realtime", "instant"]
-DEFAULT_INSTRUCTIONS = ("t=0:Drive normally", "t=10:Stay in the middle of the track",
-                        "t=20:Reverse the car at -1 m/s")
-CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves at the narrowest point of the track [m]
-MAX_ABANDONED_WORKERS = 2  # cycles skipped while this many timed-out workers still run
-
-
-# ----------------------------------------------------------------------------- inputs
-@dataclass(frozen=True)
-class ScheduledInstruction:
-    """A person's instruction that arrives at simulated time ``t_s``."""
-
-    t_s: float  # [s]
-    text: str
-
-
-def parse_instruction(spec: str) -> ScheduledInstruction:
-    """``"t=20:Reverse the car"`` -> (20 s, "Reverse the car"); plain text arrives at t = 0.
-
-    Raises ValueError for an empty text or a time that is not a finite, non-negative number.
-    """
-    text = spec.strip()
-    t_s = 0.0
-    if text.lower().startswith("t="):
-        head, sep, rest = text[2:].partition(":")
-        if not sep:
-            raise ValueError(f"{spec!r}: write t=SECONDS:INSTRUCTION, e.g. 't=20:Reverse the car'")
-        try:
-            t_s = float(head.strip().rstrip("s"))
-        except ValueError:
-            raise ValueError(f"{spec!r}: {head!r} is not a time in seconds") from None
-        text = rest.strip()
-    if not math.isfinite(t_s) or t_s < 0:
-        raise ValueError(f"{spec!r}: the time must be a finite number of seconds >= 0")
-    if not text:
-        raise ValueError(f"{spec!r}: the instruction text is empty")
-    return ScheduledInstruction(t_s, text)
-
-
-@dataclass(frozen=True)
-class ProfileReload:
-    """Reload the profile at simulated time ``t_s``: a file (None: the built-in default),
-    read through the pipeline's ``profile_loader``, or a callable that returns a Profile (or
-    raises SpecError)."""
-
-    t_s: float
-    source: str | Path | Callable[[], Profile] | None = None
 
 
 @dataclass
@@ -150,286 +105,6 @@ class PipelineHooks:
     on_cycle: Callable[[CycleRecord], None] | None = None  # after each cycle ends
     on_progress: Callable[[Snapshot], None] | None = None  # every ``progress_every_s``
     progress_every_s: float = 0.25  # [s] simulated
-
-
-# ----------------------------------------------------------------------------- outputs
-@dataclass
-class CycleRecord:
-    """One decision period, as the audit log records it."""
-
-    cycle: int
-    t_s: float  # simulated time the cycle started [s]
-    trigger: str  # period | instruction
-    instruction: str
-    status: str = "pending"  # continue | committed | unchanged | rejected | error | timeout
-    #                          | skipped | stale
-    window: dict[str, Any] | None = None  # LLMxRobot robot-state object
-    window_problems: list[str] = field(default_factory=list)
-    decision: DecisionOutcome | None = None
-    tuner: TunerResult | None = None
-    committed: bool = False
-    diff: dict[str, tuple[float, float]] = field(default_factory=dict)
-    applied_t_s: float | None = None  # simulated time the result reached the loop [s]
-    version: int = 0  # store version after the cycle
-    error: str | None = None
-    wall_ms: float = 0.0  # worker wall time [ms]
-    decision_ms: float = 0.0
-    tuner_ms: float = 0.0
-    guard_ms: float = 0.0
-    llm_ms: float = 0.0  # model time in the tuner [ms]
-
-    def to_dict(self) -> dict[str, Any]:
-        decision = None
-        if self.decision is not None:
-            decision = self.decision.model_dump(mode="json")
-        return {
-            "cycle": self.cycle,
-            "t_s": round(self.t_s, 4),
-            "trigger": self.trigger,
-            "instruction": self.instruction,
-            "status": self.status,
-            "window": self.window,
-            "window_problems": list(self.window_problems),
-            "decision": decision,
-            "tuner": self.tuner.to_dict() if self.tuner is not None else None,
-            "verdict": (self.tuner.verdict.to_dict()
-                        if self.tuner is not None and self.tuner.verdict is not None else None),
-            "committed": self.committed,
-            "diff": {k: {"old": a, "new": b} for k, (a, b) in self.diff.items()},
-            "applied_t_s": None if self.applied_t_s is None else round(self.applied_t_s, 4),
-            "version": self.version,
-            "error": self.error,
-            "latency": {
-                "wall_ms": self.wall_ms,
-                "decision_ms": self.decision_ms,
-                "tuner_ms": self.tuner_ms,
-                "llm_ms": self.llm_ms,
-                "guard_ms": self.guard_ms,
-            },
-        }
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """What a live view shows."""
-
-    t_s: float
-    speed_mps: float
-    lateral_offset_m: float  # from the centerline, + left
-    instruction: str
-    last_decision: str
-    last_commit: str
-    cycles: int
-    commits: int
-    in_flight: bool
-
-
-@dataclass
-class DriveResult:
-    """A finished drive."""
-
-    trajectory: Trajectory
-    cycles: list[CycleRecord]
-    events: list[dict[str, Any]]
-    parameters: dict[str, float]  # in force at the end
-    deadline_ms: float  # the control period [ms]
-    wall_s: float
-
-    @property
-    def decisions(self) -> int:
-        return sum(1 for c in self.cycles if c.decision is not None)
-
-    @property
-    def commits(self) -> int:
-        return sum(1 for c in self.cycles if c.committed)
-
-    @property
-    def rejected(self) -> int:
-        return sum(1 for c in self.cycles if c.status == "rejected")
-
-    @property
-    def modified(self) -> int:
-        """Commits the guard changed on the way (projection, rate limit, repair, drops)."""
-        return sum(1 for c in self.cycles if c.committed and c.tuner is not None
-                   and c.tuner.verdict is not None and c.tuner.verdict.status != "accepted")
-
-    def count(self, status: str) -> int:
-        return sum(1 for c in self.cycles if c.status == status)
-
-    def model_latencies_ms(self) -> list[float]:
-        """Model time of every cycle that called a model (decision compile or tuner) [ms]."""
-        out = []
-        for c in self.cycles:
-            model_ms = c.llm_ms + (c.decision.model_ms if c.decision is not None else 0.0)
-            if model_ms > 0:
-                out.append(model_ms)
-        return out
-
-    def deadline_misses(self) -> int:
-        return int(np.sum(self.trajectory.solve_ms > self.deadline_ms))
-
-    def summary(self) -> dict[str, Any]:
-        """The JSON summary (``--json``): laps, crashes, metrics, decisions, commits, ..."""
-        from ..eval.metrics import compute_metrics
-
-        traj = self.trajectory
-        metrics = compute_metrics(traj, scope="all")
-        latencies = self.model_latencies_ms()
-        solve = traj.solve_ms
-        return {
-            "laps": traj.laps_completed,
-            "crashes": sum(1 for e in traj.events if e.kind == "crash"),
-            "metrics": metrics.as_dict(),
-            "decisions": self.decisions,
-            "commits": self.commits,
-            "rejected_proposals": self.rejected,
-            "modified_commits": self.modified,
-            "cycles": len(self.cycles),
-            "cycle_status": {s: self.count(s) for s in sorted({c.status for c in self.cycles})},
-            "model_latency_ms": _percentiles(latencies),
-            "mpc_step_ms": _percentiles(list(solve)),
-            "mpc_deadline_ms": self.deadline_ms,
-            "mpc_deadline_misses": self.deadline_misses(),
-            "mpc_steps": int(len(solve)),
-            "solver_failures": int(np.sum(~traj.success)),
-            "simulated_s": traj.duration_s,
-            "wall_s": self.wall_s,
-            "track": traj.track,
-            "parameters": dict(self.parameters),
-        }
-
-
-def _percentiles(values: Sequence[float]) -> dict[str, float | int | None]:
-    if not values:
-        return {"n": 0, "p50": None, "p90": None, "p99": None, "max": None}
-    arr = np.asarray(values, dtype=float)
-    return {"n": int(arr.size), "p50": float(np.percentile(arr, 50)),
-            "p90": float(np.percentile(arr, 90)), "p99": float(np.percentile(arr, 99)),
-            "max": float(arr.max())}
-
-
-# ----------------------------------------------------------------------------- helpers
-def window_from_states(states: Sequence[CarState], samples: int, track: Track | None = None
-                       ) -> StateWindow:
-    """A LLMxRobot state window of ``samples`` evenly spaced states (oldest first).
-
-    ``d_pos`` is the centerline offset; with ``track`` the racing-line offset goes to
-    ``d_race``. Flags hold when any chosen sample has them.
-    """
-    if len(states) < 1:
-        raise ValueError("no states to build a window from")
-    count = min(samples, len(states))
-    index = np.unique(np.linspace(0, len(states) - 1, count).round().astype(int))
-    picked = [states[i] for i in index]
-    channels: dict[str, list[float]] = {
-        "s_pos": [s.s_pos for s in picked],
-        "d_pos": [s.d_pos for s in picked],
-        "s_speed": [s.s_speed for s in picked],
-        "d_speed": [s.d_speed for s in picked],
-        "d_left": [s.d_left for s in picked],
-        "d_right": [s.d_right for s in picked],
-    }
-    if track is not None:
-        channels["d_race"] = [float(track.raceline.to_frenet(s.x, s.y)[1]) for s in picked]
-    return StateWindow(
-        picked[-1].time - picked[0].time,
-        channels,
-        reversing=any(s.reversing for s in picked),
-        crashed=any(s.crashed for s in picked),
-        facing_wall=any(s.facing_wall for s in picked),
-    )
-
-
-MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
-
-
-def track_limits(track: Track) -> dict[str, float]:
-    """The guard's track-level limits: the slowest speed of the track's reference profile
-    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
-    must keep, the racing line's sharpest curvature and the smallest safety margin (see
-    :class:`~policyllm.guard.FeasibilityContext`). Without them the declared space admits
-    sets that cannot brake or that force a corner speed the car cannot hold."""
-    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
-            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
-            "min_margin_m": MIN_MARGIN_M}
-
-
-def feasibility_context(profile: Profile, track: Track, state: CarState,
-                        limits: bool = True) -> FeasibilityContext:
-    """The guard's view of the car: its speed and offset now, and the *narrowest* half-widths
-    of the whole track, shrunk by half the car and :data:`CORRIDOR_BUFFER_M`.
-
-    The narrowest widths make the check conservative on purpose: a committed
-    ``track_safety_margin`` then leaves a corridor everywhere on the track, not only here.
-    ``limits`` adds :func:`track_limits` (on by default).
-    """
-    center = track.centerline
-    shrink = 0.5 * profile.mpc.car_width_m + CORRIDOR_BUFFER_M
-    left = max(float(np.min(center.d_left)) - shrink, 1e-3)
-    right = max(float(np.min(center.d_right)) - shrink, 1e-3)
-    speed = state.v if math.isfinite(state.v) else 0.0
-    offset = state.d_pos if math.isfinite(state.d_pos) else 0.0
-    return FeasibilityContext.from_mpc(
-        profile.mpc, speed_mps=float(speed), lateral_offset_m=float(offset),
-        half_width_left_m=left, half_width_right_m=right,
-        **(track_limits(track) if limits else {}),
-    )
-
-
-def _start_worker(fn: Callable[[], Any], name: str) -> tuple[Future, threading.Thread]:
-    """Run ``fn`` on a daemon thread; the Future carries its result or exception."""
-    future: Future = Future()
-
-    def work() -> None:
-        if not future.set_running_or_notify_cancel():
-            return
-        try:
-            future.set_result(fn())
-        except BaseException as exc:  # noqa: BLE001 - handed to the loop through the Future
-            future.set_exception(exc)
-
-    thread = threading.Thread(target=work, name=name, daemon=True)
-    thread.start()
-    return future, thread
-
-
-@dataclass
-class _Work:
-    """What a worker hands back."""
-
-    decision: DecisionOutcome | None = None
-    tuner: TunerResult | None = None
-    decision_ms: float = 0.0
-    tuner_ms: float = 0.0
-    wall_ms: float = 0.0
-    retrieval_note: str | None = None
-
-
-class _Phase:
-    """Which part of a cycle the worker is in, since when, and for how long it may run
-    (written by the worker, read by the loop's watchdog)."""
-
-    def __init__(self, name: str, limit_s: float) -> None:
-        self.enter(name, limit_s)
-
-    def enter(self, name: str, limit_s: float) -> None:
-        self.name = name
-        self.limit_s = limit_s  # [s] wall
-        self.started = time.perf_counter()
-
-    def remaining_s(self) -> float:
-        return self.limit_s - (time.perf_counter() - self.started)
-
-
-@dataclass
-class _Job:
-    record: CycleRecord
-    future: Future
-    thread: threading.Thread
-    wall_start: float
-    guard: Guard
-    phase: _Phase
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -474,14 +149,12 @@ class Pipeline:
         self.hooks = hooks or PipelineHooks()
         self.latency: LatencyMode = latency
         self.start = start
-        self._embedder = embedder
-        self._embedder_factory = embedder_factory
         self._profile_loader = profile_loader
-        self._retrieval_note: str | None = None
-        self._memories = memories
-        self._decision_cache_dir = decision_cache_dir
-        self._tuner_options = dict(tuner_options or {})
-        self._explicit_timeout = cycle_timeout_s
+        self._builder = StageBuilder(
+            backend, embedder=embedder, embedder_factory=embedder_factory, memories=memories,
+            decision_cache_dir=decision_cache_dir, tuner_options=dict(tuner_options or {}),
+            cycle_timeout_s=cycle_timeout_s,
+        )
         self.events: list[dict[str, Any]] = []
         self.cycles: list[CycleRecord] = []
         self._proposals: dict[tuple[Any, ...], TunerResult] = {}
@@ -493,41 +166,13 @@ class Pipeline:
         self.mpc = mpc
         self.mpc.set_parameters(dict(self.store.values))
 
-    # ------------------------------------------------------------ building the stages
-    def _memory_store(self, profile: Profile) -> Any:
-        """The memories both stages retrieve from; None when the embedder cannot load."""
-        if self._memories is not None:
-            return self._memories
-        from ..rag import EmbedderUnavailable, MemoryStore
-
-        if self._embedder is None and self._embedder_factory is not None:
-            try:
-                self._embedder = self._embedder_factory()
-            except EmbedderUnavailable as exc:
-                self._retrieval_note = (f"the embedder cannot load ({exc}); both stages run "
-                                        "without retrieval")
-                log.warning(self._retrieval_note)
-                return None
-        return MemoryStore.from_settings(profile.memories, profile.parameters, self._embedder)
-
     def _install(self, profile: Profile, initial: Mapping[str, float] | None) -> None:
         """Build guard, store and stages for ``profile`` (raises SpecError when unusable)."""
-        guard = Guard(profile.parameters)
-        store = ParameterStore(guard, initial)
-        memories = self._memory_store(profile)
-        cache: Any = self._decision_cache_dir
-        decision = DecisionStage(
-            profile, self.backend, embedder=self._embedder, memory_store=memories,
-            cache_dir=False if cache is False else cache,
-            **({"rag": False} if memories is None else {}),
-        )
-        tuner = TunerStage(profile.parameters, self.backend, settings=profile.tuner,
-                           memories=memories, guard=guard, **self._tuner_options)
-        self.profile, self.guard, self.store = profile, guard, store
-        self.decision, self.tuner, self.memories = decision, tuner, memories
-        explicit = self._explicit_timeout
-        self.decision_timeout_s = explicit if explicit is not None else profile.decision.timeout_s
-        self.tuner_timeout_s = explicit if explicit is not None else profile.tuner.timeout_s
+        built = self._builder.build(profile, initial)
+        self.profile, self.guard, self.store = built.profile, built.guard, built.store
+        self.decision, self.tuner, self.memories = built.decision, built.tuner, built.memories
+        self.decision_timeout_s = built.decision_timeout_s
+        self.tuner_timeout_s = built.tuner_timeout_s
 
     # ------------------------------------------------------------ events
     def _event(self, t_s: float, kind: str, detail: str, **extra: Any) -> None:
@@ -570,8 +215,8 @@ class Pipeline:
             **dict(header or {}),
         )
         state = _LoopState(schedule=list(schedule), reloads=list(reloads))
-        if self._retrieval_note is not None:
-            self._event(0.0, "retrieval_off", self._retrieval_note)
+        if self._builder.retrieval_note is not None:
+            self._event(0.0, "retrieval_off", self._builder.retrieval_note)
             state.retrieval_logged = True
         wall_start = time.perf_counter()
         trajectory = run_closed_loop(
@@ -659,45 +304,16 @@ class Pipeline:
         decision, tuner = self.decision, self.tuner
         clean_window = clean.window
 
-        phase = _Phase("decision", self.decision_timeout_s)
+        phase = Phase("decision", self.decision_timeout_s)
         tuner_limit = self.tuner_timeout_s
 
-        def work() -> _Work:
-            return self._work(decision, tuner, clean_window, instruction, current, context,
-                              phase, tuner_limit)
+        def work() -> CycleWork:
+            return run_cycle(lambda w, i: self._decide(decision, w, i), tuner, clean_window,
+                             instruction, current, context, phase, tuner_limit, self._proposals)
 
-        future, thread = _start_worker(work, f"policyllm-cycle-{state.cycle}")
-        state.job = _Job(record, future, thread, time.perf_counter(), self.guard, phase)
+        future, thread = start_worker(work, f"policyllm-cycle-{state.cycle}")
+        state.job = Job(record, future, thread, time.perf_counter(), self.guard, phase)
         return True
-
-    def _work(self, decision: DecisionStage, tuner: TunerStage, window: StateWindow,
-              instruction: str, current: dict[str, float],
-              context: FeasibilityContext | None, phase: _Phase, tuner_limit_s: float
-              ) -> _Work:
-        """The worker's part of a cycle: decide, and on change propose and review."""
-        start = time.perf_counter()
-        out = _Work()
-        outcome, note = self._decide(decision, window, instruction)
-        out.retrieval_note = note
-        out.decision = outcome
-        out.decision_ms = (time.perf_counter() - start) * 1e3
-        if outcome.decision.action == "change":
-            phase.enter("tuner", tuner_limit_s)
-            t = time.perf_counter()
-            key = (id(tuner), instruction, tuple(sorted(current.items())))
-            cached = self._proposals.get(key)
-            if cached is not None:  # same request from the same set: the same (greedy) answer
-                result = replace(cached, verdict=None, committed=False, latency=TunerLatency(),
-                                 notes=[*cached.notes], cached=True)
-            else:
-                result = tuner.propose(instruction, current, window)
-                if result.error is None:
-                    self._proposals[key] = result
-            tuner.review(result, current, context)
-            out.tuner = result
-            out.tuner_ms = (time.perf_counter() - t) * 1e3
-        out.wall_ms = (time.perf_counter() - start) * 1e3
-        return out
 
     def _decide(self, decision: DecisionStage, window: StateWindow, instruction: str
                 ) -> tuple[DecisionOutcome, str | None]:
@@ -710,12 +326,8 @@ class Pipeline:
             note = f"decision retrieval unavailable ({exc}); deciding without retrieval"
             with self._swap_lock:
                 if decision is self.decision:
-                    self.decision = DecisionStage(
-                        self.profile, self.backend, rag=False, embedder=self._embedder,
-                        memory_store=self.memories,
-                        cache_dir=False if self._decision_cache_dir is False
-                        else self._decision_cache_dir,
-                    )
+                    self.decision = self._builder.decision_stage(self.profile, self.memories,
+                                                                 rag=False)
                 fallback = self.decision
             return fallback.decide(window, instruction), note
 
@@ -725,26 +337,12 @@ class Pipeline:
         """Apply the cycle in flight when it is due; handle timeouts (see module docstring)."""
         job = state.job
         assert job is not None
-        if self.latency == "instant":
-            while not job.future.done():
-                left = job.phase.remaining_s()
-                if left <= 0:
-                    return self._timeout(state, t)
-                futures_wait([job.future], timeout=left)
+        outcome = watch_job(job, self.latency == "instant", t - job.record.t_s)
+        if outcome == "timeout":
+            return self._timeout(state, t)
+        if outcome == "due":
             return self._apply(state, t)
-        elapsed_sim = t - job.record.t_s
-        while True:
-            wall = time.perf_counter() - job.wall_start
-            if job.future.done():
-                if elapsed_sim + 1e-9 >= wall_latency_s(job):
-                    return self._apply(state, t)
-                return None
-            left = job.phase.remaining_s()
-            if left <= 0:
-                return self._timeout(state, t)
-            if wall >= elapsed_sim:
-                return None  # the simulation is behind the wall clock: keep driving
-            futures_wait([job.future], timeout=min(elapsed_sim - wall, left))
+        return None
 
     def _timeout(self, state: _LoopState, t: float) -> None:
         job = state.job
@@ -768,7 +366,7 @@ class Pipeline:
         record = job.record
         record.applied_t_s = t
         try:
-            work: _Work = job.future.result(timeout=0)
+            work: CycleWork = job.future.result(timeout=0)
         except Exception as exc:  # noqa: BLE001 - a stage bug: log it, keep the set in force
             log.exception("cycle %d failed", record.cycle)
             record.status = "error"
@@ -792,7 +390,7 @@ class Pipeline:
         self._close(record)
         return None
 
-    def _commit(self, record: CycleRecord, job: _Job) -> str:
+    def _commit(self, record: CycleRecord, job: Job) -> str:
         decision, tuner = record.decision, record.tuner
         if decision is None or decision.decision.action != "change" or tuner is None:
             return "continue"
@@ -815,7 +413,7 @@ class Pipeline:
         record.diff = verdict.changed()
         return "committed"
 
-    def _finish_unapplied(self, job: _Job, t: float) -> None:
+    def _finish_unapplied(self, job: Job, t: float) -> None:
         record = job.record
         record.status = "unfinished"
         record.error = "the drive ended before the cycle's result was due"
@@ -865,38 +463,8 @@ class Pipeline:
         if hook is None or t + 1e-9 < state.next_progress:
             return
         state.next_progress = t + self.hooks.progress_every_s
-        last = next((c for c in reversed(self.cycles) if c.decision is not None), None)
-        commit = next((c for c in reversed(self.cycles) if c.committed), None)
-        hook(Snapshot(
-            t_s=t, speed_mps=car.v, lateral_offset_m=car.d_pos, instruction=state.instruction,
-            last_decision=_describe_decision(last), last_commit=_describe_commit(commit),
-            cycles=len(self.cycles), commits=sum(1 for c in self.cycles if c.committed),
-            in_flight=state.job is not None,
-        ))
-
-
-def wall_latency_s(job: _Job) -> float:
-    """Wall seconds the finished worker of ``job`` took."""
-    try:
-        work = job.future.result(timeout=0)
-    except Exception:  # noqa: BLE001 - a failed worker is due at once
-        return 0.0
-    return work.wall_ms / 1e3 if isinstance(work, _Work) else 0.0
-
-
-def _describe_decision(record: CycleRecord | None) -> str:
-    if record is None or record.decision is None:
-        return "-"
-    d = record.decision.decision
-    text = "adhering" if d.adhering else f"change: {d.instruction}"
-    return f"t={record.t_s:.1f}s {text}"
-
-
-def _describe_commit(record: CycleRecord | None) -> str:
-    if record is None:
-        return "-"
-    parts = ", ".join(f"{k} {a:g}->{b:g}" for k, (a, b) in record.diff.items())
-    return f"t={record.t_s:.1f}s {parts}"
+        hook(Snapshot.of(self.cycles, t, car.v, car.d_pos, state.instruction,
+                         in_flight=state.job is not None))
 
 
 @dataclass
@@ -907,7 +475,7 @@ class _LoopState:
     triggered: bool = False
     next_due: float = 0.0
     cycle: int = 0
-    job: _Job | None = None
+    job: Job | None = None
     abandoned: list[threading.Thread] = field(default_factory=list)
     version: int = 0
     events_seen: int = 0

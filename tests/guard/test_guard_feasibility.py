@@ -15,7 +15,7 @@ from guard_strategies import (
 )
 
 from policyllm.guard import FeasibilityContext, check_feasibility
-from policyllm.guard.state_context import context_from_json
+from policyllm.guard.context import context_from_json
 from policyllm.spec import MPCSettings
 
 DEFAULTS = default_space().defaults()  # v in [0, 4], a in [-4, 3], margin 0.15

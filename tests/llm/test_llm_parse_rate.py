@@ -13,7 +13,7 @@ from policyllm.llm import (
     proposal_model,
 )
 from policyllm.llm.llamacpp import LlamaCppBackend
-from policyllm.llm.sample_prompts import decision_prompts, tuner_prompts
+from policyllm.prompts.samples import decision_prompts, tuner_prompts
 from policyllm.spec import default_profile
 
 pytestmark = pytest.mark.slow

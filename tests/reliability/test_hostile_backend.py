@@ -7,8 +7,8 @@ import math
 
 import pytest
 
+from policyllm.eval.hostile import HOSTILE_KINDS, PARSEABLE_KINDS, HostileBackend
 from policyllm.llm import Backend, decision_constraint, proposal_constraint, proposal_model
-from policyllm.llm.hostile import HOSTILE_KINDS, PARSEABLE_KINDS, HostileBackend
 from policyllm.spec import default_profile
 
 SPACE = default_profile().parameters

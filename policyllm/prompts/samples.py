@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..prompts import render_decision_prompt, render_tuner_prompt
+from ..llm.types import ChatMessage
 from ..spec import ParameterSpace
-from .types import ChatMessage
+from .render import render_decision_prompt, render_tuner_prompt
 
 __all__ = ["SamplePrompt", "decision_prompts", "tuner_prompts", "DECISION_INSTRUCTIONS",
            "TUNER_REQUESTS"]

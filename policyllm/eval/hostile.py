@@ -27,8 +27,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..llm.types import (
+    Constraint,
+    GenerationResult,
+    GrammarConstraint,
+    JsonSchemaConstraint,
+    Prompt,
+)
 from ..spec import ParameterSpace
-from .types import Constraint, GenerationResult, GrammarConstraint, JsonSchemaConstraint, Prompt
 
 __all__ = ["HOSTILE_KINDS", "PARSEABLE_KINDS", "HostileBackend", "HostileOutput"]
 
@@ -93,7 +99,7 @@ _REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
 
 def _schema_max_keys() -> int | None:
     """The most keys the typed proposal accepts (None when it sets no limit)."""
-    from . import outputs
+    from ..llm import outputs
 
     limit = getattr(outputs, "DEFAULT_MAX_KEYS", None)
     return int(limit) if isinstance(limit, int) and limit > 0 else None

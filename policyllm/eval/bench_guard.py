@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from ..guard.feasibility import FeasibilityContext
+from ..guard.guard import Guard
+from ..guard.projection import DEFAULT_SOLVER
 from ..spec import ParameterSpace
-from .feasibility import FeasibilityContext
-from .guard import Guard
-from .projection import DEFAULT_SOLVER
 
 __all__ = ["random_proposal", "bench_guard", "KINDS"]
 

@@ -32,114 +32,20 @@ Python beats numpy here: the whole point of compiled behaviours is microsecond e
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-__all__ = [
-    "CHANNELS",
-    "OPTIONAL_CHANNELS",
-    "DERIVED_CHANNELS",
-    "FLAGS",
-    "SCALAR_FEATURES",
-    "REDUCTIONS",
-    "FeatureInfo",
-    "FEATURES",
-    "feature_names",
-    "StateFormatError",
-    "SanitizeResult",
-    "StateWindow",
-    "read_windows",
-    "write_windows",
-    "windows_from_json",
-]
+from .features import CHANNELS, FEATURES, FLAGS, OPTIONAL_CHANNELS, sign_changes
+
+__all__ = ["StateFormatError", "SanitizeResult", "StateWindow"]
 
 log = logging.getLogger(__name__)
 
-# measured channels of the LLMxRobot format and their units
-CHANNELS: dict[str, str] = {
-    "s_pos": "m",
-    "d_pos": "m",
-    "s_speed": "m/s",
-    "d_speed": "m/s",
-    "d_left": "m",
-    "d_right": "m",
-}
-# optional channels: when a window lacks one, it is filled as described in the module docstring
-OPTIONAL_CHANNELS: dict[str, str] = {
-    "d_race": "m",
-}
-# channels computed per sample from the measured ones
-DERIVED_CHANNELS: dict[str, str] = {
-    "wall_diff": "m",  # d_left - d_right: > 0 means closer to the right wall
-}
-FLAGS: tuple[str, ...] = ("reversing", "crashed", "facing_wall")
-# one number per window
-SCALAR_FEATURES: dict[str, str] = {
-    "d_pos_sign_changes": "count",  # sign changes of d_pos between consecutive non-zero samples
-    "duration_s": "s",
-    "samples": "count",
-    "reversing": "flag",
-    "crashed": "flag",
-    "facing_wall": "flag",
-}
-Reduction = Literal["mean", "min", "max", "last", "every", "any"]
-REDUCTIONS: tuple[str, ...] = ("mean", "min", "max", "last", "every", "any")
-
 _REQUIRED = ("time", *CHANNELS, *FLAGS)
 _FORMAT_KEYS = frozenset({"time", "data_samples", *CHANNELS, *OPTIONAL_CHANNELS, *FLAGS})
-
-
-@dataclass(frozen=True)
-class FeatureInfo:
-    """One entry of the feature vocabulary behaviours are written in."""
-
-    name: str
-    unit: str
-    kind: Literal["channel", "scalar"]
-    description: str
-
-
-def _build_vocabulary() -> dict[str, FeatureInfo]:
-    words = {
-        "s_pos": "position along the racing line",
-        "d_pos": "lateral deviation from the racing line (left positive)",
-        "s_speed": "speed along the racing line (negative when reversing)",
-        "d_speed": "speed across the racing line",
-        "d_left": "distance to the left wall",
-        "d_right": "distance to the right wall",
-        "d_race": "lateral deviation from the racing line (left positive)",
-        "wall_diff": "distance to the left wall minus distance to the right wall",
-    }
-    vocab: dict[str, FeatureInfo] = {}
-    for name, unit in {**CHANNELS, **OPTIONAL_CHANNELS, **DERIVED_CHANNELS}.items():
-        vocab[name] = FeatureInfo(name, unit, "channel", words[name])
-        vocab["abs_" + name] = FeatureInfo(
-            "abs_" + name, unit, "channel", "absolute value of the " + words[name]
-        )
-    scalar_words = {
-        "d_pos_sign_changes": "number of times d_pos changes sign in the window",
-        "duration_s": "length of the window",
-        "samples": "number of samples in the window",
-        "reversing": "1 when the car is reversing, else 0",
-        "crashed": "1 when the car has crashed, else 0",
-        "facing_wall": "1 when the car faces a wall, else 0",
-    }
-    for name, unit in SCALAR_FEATURES.items():
-        vocab[name] = FeatureInfo(name, unit, "scalar", scalar_words[name])
-    return vocab
-
-
-FEATURES: dict[str, FeatureInfo] = _build_vocabulary()
-
-
-def feature_names() -> list[str]:
-    """Every feature name a behaviour condition may use."""
-    return list(FEATURES)
 
 
 class StateFormatError(ValueError):
@@ -469,55 +375,7 @@ class StateWindow:
     __hash__ = None  # type: ignore[assignment]
 
 
-def sign_changes(values: Iterable[float]) -> int:
-    """How often consecutive non-zero values change sign (zeros are skipped)."""
-    count = 0
-    previous = 0.0
-    for value in values:
-        if value == 0 or value != value:  # zero or NaN: no sign
-            continue
-        if previous != 0 and (value > 0) != (previous > 0):
-            count += 1
-        previous = value
-    return count
-
-
 def _round(value: float) -> float | None:
     if not math.isfinite(value):
         return None  # NaN/inf are not JSON; written as a missing sample
     return round(value, 4)
-
-
-def windows_from_json(data: Any, source: str = "<data>") -> list[StateWindow]:
-    """Windows from parsed JSON: a list of robot-state objects, or a single one."""
-    items = data if isinstance(data, list) else [data]
-    return [StateWindow.from_dict(item, f"{source}[{i}]") for i, item in enumerate(items)]
-
-
-def read_windows(path: str | Path) -> list[StateWindow]:
-    """Read a LLMxRobot robot-state file; a malformed file raises StateFormatError naming it."""
-    file = Path(path)
-    try:
-        text = file.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StateFormatError(f"{file}: cannot read the file: {exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise StateFormatError(
-            f"{file}: not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"
-        ) from None
-    except RecursionError:
-        raise StateFormatError(f"{file}: not usable JSON: nested too deeply") from None
-    if not isinstance(data, list | dict):
-        raise StateFormatError(f"{file}: expected a JSON list of robot-state objects")
-    return windows_from_json(data, str(file))
-
-
-def write_windows(path: str | Path, windows: Iterable[StateWindow]) -> Path:
-    """Write windows as a LLMxRobot robot-state file (a JSON list); returns the path."""
-    file = Path(path)
-    file.parent.mkdir(parents=True, exist_ok=True)
-    payload = [w.to_dict() for w in windows]
-    file.write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8")
-    return file

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .store import MemoryStore
+from ..rag.store import MemoryStore
 
 __all__ = ["bench_retrieval", "BENCH_QUERIES"]
 

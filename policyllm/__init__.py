@@ -1,6 +1,15 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
 from .behaviors import BehaviourSpec, Condition
+from .bridge import (
+    ControllerError,
+    FrenetConverter,
+    FrenetSample,
+    TuningLayer,
+    read_odometry_bag,
+    write_bag_dataset,
+    write_odometry_bag,
+)
 from .eval.hostile import HostileBackend
 from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
@@ -27,6 +36,7 @@ from .spec import (
     ParameterSpec,
     Problem,
     Profile,
+    RosSettings,
     SpecError,
     default_profile,
     load_parameter_space,
@@ -39,6 +49,14 @@ from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
 
 __all__ = [
+    "TuningLayer",
+    "ControllerError",
+    "FrenetConverter",
+    "FrenetSample",
+    "RosSettings",
+    "read_odometry_bag",
+    "write_odometry_bag",
+    "write_bag_dataset",
     "ParameterSpace",
     "ParameterSpec",
     "Problem",

@@ -2,7 +2,7 @@
 ``rosbags`` (no ROS needed), and LLMxRobot state windows cut from a recorded drive.
 
 Windows are built exactly as ``policyllm drive`` builds them
-(:func:`~policyllm.stages.pipeline.window_from_states` over car states from
+(:func:`~policyllm.stages.windows.window_from_states` over car states from
 :class:`~policyllm.bridge.frenet.FrenetConverter`): every ``step_s`` seconds of the recording,
 the last ``window_s`` seconds in ``samples`` evenly spaced samples.
 """
@@ -140,7 +140,7 @@ def windows_from_samples(samples: Sequence[FrenetSample], track: Track, *,
                          ) -> tuple[list[StateWindow], int]:
     """State windows as ``drive`` builds them, one every ``step_s`` seconds of recording;
     also returns how many samples were skipped as unusable (non-finite values)."""
-    from ..stages.pipeline import window_from_states
+    from ..stages.windows import window_from_states
 
     converter = FrenetConverter(track, frame, car_width_m=car_width_m)
     states: list[CarState] = []

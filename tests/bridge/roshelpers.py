@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -25,6 +26,8 @@ REPO = Path(__file__).resolve().parents[2]
 def need_ros() -> None:
     """Skip (with the reason) when ROS 1 is not installed here."""
     reason = ros_available()
+    if reason is None and shutil.which("rostopic") is None:
+        reason = "rostopic is not on PATH (apt-get install ros-core)"
     if reason is not None:
         pytest.skip(f"ROS 1 is not available: {reason}")
 

@@ -19,7 +19,7 @@ from policyllm.sim.registry import get_track
 from policyllm.sim.vehicle import CarState
 from policyllm.spec import default_profile
 from policyllm.stages.decision import _words
-from policyllm.stages.pipeline import window_from_states
+from policyllm.stages.windows import window_from_states
 
 pytest.importorskip("rosbags", reason="rosbags is in the [ros] extra")
 

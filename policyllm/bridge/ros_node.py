@@ -95,7 +95,15 @@ def run_tuning_node(profile: Profile, track: Track, backend: Backend, options: N
                                f"after {settings.connect_timeout_s:g} s")
     theirs = _controller_config(settings, settings.connect_timeout_s)
     names = list(profile.parameters.parameters)
-    initial = settings.to_ours(theirs, names) if theirs else None
+    if theirs is None:
+        raise RuntimeError(f"the controller at {settings.topics.controller} published no "
+                           f"configuration within {settings.connect_timeout_s:g} s")
+    missing = sorted(settings.their_name(n) for n in names if settings.their_name(n) not in theirs)
+    if missing:
+        raise RuntimeError(f"the controller at {settings.topics.controller} has no parameter(s) "
+                           f"{missing}; map our names to its names in the profile's "
+                           "ros.parameters")
+    initial = settings.to_ours(theirs, names)
     pipeline = Pipeline(profile, track, backend, mpc=RemoteController(profile.mpc),  # type: ignore[arg-type]
                         memories=memories, audit=audit, latency="realtime",
                         decision_cache_dir=None)

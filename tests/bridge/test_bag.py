@@ -108,6 +108,24 @@ def test_drive_to_bag_to_windows_to_eval_decision(tmp_path, drive, version) -> N
     assert data["overall"] == 1.0 and data["model_calls"] == len(PAPER_CHECKS)
 
 
+def test_from_bag_reads_the_walls_from_a_forzaeth_map(tmp_path, drive) -> None:
+    from policyllm.sim.track_io import save_forzaeth_json
+
+    waypoints = tmp_path / "global_waypoints.json"
+    save_forzaeth_json(TRACK, waypoints)
+    bag = tmp_path / "drive.bag"
+    write_odometry_bag(bag, _samples(drive[:120]))
+    out = tmp_path / "ds"
+    result = CliRunner().invoke(app, ["dataset", "from-bag", str(bag), "--out", str(out),
+                                      "--map", str(waypoints), "--json", str(tmp_path / "m.json")])
+    assert result.exit_code == 0, result.output
+    windows = json.loads((out / "bag.json").read_text())
+    direct = [s for s in drive if s.time <= drive[0].time + 2.0 + 1e-9]
+    # the map's walls, to within the resampling of the saved waypoints
+    assert windows[0]["d_left"][0] == pytest.approx(direct[0].d_left, abs=0.02)
+    assert windows[0]["d_right"][-1] == pytest.approx(direct[-1].d_right, abs=0.02)
+
+
 def test_bad_bags_give_clear_errors(tmp_path, drive) -> None:
     with pytest.raises(BagError, match="no such bag"):
         read_odometry_bag(tmp_path / "missing.bag")

@@ -30,6 +30,7 @@ from ..spec import MPCSettings, Profile
 from ..stages.pipeline import Pipeline
 from .frenet import FrenetSample
 from .reconfigure import ReconfigureLink, config_values
+from .rosenv import wait_for_master
 from .tuning import ForwardingAuditLog, TuningLayer
 
 __all__ = ["RemoteController", "NodeOptions", "run_tuning_node", "sample_from_odometry"]
@@ -83,6 +84,7 @@ def run_tuning_node(profile: Profile, track: Track, backend: Backend, options: N
                     memories: Any = None) -> dict[str, Any]:
     """Run the node until ROS shuts down (or ``options.seconds``); returns a summary."""
     settings = profile.ros
+    wait_for_master(settings.connect_timeout_s)
     rospy.init_node(options.node_name, anonymous=False, disable_signals=False)
     audit_pub = rospy.Publisher(settings.topics.audit, String, queue_size=100)
     set_pub = rospy.Publisher(settings.topics.parameters, String, queue_size=1, latch=True)

@@ -32,6 +32,7 @@ from ..sim.vehicle import CarState
 from ..spec import Profile
 from .frenet import FrenetConverter, FrenetSample
 from .reconfigure import config_type
+from .rosenv import wait_for_master
 
 __all__ = ["SimOptions", "run_sim_node", "odometry_message"]
 
@@ -119,6 +120,7 @@ def run_sim_node(profile: Profile, track: Track, options: SimOptions) -> dict[st
     from ..mpc.controller import KinematicMPC
 
     settings = profile.ros
+    wait_for_master(settings.connect_timeout_s)
     rospy.init_node(options.node_name, anonymous=False)
     odom_pub = rospy.Publisher(settings.topics.odometry, Odometry, queue_size=50)
     out = open(options.log_path, "w", encoding="utf-8", buffering=1) \

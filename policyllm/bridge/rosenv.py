@@ -85,3 +85,22 @@ def ros_env(master_uri: str, base: dict[str, str] | None = None) -> dict[str, st
     env.setdefault("ROS_HOSTNAME", "127.0.0.1")
     env.setdefault("ROS_HOME", env.get("ROS_HOME", str(Path.home() / ".ros")))
     return env
+
+
+def wait_for_master(timeout_s: float) -> str:
+    """Wait until the master at ROS_MASTER_URI answers; returns its URI, raises RuntimeError
+    naming it when it does not answer within ``timeout_s``."""
+    import time
+    from xmlrpc.client import ServerProxy
+
+    uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            ServerProxy(uri).getPid("/policyllm")
+            return uri
+        except OSError as exc:
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f"no ROS master answers at ROS_MASTER_URI={uri} after "
+                                   f"{timeout_s:g} s ({exc}); start roscore first") from None
+            time.sleep(0.2)

@@ -106,7 +106,10 @@ def ros_sim_command(
                   f"dynamic_reconfigure at {topics.controller}", highlight=False)
     options = SimOptions(seconds=seconds, log_path=log_path, refuse_sets=refuse_sets,
                          delay_sets=delay_sets, delay_s=answer_delay_s)
-    summary = run_sim_node(loaded, track_obj, options)
+    try:
+        summary = run_sim_node(loaded, track_obj, options)
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
     console.print(json.dumps(summary), highlight=False, soft_wrap=True)
     write_json(json_out, summary)
 

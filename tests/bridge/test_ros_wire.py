@@ -8,9 +8,11 @@ tests skip with the reason.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -163,26 +165,29 @@ def test_reverse_over_ros_then_stale_odometry_then_controller_and_master_disappe
         assert node_events(tmp_path, "tuning_paused")[-1]["parameters"] == paused["parameters"]
 
 
-def test_a_refused_and_a_late_reconfigure_call_leave_nothing_half_applied(tmp_path) -> None:
+def test_a_refused_and_a_late_reconfigure_call_over_the_wire(tmp_path) -> None:
+    """The controller refuses the first set and answers the second 2.5 s late (the timeout is
+    1 s): each call is one whole set, a refused call changes nothing, a late one is reported as
+    failed (the tuning layer then rolls back and re-sends, see test_tuning_layer.py)."""
     with ros_master(tmp_path) as procs:
-        # the controller refuses the first set and answers the next one 2.5 s late (> 1 s)
-        start_stack(procs, tmp_path, "--refuse-sets", "1", "--delay-sets", "1",
-                    "--answer-delay", "2.5")
-        send(procs, REVERSE)
-        wait_for(lambda: node_events(tmp_path, "reconfigure_failed"), 30.0,
-                 "the refused call", procs)
-        failed = node_events(tmp_path, "reconfigure_failed")[0]
-        assert "failed" in failed["detail"] and failed["attempted"]["v_max"] == -1.0
-        assert failed["parameters"]["v_max"] == 4.0  # the store went back to what it had
-        # the resync is the late call: it times out, lands late, and is sent again
-        wait_for(lambda: node_events(tmp_path, "resynced"), 30.0, "a resync", procs)
-        assert node_events(tmp_path, "resync_failed")
-        # then the instruction is acted on again and taken whole
-        wait_for(lambda: any(r["parameters"]["v_max"] == -1.0
-                             for r in received_sets(tmp_path)), 30.0, "the commit", procs)
+        profile = str(_profile(tmp_path))
+        procs.policyllm("sim", "ros", "sim", "--profile", profile, "--track", TRACK,
+                        "--seconds", "60", "--log", str(tmp_path / "sim.jsonl"),
+                        "--refuse-sets", "1", "--delay-sets", "1", "--answer-delay", "2.5")
+        probe = procs.start("probe", [sys.executable, str(Path(__file__).parent
+                                                          / "reconfigure_probe.py"), profile])
+        probe.wait(90)
+        lines = procs.log("probe").strip().splitlines()
+        assert probe.returncode == 0 and lines, procs.log("probe")[-3000:]
+        calls = json.loads(lines[-1])["calls"]
+        assert "failed" in calls[0]["result"] and "fault injection" in calls[0]["result"]
+        assert "did not answer within 1 s" in calls[1]["result"]
+        assert calls[1]["took_s"] < 2.0  # the caller gave up at the timeout, not at the answer
+        assert calls[2]["result"] == "ok"
+        records = read_jsonl(tmp_path / "sim.jsonl")
+        refused = [r for r in records if r["record"] == "refused"]
+        taken = [r["parameters"] for r in records if r["record"] == "set"]
         names = set(default_profile().parameters.parameters)
-        allowed = [*verdict_sets(tmp_path), failed["parameters"]]
-        for record in received_sets(tmp_path):
-            assert set(record["parameters"]) == names and record["parameters"] in allowed
-        refused = [r for r in read_jsonl(tmp_path / "sim.jsonl") if r["record"] == "refused"]
-        assert len(refused) == 1
+        assert len(refused) == 1 and refused[0]["parameters"]["v_max"] == 3.0
+        assert [s["v_max"] for s in taken] == [2.5, 2.0]  # the refused set never took effect
+        assert all(set(s) == names for s in taken)  # whole sets only

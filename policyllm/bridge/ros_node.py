@@ -140,7 +140,7 @@ def run_tuning_node(profile: Profile, track: Track, backend: Backend, options: N
                 break
             status = layer.tick()
             statuses[status] = statuses.get(status, 0) + 1
-            next_tick += period
+            next_tick = max(next_tick + period, time.monotonic() - period)  # no catch-up bursts
             time.sleep(max(0.0, next_tick - time.monotonic()))
     finally:
         stop.set()

@@ -37,6 +37,7 @@ from .rosenv import wait_for_master
 __all__ = ["SimOptions", "run_sim_node", "odometry_message"]
 
 log = logging.getLogger(__name__)
+KEEP_STATES = 2000  # simulator states kept in memory (20 s at 100 Hz)
 
 
 @dataclass
@@ -153,6 +154,8 @@ def run_sim_node(profile: Profile, track: Track, options: SimOptions) -> dict[st
                                       "vd": sample.vd_mps, "v": car.v,
                                       "crashed": car.crashed}) + "\n")
         steps["n"] += 1
+        if len(history.states) > 2 * KEEP_STATES:  # a long run: keep the recent past only
+            del history.states[:-KEEP_STATES]
         return inbox.take()
 
     summary: dict[str, Any] = {"received": 0}

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..spec import MPCSettings, ParameterSpace
+from ..spec import MPCSettings, ParameterSpace, builtin_parameter_space
 
 __all__ = [
     "FeasibilityContext",
@@ -41,17 +41,13 @@ __all__ = [
     "check_feasibility",
     "reachable_intervals",
     "repair_constraints",
-    "V_MIN",
-    "V_MAX",
-    "A_MIN",
-    "A_MAX",
-    "MARGIN",
 ]
 
 log = logging.getLogger(__name__)
 
-V_MIN, V_MAX, A_MIN, A_MAX, MARGIN = "v_min", "v_max", "a_min", "a_max", "track_safety_margin"
-ALAT = "alat_max"
+# the MPC slots the feasibility model reads; the parameters that feed them come from the space
+V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel_upper"
+MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
 
@@ -164,8 +160,23 @@ class Intervals:
     corridor: tuple[float, float]  # walls shrunk by the margin [m]
 
 
-def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext) -> Intervals:
-    """Closed-form reachable sets of the single-integrator model (used for reasons and repair)."""
+def _space(space: ParameterSpace | None) -> ParameterSpace:
+    return space if space is not None else builtin_parameter_space()
+
+
+def _labels(space: ParameterSpace) -> dict[str, str]:
+    """Slot -> the space's name for it (the slot's own name where nothing feeds it)."""
+    return {slot: space.bindings.get(slot, slot) for slot in (*SPEED_NAMES, MARGIN, ALAT)}
+
+
+def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext,
+                        space: ParameterSpace | None = None) -> Intervals:
+    """Closed-form reachable sets of the single-integrator model (used for reasons and repair).
+
+    ``values`` are keyed by the parameter names of ``space`` (default: the built-in space),
+    which says through its MPC slots which parameter is which bound.
+    """
+    values = _space(space).by_slot(values)
     horizon_s = ctx.horizon_s
     speed_checked = all(name in values for name in SPEED_NAMES)
     a_lo = values.get(A_MIN, 0.0)
@@ -187,22 +198,22 @@ def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext) -> In
     )
 
 
-def _speed_reasons(iv: Intervals) -> list[str]:
+def _speed_reasons(iv: Intervals, name: dict[str, str]) -> list[str]:
     out: list[str] = []
     (a_lo, a_hi), (v_lo, v_hi), (r_lo, r_hi) = iv.accel_bounds, iv.speed_bounds, iv.reach_speed
     if a_lo > a_hi + _LP_TOL:
-        out.append(f"a_min {a_lo:g} is above a_max {a_hi:g} m/s^2")
+        out.append(f"{name[A_MIN]} {a_lo:g} is above {name[A_MAX]} {a_hi:g} m/s^2")
     if v_lo > v_hi + _LP_TOL:
-        out.append(f"v_min {v_lo:g} is above v_max {v_hi:g} m/s")
+        out.append(f"{name[V_MIN]} {v_lo:g} is above {name[V_MAX]} {v_hi:g} m/s")
     if r_lo > v_hi + _LP_TOL:
         out.append(
-            f"even braking at a_min the speed only falls to {r_lo:.3g} m/s within the horizon, "
-            f"above v_max {v_hi:g} m/s"
+            f"even braking at {name[A_MIN]} the speed only falls to {r_lo:.3g} m/s within the "
+            f"horizon, above {name[V_MAX]} {v_hi:g} m/s"
         )
     if r_hi < v_lo - _LP_TOL:
         out.append(
-            f"even accelerating at a_max the speed only reaches {r_hi:.3g} m/s within the "
-            f"horizon, below v_min {v_lo:g} m/s"
+            f"even accelerating at {name[A_MAX]} the speed only reaches {r_hi:.3g} m/s within "
+            f"the horizon, below {name[V_MIN]} {v_lo:g} m/s"
         )
     return out
 
@@ -346,46 +357,52 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     return res.status == 0, str(res.message)
 
 
-def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext) -> list[str]:
-    """Breaches of the context's optional track limits (speed limit, braking kept)."""
+def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext,
+                   name: dict[str, str]) -> list[str]:
+    """Breaches of the context's optional track limits (speed limit, braking kept);
+    ``values`` keyed by slot, ``name`` the space's names of the slots."""
     out: list[str] = []
     limit = ctx.speed_limit_mps
     if limit is not None:
         if V_MIN in values and values[V_MIN] > limit + _LP_TOL:
-            out.append(f"v_min {values[V_MIN]:g} m/s is above the track's speed limit "
+            out.append(f"{name[V_MIN]} {values[V_MIN]:g} m/s is above the track's speed limit "
                        f"{limit:.3g} m/s (the car could not slow for its slowest corner)")
         if V_MAX in values and values[V_MAX] < -limit - _LP_TOL:
-            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the track's speed "
+            out.append(f"{name[V_MAX]} {values[V_MAX]:g} m/s reverses faster than the track's speed "
                        f"limit {limit:.3g} m/s allows")
     brake = ctx.min_brake_mps2
     if brake is not None and A_MIN in values and values[A_MIN] > -brake + _LP_TOL:
-        out.append(f"a_min {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
+        out.append(f"{name[A_MIN]} {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
     kappa = ctx.max_curvature_radpm
     if kappa and ALAT in values:
         corner = math.sqrt(max(values[ALAT], 0.0) / kappa)
         if V_MIN in values and values[V_MIN] > corner + _LP_TOL:
-            out.append(f"v_min {values[V_MIN]:g} m/s is above the corner speed {corner:.3g} m/s "
-                       f"that alat_max {values[ALAT]:g} m/s^2 allows in the sharpest turn")
+            out.append(f"{name[V_MIN]} {values[V_MIN]:g} m/s is above the corner speed {corner:.3g} m/s "
+                       f"that {name[ALAT]} {values[ALAT]:g} m/s^2 allows in the sharpest turn")
         if V_MAX in values and values[V_MAX] < -corner - _LP_TOL:
-            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the corner speed "
-                       f"{corner:.3g} m/s that alat_max {values[ALAT]:g} m/s^2 allows")
+            out.append(f"{name[V_MAX]} {values[V_MAX]:g} m/s reverses faster than the corner speed "
+                       f"{corner:.3g} m/s that {name[ALAT]} {values[ALAT]:g} m/s^2 allows")
     least = ctx.min_margin_m
     if least is not None and MARGIN in values and values[MARGIN] < least - _LP_TOL:
-        out.append(f"track_safety_margin {values[MARGIN]:g} m is below {least:g} m: the plan "
+        out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is below {least:g} m: the plan "
                    "could run along the wall")
     return out
 
 
-def check_feasibility(values: dict[str, float], ctx: FeasibilityContext) -> FeasibilityResult:
+def check_feasibility(values: dict[str, float], ctx: FeasibilityContext,
+                      space: ParameterSpace | None = None) -> FeasibilityResult:
     """Decide with an LP whether the MPC's constraints are satisfiable from ``ctx`` (and the
-    context's optional track limits hold)."""
+    context's optional track limits hold). ``values`` are keyed by the names of ``space``
+    (default: the built-in space), whose MPC slots say which parameter is which bound."""
     start = time.perf_counter()
-    iv = reachable_intervals(values, ctx)
+    space = _space(space)
+    name = _labels(space)
+    iv = reachable_intervals(values, ctx, space)
     feasible, status = _solve_lp(iv, ctx)
-    limit_reasons = _limit_reasons(values, ctx)
+    limit_reasons = _limit_reasons(space.by_slot(values), ctx, name)
     if limit_reasons:
         feasible = False
-    speed_reasons = [*(_speed_reasons(iv) if iv.speed_checked else []), *limit_reasons]
+    speed_reasons = [*(_speed_reasons(iv, name) if iv.speed_checked else []), *limit_reasons]
     corridor_reasons = _corridor_reasons(iv)
     reasons = [*speed_reasons, *corridor_reasons]
     if not feasible and not reasons:
@@ -430,14 +447,16 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     and ``-v_max - c1 alat_max <= c0`` (below the curve, so sufficient), and
     ``-margin <= -min_margin``; a row of zeros with bound 1 stands for a limit that is not set.
     """
-    index = {name: i for i, name in enumerate(space.names)}
+    position = {name: i for i, name in enumerate(space.names)}
+    index = {slot: position[name] for slot, name in space.bindings.items()}  # slot -> column
     rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
     bounds = np.ones(N_REPAIR_ROWS)  # rows of zeros with bound 1 are always satisfied
-    labels = ("speed can be braked below v_max", "speed can reach v_min",
-              "v_min <= v_max", "a_min <= a_max", "v_min <= the track's speed limit",
-              "-v_max <= the track's speed limit", "a_min keeps the minimum braking",
-              "v_min fits the corner speed", "-v_max fits the corner speed",
-              "track_safety_margin >= its minimum")
+    n = _labels(space)
+    labels = (f"speed can be braked below {n[V_MAX]}", f"speed can reach {n[V_MIN]}",
+              f"{n[V_MIN]} <= {n[V_MAX]}", f"{n[A_MIN]} <= {n[A_MAX]}",
+              f"{n[V_MIN]} <= the track's speed limit", f"-{n[V_MAX]} <= the track's speed limit",
+              f"{n[A_MIN]} keeps the minimum braking", f"{n[V_MIN]} fits the corner speed",
+              f"-{n[V_MAX]} fits the corner speed", f"{n[MARGIN]} >= its minimum")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -455,8 +474,9 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
         rows[6, index[A_MIN]], bounds[6] = 1.0, -ctx.min_brake_mps2
     kappa = ctx.max_curvature_radpm
     if kappa and ALAT in index:
-        a_lo = max(space.parameters[ALAT].min, 0.0)
-        a_hi = max(space.parameters[ALAT].max, a_lo + 1e-9)
+        alat = space.parameters[space.slot(ALAT)]
+        a_lo = max(alat.min, 0.0)
+        a_hi = max(alat.max, a_lo + 1e-9)
         v_lo, v_hi = math.sqrt(a_lo / kappa), math.sqrt(a_hi / kappa)
         slope = (v_hi - v_lo) / (a_hi - a_lo)
         offset = v_lo - slope * a_lo
@@ -470,5 +490,5 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps
         n0, w_l, w_r = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
-        upper[MARGIN] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
+        upper[space.slot(MARGIN)] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
     return RepairConstraints(rows=rows, bounds=bounds, upper=upper, labels=labels)

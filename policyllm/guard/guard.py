@@ -317,7 +317,7 @@ class Guard:
             if outcome.x is None or not self.is_valid(outcome.x):
                 continue
             x = outcome.x
-            result = check_feasibility(self.to_dict(x), context)
+            result = check_feasibility(self.to_dict(x), context, self.space)
             if result.feasible:
                 return x, path, result
         return None
@@ -360,11 +360,11 @@ class Guard:
         feasibility: FeasibilityResult | None = None
         repaired = False
         if context is not None:
-            feasibility = check_feasibility(self.to_dict(x), context)
+            feasibility = check_feasibility(self.to_dict(x), context, self.space)
             if not feasibility.feasible:
                 found = self._repair(limited, cur, lo, hi, context, clock)
                 if found is None:
-                    current_result = check_feasibility(self.to_dict(cur), context)
+                    current_result = check_feasibility(self.to_dict(cur), context, self.space)
                     clock.add("feasibility", t)
                     why = "; ".join(feasibility.reasons)
                     return self._rejected(

@@ -1,15 +1,15 @@
 """Kinematic Frenet MPC in CasADi; the tunables are solver parameters (no rebuild)."""
 
-from .controller import FALLBACK_DEFAULTS, KinematicMPC, MPCControl, MPCInfo
-from .nlp import TUNABLES, SlackWeights
+from .controller import KinematicMPC, MPCControl, MPCInfo, builtin_space
+from .nlp import SLOT_NAMES, SlackWeights
 from .solvers import SOLVERS, SolverSetup
 
 __all__ = [
     "KinematicMPC",
     "MPCControl",
     "MPCInfo",
-    "FALLBACK_DEFAULTS",
-    "TUNABLES",
+    "builtin_space",
+    "SLOT_NAMES",
     "SlackWeights",
     "SOLVERS",
     "SolverSetup",

@@ -6,8 +6,10 @@ the racing line and ``qn`` pulls the car onto it. The walls, shrunk by half the 
 margin is large the corridor closes around the middle of the track: the slack is smallest
 midway between the walls, so a large margin squeezes the car toward the centerline.
 
-All eleven tunables are entries of the solver's parameter vector: :meth:`set_parameters` takes
-effect at the next :meth:`step` without rebuilding anything.
+The solver's parameter vector holds one entry per MPC slot (cost weight or bound, see
+:mod:`policyllm.spec.slots`), each fed by the parameter the space binds to it; the MPC knows no
+parameter name of its own. :meth:`set_parameters` takes effect at the next :meth:`step` without
+rebuilding anything.
 """
 
 from __future__ import annotations
@@ -23,28 +25,23 @@ import numpy as np
 
 from ..sim.raceline import speed_profile
 from ..sim.track import Track
-from ..spec import MPCSettings, ParameterSpace
-from .nlp import NU, NX, TUNABLES, FrenetNLP, SlackWeights, build_nlp
+from ..spec import MPCSettings, ParameterSpace, SpecError
+from ..spec.parameters import mpc_binding_problems
+from .nlp import NU, NX, SLOT_NAMES, FrenetNLP, SlackWeights, build_nlp
 from .solvers import SOLVERS, SolverSetup, make_solver, solve_succeeded
 
-__all__ = ["KinematicMPC", "MPCControl", "MPCInfo", "VehicleMeasurement", "FALLBACK_DEFAULTS"]
+__all__ = [
+    "KinematicMPC",
+    "MPCControl",
+    "MPCInfo",
+    "SlackReport",
+    "ProbeResult",
+    "VehicleMeasurement",
+    "builtin_space",
+]
 
 log = logging.getLogger(__name__)
 
-# used only when a parameter space does not declare one of the tunables the MPC needs
-FALLBACK_DEFAULTS: dict[str, float] = {
-    "qv": 2.0,
-    "qn": 10.0,
-    "qalpha": 5.0,
-    "qac": 0.05,
-    "qddelta": 0.5,
-    "alat_max": 6.0,
-    "a_min": -4.0,
-    "a_max": 3.0,
-    "v_min": 0.0,
-    "v_max": 4.0,
-    "track_safety_margin": 0.15,
-}
 _EMERGENCY_BRAKE_MPS2 = 4.0  # deceleration used to stop after repeated failed solves [m/s^2]
 _PROFILE_MIN_LIMIT = 0.2  # smallest acceleration limit used to shape v_ref [m/s^2]
 
@@ -67,6 +64,54 @@ class MPCControl:
     accel_mps2: float
 
 
+@dataclass(frozen=True)
+class SlackReport:
+    """Largest slack of the MPC's soft constraints over a stretch of the plan.
+
+    Zero slack means the plan meets the hard form of every constraint (walls shrunk by the
+    margin, speed window, lateral acceleration); a positive value is how far it had to give.
+    """
+
+    corridor_m: float  # beyond the walls shrunk by the margin [m]
+    speed_mps: float  # outside [speed_lower, speed_upper] [m/s]
+    lateral_mps2: float  # beyond the lateral acceleration bound [m/s^2]
+    stages: int  # plan stages covered
+
+    @property
+    def max(self) -> float:
+        """The largest of the three (mixed units; > 0 means some constraint gave way)."""
+        return max(self.corridor_m, self.speed_mps, self.lateral_mps2)
+
+    def positive(self, tol: float = 1e-3) -> bool:
+        """True when some soft constraint gave way by more than ``tol``."""
+        return self.max > tol
+
+    @classmethod
+    def of(cls, inputs: np.ndarray, stages: int) -> SlackReport:
+        """From the plan's inputs (N, NU): columns 2..4 are the slacks of stage k's path
+        constraints; stages 1..``stages`` (stage 0 is the measured state, no input changes it)."""
+        part = np.maximum(inputs[1 : max(stages, 1) + 1, 2:5], 0.0)
+        if not len(part):
+            return cls(0.0, 0.0, 0.0, 0)
+        top = part.max(axis=0)
+        return cls(float(top[0]), float(top[1]), float(top[2]), int(part.shape[0]))
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """What :meth:`KinematicMPC.probe` found: one solve from a state with a parameter set."""
+
+    success: bool
+    status: str
+    slack: SlackReport | None  # over the probed seconds; None when the solve failed
+    solve_ms: float
+
+    @property
+    def zero_slack(self) -> bool:
+        """The solve succeeded and no soft constraint gave way (within 1e-3)."""
+        return self.success and self.slack is not None and not self.slack.positive()
+
+
 @dataclass
 class MPCInfo:
     """What happened in one MPC step."""
@@ -81,6 +126,8 @@ class MPCInfo:
     cost: float
     plan: np.ndarray = field(repr=False)  # (N+1, 5): s [m, racing line], n, dphi, delta, v
     v_ref: np.ndarray = field(repr=False)  # (N+1,) reference speed used [m/s]
+    slack: SlackReport | None = None  # over the whole horizon; None when the solve failed
+    slack_1s: SlackReport | None = None  # over the plan's first second
 
 
 class KinematicMPC:
@@ -106,14 +153,14 @@ class KinematicMPC:
         self.car_width_m = (
             car_width_m if car_width_m is not None else getattr(self.settings, "car_width_m", 0.3)
         )
-        self._space_names = frozenset(space.names) if space is not None else frozenset()
-        values = dict(FALLBACK_DEFAULTS)
-        if space is not None:
-            defaults = space.defaults()
-            values.update({k: v for k, v in defaults.items() if k in FALLBACK_DEFAULTS})
-            missing = [n for n in TUNABLES if n not in defaults]
-            if missing:
-                log.info("parameter space lacks %s; the MPC uses built-in values", missing)
+        space = space if space is not None else builtin_space()
+        problems = mpc_binding_problems(space)
+        if problems:
+            raise SpecError(problems)
+        self.space = space
+        # slot index of every parameter: the space is the only source of names and defaults
+        self._slot_index = {space.slot(slot): i for i, slot in enumerate(SLOT_NAMES)}
+        defaults = space.defaults()
         self.problem: FrenetNLP = build_nlp(
             self.settings.horizon,
             self.settings.dt_s,
@@ -123,7 +170,7 @@ class KinematicMPC:
             slack=slack,
         )
         self._solver = make_solver(self.solver_name, self.problem, self.setup)
-        self._theta = np.array([values[n] for n in TUNABLES], dtype=float)
+        self._theta = np.array([defaults[space.slot(slot)] for slot in SLOT_NAMES], dtype=float)
         race = track.raceline
         half = 0.5 * self.car_width_m
         # per racing-line sample: curvature, corridor (walls less half the car width)
@@ -136,36 +183,39 @@ class KinematicMPC:
     # ------------------------------------------------------------------ parameters
     @property
     def parameters(self) -> dict[str, float]:
-        """The tunables in force (a copy)."""
-        return {n: float(v) for n, v in zip(TUNABLES, self._theta, strict=True)}
+        """The parameters in force, by the space's names (a copy)."""
+        return {name: float(self._theta[i]) for name, i in self._slot_index.items()}
 
     def set_parameters(self, values: Mapping[str, float]) -> None:
         """Apply (already validated) tunables from the next step on; no rebuild.
 
-        Names the MPC does not use are ignored when the parameter space declares them and
-        rejected otherwise (a typo should not pass silently). Call it between steps (e.g. from
+        Names are the space's parameter names; a name the space does not declare is rejected
+        (a typo should not pass silently). Call it between steps (e.g. from
         the closed loop's ``on_step``), not concurrently with :meth:`step`. The first solve
         after a change re-converges (no dual warm start; a few iterations for ``rti``).
         """
         theta = self._theta.copy()
         for name, value in values.items():
-            if name in TUNABLES:
-                number = float(value)
-                if not math.isfinite(number):
-                    raise ValueError(f"parameter {name}={value!r} is not a finite number")
-                theta[TUNABLES.index(name)] = number
-            elif name not in self._space_names:
-                raise ValueError(f"unknown MPC parameter {name!r}")
+            if name not in self._slot_index:
+                raise ValueError(
+                    f"unknown MPC parameter {name!r}: the space declares "
+                    f"{', '.join(self._slot_index)}"
+                )
+            number = float(value)
+            if not math.isfinite(number):
+                raise ValueError(f"parameter {name}={value!r} is not a finite number")
+            theta[self._slot_index[name]] = number
         if not np.array_equal(theta, self._theta):
             self._params_changed = True  # the next solve re-converges instead of warm-starting
         self._theta = theta
         self._update_profile()
 
-    def _tun(self, name: str) -> float:
-        return float(self._theta[TUNABLES.index(name)])
+    def _tun(self, slot: str) -> float:
+        """The value in force for MPC slot ``slot``."""
+        return float(self._theta[SLOT_NAMES.index(slot)])
 
     def _update_profile(self) -> None:
-        key = (self._tun("alat_max"), self._tun("a_max"), self._tun("a_min"))
+        key = (self._tun("lateral_accel_upper"), self._tun("accel_upper"), self._tun("accel_lower"))
         if key == self._profile_key:
             return
         race = self.track.raceline
@@ -185,7 +235,7 @@ class KinematicMPC:
     def reference_speed(self, s_race: float | np.ndarray) -> np.ndarray:
         """v_ref [m/s] at racing-line arc length: track profile, limits, clipped to v window."""
         v = self.track.raceline.interp(self._profile, s_race)
-        return np.clip(v, self._tun("v_min"), self._tun("v_max"))
+        return np.clip(v, self._tun("speed_lower"), self._tun("speed_upper"))
 
     # ------------------------------------------------------------------ stepping
     def reset(self) -> None:
@@ -218,7 +268,7 @@ class KinematicMPC:
         s_rel = self._predicted_progress(measured)
         s_abs = measured[0] + s_rel
         kappa, n_lo, n_up, v_profile = self.track.raceline.interp_stack(self._table, s_abs)
-        v_ref = np.clip(v_profile, self._tun("v_min"), self._tun("v_max"))
+        v_ref = np.clip(v_profile, self._tun("speed_lower"), self._tun("speed_upper"))
         params = self.problem.pack_parameters(
             np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, n_lo, n_up
         )
@@ -265,6 +315,10 @@ class KinematicMPC:
         else:
             control, plan, status = self._fallback(measured, status)
         plan[:, 0] += measured[0]
+        slack = slack_1s = None
+        if ok:
+            slack = SlackReport.of(inputs, self.problem.horizon)
+            slack_1s = SlackReport.of(inputs, self.stages_in(1.0))
         info = MPCInfo(
             solve_ms=(time.perf_counter() - start) * 1e3,
             cpu_ms=(time.process_time() - cpu_start) * 1e3,
@@ -276,8 +330,38 @@ class KinematicMPC:
             cost=cost,
             plan=plan,
             v_ref=v_ref,
+            slack=slack,
+            slack_1s=slack_1s,
         )
         return control, info
+
+    def stages_in(self, seconds: float) -> int:
+        """Plan stages that cover ``seconds`` of the horizon (at least 1, at most N)."""
+        n = int(math.ceil(seconds / self.problem.dt_s - 1e-9))
+        return min(max(n, 1), self.problem.horizon)
+
+    def probe(
+        self, state: VehicleMeasurement, values: Mapping[str, float], seconds: float = 1.0
+    ) -> ProbeResult:
+        """Solve once from ``state`` with the parameter set ``values`` (by the space's names;
+        omitted ones keep the set in force) and report the largest slack over the next
+        ``seconds``; the controller's own plan, warm start and parameters are left untouched.
+        """
+        saved = dict(self.__dict__)
+        solver_state = dict(getattr(self._solver, "__dict__", {}))
+        try:
+            self.set_parameters(values)
+            self.reset()
+            _, info = self.step(state)
+            slack = SlackReport.of(self._inputs, self.stages_in(seconds)) if info.success else None
+            return ProbeResult(info.success, info.status, slack, info.solve_ms)
+        finally:
+            self.__dict__.clear()
+            self.__dict__.update(saved)
+            if solver_state:  # RTI: its duals back, and its QP matrices rebuilt next step
+                self._solver.__dict__.update(solver_state)
+                if "_h_prev" in solver_state:
+                    self._solver._h_prev = None
 
     def _violation(self, w: np.ndarray, g: np.ndarray) -> float:
         p = self.problem
@@ -290,7 +374,7 @@ class KinematicMPC:
         n, dt = self.problem.horizon, self.problem.dt_s
         if self._plan is not None and self._plan_age < n:
             s_prev = self._plan[:, 0]
-            shifted = s_prev[self._plan_age:] - s_prev[self._plan_age]
+            shifted = s_prev[self._plan_age :] - s_prev[self._plan_age]
             step = shifted[-1] - shifted[-2] if len(shifted) > 1 else 0.0
             extra = shifted[-1] + step * np.arange(1, self._plan_age + 1)
             return np.concatenate([shifted, extra])
@@ -302,7 +386,7 @@ class KinematicMPC:
         v = float(measured[4])
         target = float(self.reference_speed(measured[0]))
         t = np.arange(self.problem.horizon + 1) * self.problem.dt_s
-        return v + np.clip(target - v, self._tun("a_min") * t, self._tun("a_max") * t)
+        return v + np.clip(target - v, self._tun("accel_lower") * t, self._tun("accel_upper") * t)
 
     def _initial_guess(self, measured: np.ndarray, s_rel: np.ndarray) -> np.ndarray:
         n = self.problem.horizon
@@ -322,7 +406,9 @@ class KinematicMPC:
             states[:, 4] = self._speed_ramp(measured)
             inputs = np.zeros((n, NU))
             inputs[:, 1] = np.clip(
-                np.diff(states[:, 4]) / self.problem.dt_s, self._tun("a_min"), self._tun("a_max")
+                np.diff(states[:, 4]) / self.problem.dt_s,
+                self._tun("accel_lower"),
+                self._tun("accel_upper"),
             )
         states = states.copy()
         states[0] = [0.0, *measured[1:]]
@@ -338,7 +424,9 @@ class KinematicMPC:
             age = self._plan_age
             log.warning(
                 "MPC solve failed (%s), %d in a row: using the previous plan shifted by %d",
-                status, self._failures, age,
+                status,
+                self._failures,
+                age,
             )
             control = MPCControl(float(self._plan[age + 1, 3]), float(self._inputs[age, 1]))
             plan = np.vstack([self._plan[age:], np.repeat(self._plan[-1:], age, axis=0)])
@@ -368,6 +456,13 @@ class KinematicMPC:
         """Cartesian points (N+1, 2) [m] of a plan from :class:`MPCInfo`."""
         x, y = self.track.raceline.to_cartesian(plan[:, 0], plan[:, 1])
         return np.column_stack([x, y])
+
+
+def builtin_space() -> ParameterSpace:
+    """The built-in parameter space (``builtin:parameters``), the MPC's default feed."""
+    from ..spec import builtin_parameter_space
+
+    return builtin_parameter_space()
 
 
 def _iterations(stats: dict) -> int:

@@ -5,7 +5,8 @@ Variables, stage by stage (the order FATROP's structure detection needs):
 ``u = [ddelta, a, eps_n, eps_v, eps_lat]`` (the ``eps`` are slacks of the soft constraints).
 
 Parameters ``p`` (everything that may change between steps, so nothing is ever rebuilt):
-the measured state ``x_init`` (5), the eleven tunables in :data:`TUNABLES` order, and per
+the measured state ``x_init`` (5), the MPC's slots in :data:`SLOT_NAMES` order (each fed by
+the parameter the space binds to it, see :mod:`policyllm.spec.slots`), and per
 stage ``k = 0..N`` the line's curvature ``kappa_k``, the reference speed ``v_ref_k`` and the
 corridor ``n_lo_k <= n <= n_up_k`` (walls less half the car width, before the safety margin).
 
@@ -21,23 +22,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..spec.slots import SLOT_NAMES
 from .model import rk4_step
 
-__all__ = ["TUNABLES", "SlackWeights", "FrenetNLP", "build_nlp", "NX", "NU"]
+__all__ = ["SLOT_NAMES", "SlackWeights", "FrenetNLP", "build_nlp", "NX", "NU"]
 
-TUNABLES = (
-    "qv",
-    "qn",
-    "qalpha",
-    "qac",
-    "qddelta",
-    "alat_max",
-    "a_min",
-    "a_max",
-    "v_min",
-    "v_max",
-    "track_safety_margin",
-)
 NX = 5  # s, n, dphi, delta, v
 NU = 5  # ddelta, a, eps_n, eps_v, eps_lat
 _STAGE_PARAMS = 4  # kappa, v_ref, n_lo, n_up
@@ -120,8 +109,8 @@ def build_nlp(
     slack = slack or SlackWeights()
     n = horizon
     x_init = ca.SX.sym("x_init", NX)
-    theta = ca.SX.sym("theta", len(TUNABLES))
-    tun = {name: theta[i] for i, name in enumerate(TUNABLES)}
+    theta = ca.SX.sym("theta", len(SLOT_NAMES))
+    tun = {name: theta[i] for i, name in enumerate(SLOT_NAMES)}
     stage_p = ca.SX.sym("stage", _STAGE_PARAMS, n + 1)
     p = ca.vertcat(x_init, theta, ca.vec(stage_p))
 
@@ -133,7 +122,7 @@ def build_nlp(
     w_parts.append(xs[n])
     w = ca.vertcat(*w_parts)
 
-    margin = tun["track_safety_margin"]
+    margin = tun["wall_margin"]
     cost = 0
     g_parts: list[ca.SX] = []
     equality: list[bool] = []
@@ -152,21 +141,21 @@ def build_nlp(
         path += [
             x[1] - eps_n - (n_up - margin),  # left wall (soft)
             (n_lo + margin) - x[1] - eps_n,  # right wall (soft)
-            x[4] - eps_v - tun["v_max"],  # speed window (soft)
-            tun["v_min"] - x[4] - eps_v,
-            lat_acc - eps_lat - tun["alat_max"],  # lateral acceleration (soft)
-            -tun["alat_max"] - lat_acc - eps_lat,
-            tun["a_min"] - u[1],  # acceleration window (hard)
-            u[1] - tun["a_max"],
+            x[4] - eps_v - tun["speed_upper"],  # speed window (soft)
+            tun["speed_lower"] - x[4] - eps_v,
+            lat_acc - eps_lat - tun["lateral_accel_upper"],  # lateral acceleration (soft)
+            -tun["lateral_accel_upper"] - lat_acc - eps_lat,
+            tun["accel_lower"] - u[1],  # acceleration window (hard)
+            u[1] - tun["accel_upper"],
         ]
         equality += [False] * 8
         g_parts.append(ca.vertcat(*path))
         cost += (
-            tun["qn"] * x[1] ** 2
-            + tun["qalpha"] * x[2] ** 2
-            + tun["qv"] * (x[4] - v_ref) ** 2
-            + tun["qac"] * u[1] ** 2
-            + tun["qddelta"] * u[0] ** 2
+            tun["lateral_weight"] * x[1] ** 2
+            + tun["heading_weight"] * x[2] ** 2
+            + tun["speed_weight"] * (x[4] - v_ref) ** 2
+            + tun["accel_weight"] * u[1] ** 2
+            + tun["steer_rate_weight"] * u[0] ** 2
             + slack.corridor_linear * eps_n
             + slack.corridor_quadratic * eps_n**2
             + slack.speed_linear * eps_v
@@ -176,9 +165,9 @@ def build_nlp(
         )
     x_end = xs[n]
     cost += terminal_factor * (
-        tun["qn"] * x_end[1] ** 2
-        + tun["qalpha"] * x_end[2] ** 2
-        + tun["qv"] * (x_end[4] - stage_p[1, n]) ** 2
+        tun["lateral_weight"] * x_end[1] ** 2
+        + tun["heading_weight"] * x_end[2] ** 2
+        + tun["speed_weight"] * (x_end[4] - stage_p[1, n]) ** 2
     )
     g = ca.vertcat(*g_parts)
 

@@ -2,6 +2,7 @@
 
 from .errors import Problem, SpecError
 from .loader import (
+    builtin_parameter_space,
     default_profile,
     default_profile_path,
     load_parameter_space,
@@ -35,6 +36,7 @@ __all__ = [
     "BackendSettings",
     "load_profile",
     "load_parameter_space",
+    "builtin_parameter_space",
     "default_profile",
     "default_profile_path",
     "profile_from_dict",

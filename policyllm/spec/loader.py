@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +11,7 @@ from pydantic import BaseModel, ValidationError
 from ..behaviors import BehaviourSpec
 from ..resources import BUILTIN_PREFIX, resolve_builtin
 from .errors import Problem, SpecError
-from .parameters import ParameterSpace, semantic_problems
+from .parameters import ParameterSpace, mpc_binding_problems, semantic_problems
 from .profile import Profile
 from .yamlio import LineMap, read_yaml
 
@@ -21,6 +22,7 @@ __all__ = [
     "default_profile_path",
     "resolve_ref",
     "profile_from_dict",
+    "builtin_parameter_space",
 ]
 
 DEFAULT_PROFILE = "builtin:default"
@@ -126,6 +128,12 @@ def _space_from(raw: Any, where: str, lines: LineMap, file: str) -> tuple[Parame
     return None, problems
 
 
+@lru_cache(maxsize=1)
+def builtin_parameter_space() -> ParameterSpace:
+    """The built-in parameter space (``builtin:parameters``), loaded once (it is frozen)."""
+    return load_parameter_space("builtin:parameters")
+
+
 def load_parameter_space(path: str | Path) -> ParameterSpace:
     """Load a parameter-space YAML file (``parameters:`` + ``relations:``)."""
     file_path = resolve_ref(path, Path.cwd())
@@ -222,11 +230,20 @@ def profile_from_dict(data: Any, base_dir: Path, source: Path | None = None,
             else:
                 space, sub = _space_from(space_data, "", space_lines, str(space_path))
                 problems += sub
+                if space is not None:  # a profile's space drives the MPC: every slot bound
+                    bound = _with_lines(mpc_binding_problems(space), space_lines,
+                                        str(space_path))
+                    problems += bound
+                    space = None if bound else space
     elif raw_space is None:
         problems.append(Problem("parameters", "required field is missing", None, file))
     else:
         space, sub = _space_from(raw_space, "parameters", lines, file)
         problems += sub
+        if space is not None:  # a profile's space drives the MPC: every slot bound
+            bound = _with_lines(mpc_binding_problems(space, "parameters"), lines, file)
+            problems += bound
+            space = None if bound else space
 
     memories = data.get("memories")
     if isinstance(memories, dict):

@@ -10,8 +10,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from .errors import Problem
 from .relations import LinearRelation, RelationSyntaxError, parse_relation
+from .slots import SLOT_NAMES, SlotName, binding_problems
 
-__all__ = ["ParameterSpec", "ParameterSpace", "semantic_problems"]
+__all__ = ["ParameterSpec", "ParameterSpace", "semantic_problems", "mpc_binding_problems"]
 
 
 class ParameterSpec(BaseModel):
@@ -30,6 +31,11 @@ class ParameterSpec(BaseModel):
     levels: dict[str, float] | None = Field(
         default=None,
         description="named settings (e.g. low/normal/high) that a typed proposal may use",
+    )
+    slot: SlotName | None = Field(
+        default=None,
+        description="the MPC slot (cost weight or bound) this parameter feeds; see "
+        "policyllm.spec.slots.SLOTS",
     )
 
     @field_validator("min", "max", "default", "max_step")
@@ -64,6 +70,31 @@ class ParameterSpace(BaseModel):
         for text in self.relations:
             out.extend(parse_relation(text))
         return tuple(out)
+
+    @cached_property
+    def bindings(self) -> dict[str, str]:
+        """MPC slot -> the parameter that feeds it (first one, for spaces that bind a slot twice)."""
+        out: dict[str, str] = {}
+        for name, spec in self.parameters.items():
+            if spec.slot is not None and spec.slot not in out:
+                out[spec.slot] = name
+        return out
+
+    def slot(self, slot: str) -> str:
+        """The name of the parameter bound to MPC slot ``slot`` (KeyError when none is)."""
+        if slot not in SLOT_NAMES:
+            raise KeyError(f"{slot!r} is not an MPC slot; known: {', '.join(SLOT_NAMES)}")
+        try:
+            return self.bindings[slot]
+        except KeyError:
+            raise KeyError(f"no parameter of the space feeds the MPC slot {slot!r}") from None
+
+    def has_slot(self, slot: str) -> bool:
+        return slot in self.bindings
+
+    def by_slot(self, values: dict[str, float]) -> dict[str, float]:
+        """``values`` (keyed by parameter name) re-keyed by the slots they feed."""
+        return {slot: values[name] for slot, name in self.bindings.items() if name in values}
 
     def defaults(self) -> dict[str, float]:
         return {name: spec.default for name, spec in self.parameters.items()}
@@ -129,6 +160,26 @@ def _point_exists(space: ParameterSpace) -> bool:
         method="highs",
     )
     return res.status == 0
+
+
+def mpc_binding_problems(space: ParameterSpace, prefix: str = "") -> list[Problem]:
+    """Problems of a space that drives the MPC: a parameter no slot consumes, a slot no
+    parameter (or several) feeds."""
+    loc = (prefix + ".") if prefix else ""
+    feeders: dict[str, list[str]] = {}
+    unbound: list[str] = []
+    for name, spec in space.parameters.items():
+        if spec.slot is None:
+            unbound.append(name)
+        else:
+            feeders.setdefault(spec.slot, []).append(name)
+    out: list[Problem] = []
+    for name, message in binding_problems(feeders, unbound):
+        where = f"{loc}parameters.{name}.slot" if name else f"{loc}parameters"
+        if name in unbound:
+            where = f"{loc}parameters.{name}"
+        out.append(Problem(where, message))
+    return out
 
 
 def semantic_problems(space: ParameterSpace, prefix: str = "") -> list[Problem]:

@@ -7,7 +7,7 @@ import logging
 import numpy as np
 import pytest
 
-from policyllm.mpc import SOLVERS, TUNABLES, KinematicMPC
+from policyllm.mpc import SOLVERS, KinematicMPC
 from policyllm.sim import StartPose, Vehicle, get_track, vehicle_params_for
 from policyllm.sim.vehicle import Command
 from policyllm.spec import default_profile
@@ -29,7 +29,7 @@ def _rolling_car(track, speed: float = 2.0) -> Vehicle:
 
 def test_default_parameters_come_from_the_space(profile, track) -> None:
     mpc = KinematicMPC(track, profile.mpc, profile.parameters)
-    assert mpc.parameters == {n: profile.parameters.defaults()[n] for n in TUNABLES}
+    assert mpc.parameters == profile.parameters.defaults()
     assert mpc.solver_name == profile.mpc.solver
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from policyllm.resources import resource_dir
-from policyllm.spec import SpecError, load_profile
+from policyllm.resources import resolve_builtin, resource_dir
+from policyllm.spec import SpecError, load_parameter_space, load_profile
 
 INVALID = resource_dir("examples") / "profiles" / "invalid"
 
@@ -22,6 +22,7 @@ EXPECTED: dict[str, tuple[str, str]] = {
     "wrong_type.yaml": ("parameters.parameters.qn.min", "valid number"),
     "relation_unknown_parameter.yaml": ("parameters.relations.0", "unknown parameter(s): v_min"),
     "not_yaml.yaml": ("", "not valid YAML"),
+    "parameter_feeds_no_slot.yaml": ("parameters.parameters.top_speed", "feeds no MPC slot"),
 }
 
 
@@ -55,9 +56,15 @@ def test_problems_carry_line_numbers() -> None:
 
 def test_relative_parameter_file_resolves_against_the_profile(tmp_path: Path) -> None:
     (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "space.yaml").write_text(
-        "parameters:\n  v_max: {unit: m/s, min: 0, max: 5, default: 2}\n"
-    )
+    builtin = resolve_builtin("builtin:parameters")
+    (tmp_path / "sub" / "space.yaml").write_text(builtin.read_text())
     (tmp_path / "p.yaml").write_text("name: rel\nparameters: sub/space.yaml\n")
     profile = load_profile(tmp_path / "p.yaml")
-    assert profile.parameters.names == ("v_max",)
+    assert profile.parameters == load_parameter_space("builtin:parameters")
+
+
+def test_a_slot_no_parameter_feeds_is_reported_too() -> None:
+    with pytest.raises(SpecError) as info:
+        load_profile(INVALID / "parameter_feeds_no_slot.yaml")
+    messages = [p.message for p in info.value.problems]
+    assert any("slot 'speed_upper'" in m and "fed by no parameter" in m for m in messages)

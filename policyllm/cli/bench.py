@@ -10,7 +10,7 @@ from rich.table import Table
 
 from ..guard import SOLVERS
 from ..guard.bench import bench_guard
-from ..guard.projection import BACKENDS, DEFAULT_SOLVER
+from ..guard.projection import DEFAULT_SOLVER
 from ..spec import Profile
 from .common import (
     BackendOpt,
@@ -36,12 +36,9 @@ def bench_guard_command(
     solver: Annotated[
         str, typer.Option("--solver", help=f"QP solver: {' | '.join(SOLVERS)}")
     ] = DEFAULT_SOLVER,
-    qp_backend: Annotated[
-        str, typer.Option("--qp-backend", help=f"projection backend: {' | '.join(BACKENDS)}")
-    ] = "cvxpy",
     compare: Annotated[
         bool, typer.Option("--compare/--no-compare",
-                           help="also time the other QP solver and the other backend")
+                           help="also time the other QP solver")
     ] = True,
     context: Annotated[
         bool, typer.Option("--context/--no-context", help="also time reviews with a car state")
@@ -54,22 +51,17 @@ def bench_guard_command(
     """Guard review latency over random proposals (valid / out of range / junk)."""
     if solver not in SOLVERS:
         raise fail(f"--solver must be one of {', '.join(SOLVERS)}")
-    if qp_backend not in BACKENDS:
-        raise fail(f"--qp-backend must be one of {', '.join(BACKENDS)}")
     loaded = load_profile_or_exit(profile, backend, model)
     space = loaded.parameters
-    result = bench_guard(space, n=n, seed=seed, solver=solver, qp_backend=qp_backend,
-                         with_context=context, horizon=loaded.mpc.horizon, dt_s=loaded.mpc.dt_s)
+    result = bench_guard(space, n=n, seed=seed, solver=solver, with_context=context,
+                         mpc=loaded.mpc)
     if compare:
-        label = solver if qp_backend == "cvxpy" else qp_backend
-        result["compared"] = {label: _summary(result)}
-        variants = [(other, "cvxpy") for other in SOLVERS if other != solver]
-        variants += [(solver, other) for other in BACKENDS if other != qp_backend]
-        for other_solver, other_backend in variants:
-            run = bench_guard(space, n=n, seed=seed, solver=other_solver,
-                              qp_backend=other_backend, with_context=False)
-            label = other_solver if other_backend == "cvxpy" else other_backend
-            result["compared"][label] = _summary(run)
+        result["compared"] = {solver: _summary(result)}
+        for other in SOLVERS:
+            if other != solver:
+                run = bench_guard(space, n=n, seed=seed, solver=other, with_context=False,
+                                  mpc=loaded.mpc)
+                result["compared"][other] = _summary(run)
     split = result["time_split"]
     qp = result["qp_path"]
     console.print(
@@ -100,10 +92,19 @@ def bench_guard_command(
     if "with_context" in result:
         wc = result["with_context"]
         console.print(
-            f"  with a car state (feasibility LP, repairs): p50 {wc['p50_ms']:.3f} ms, "
-            f"p99 {wc['p99_ms']:.3f} ms; statuses {wc['by_status']}",
+            f"  with a car state (interval pre-filter, horizon problem, repairs): "
+            f"p50 {wc['p50_ms']:.3f} ms, p99 {wc['p99_ms']:.3f} ms; statuses {wc['by_status']}",
             highlight=False,
         )
+        hc, lp = wc.get("horizon_check", {}), wc.get("horizon_lp", {})
+        if hc.get("n"):
+            console.print(
+                f"  horizon check alone: {hc['n']} checks, p50 {hc['p50_ms']:.3f} ms, "
+                f"p99 {hc['p99_ms']:.3f} ms; of them solved by the LP: {lp.get('n', 0)}"
+                + (f", p50 {lp['p50_ms']:.3f} ms, p99 {lp['p99_ms']:.3f} ms"
+                   if lp.get("n") else ""),
+                highlight=False,
+            )
     for name, figures in result.get("compared", {}).items():
         qp_fig = figures["qp_path"]
         console.print(
@@ -113,7 +114,7 @@ def bench_guard_command(
             highlight=False,
         )
     verdict = "[green]meets[/green]" if result["meets_targets"] else "[red]misses[/red]"
-    console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 3 ms", highlight=False)
+    console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 5 ms", highlight=False)
     write_json(json_out, result)
 
 

@@ -26,12 +26,15 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
+from ..mpc.linearise import HorizonPlan
 from ..spec import MPCSettings, ParameterSpace, builtin_parameter_space
 
 __all__ = [
@@ -77,6 +80,9 @@ class FeasibilityContext:
     # ends exactly where the car touches the wall, and a set that does not pull the car to
     # the line (qn = qalpha = 0) then plans along the wall and grazes it
     min_margin_m: float | None = None  # [m]
+    # plan: the MPC's current plan (KinematicMPC.horizon_plan()); the horizon feasibility
+    # problem is linearised along it. None: along a nominal plan from the state above
+    plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -103,6 +109,13 @@ class FeasibilityContext:
                 raise ValueError(f"{name} must be a number or None, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.plan is not None:
+            if not isinstance(self.plan, HorizonPlan):
+                raise ValueError(f"plan must be a HorizonPlan, got {type(self.plan).__name__}")
+            arrays = (self.plan.states, self.plan.inputs, self.plan.kappa, self.plan.n_lo,
+                      self.plan.n_up)
+            if not all(np.all(np.isfinite(a)) for a in arrays):
+                raise ValueError("the plan holds a value that is not finite")
 
     @property
     def horizon_s(self) -> float:
@@ -146,6 +159,8 @@ class FeasibilityResult:
     corridor_m: tuple[float, float] = (0.0, 0.0)
     lp_status: str = ""
     solve_ms: float = 0.0
+    # the MPC's horizon constraint set (policyllm.guard.horizon.HorizonResult), when checked
+    horizon: Any = None
 
 
 @dataclass(frozen=True)
@@ -256,26 +271,35 @@ _BANNER_LOCK = threading.Lock()
 _banner_done = False
 
 
-def _new_highs() -> Any:
-    """A silent ``highspy.Highs``: HiGHS prints a banner to fd 1 once per process, which would
-    end up in the middle of CLI output, so the first construction runs with fd 1 muted."""
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Mute fd 1 the first time it is used in a process: HiGHS prints a banner to fd 1 when
+    its first instance is made, which would end up in the middle of CLI output."""
     global _banner_done
+    with _BANNER_LOCK:
+        done = _banner_done
+    if done:
+        yield
+        return
+    with _BANNER_LOCK:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as devnull:
+                os.dup2(devnull.fileno(), 1)
+                yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            _banner_done = True
+
+
+def _new_highs() -> Any:
+    """A silent ``highspy.Highs`` (see :func:`quiet_stdout`)."""
     import highspy
 
-    with _BANNER_LOCK:
-        if _banner_done:
-            highs = highspy.Highs()
-        else:
-            sys.stdout.flush()
-            saved = os.dup(1)
-            try:
-                with open(os.devnull, "w") as devnull:
-                    os.dup2(devnull.fileno(), 1)
-                    highs = highspy.Highs()
-            finally:
-                os.dup2(saved, 1)
-                os.close(saved)
-            _banner_done = True
+    with quiet_stdout():
+        highs = highspy.Highs()
     highs.setOptionValue("output_flag", False)
     # stricter than the 1e-7 default, so an LP-feasible set passes a closed-form check at 1e-7
     highs.setOptionValue("primal_feasibility_tolerance", 1e-9)

@@ -11,10 +11,12 @@
    compiled once per guard); the result is clipped to the box and verified, and if the solver
    was inaccurate the guard moves from the current set toward the answer only as far as every
    constraint allows (never committing an invalid set);
-5. feasibility (with a :class:`FeasibilityContext`): an LP decides whether the MPC can meet its
-   speed and track bounds from this state; if not, the proposal is re-projected onto the
-   parameters that are feasible from here (within max_step, or without it when that is the
-   only way), and when no such set exists the proposal is rejected and the current set kept.
+5. feasibility (with a :class:`FeasibilityContext`): first the cheap interval pre-filter (an LP
+   on a one-dimensional reachability model); then the MPC's own constraint set over the
+   horizon (:mod:`policyllm.guard.horizon`, linearised along the MPC's plan): a set whose
+   predicted slack is positive is re-projected onto the parameters that are feasible from
+   here (within max_step, or without it when that is the only way); when no such set exists
+   the proposal is rejected and the current set kept.
 
 The review never raises for a bad proposal or current set: the verdict says what happened.
 """
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..spec import ParameterSpace, SpecError
+from ..spec import MPCSettings, ParameterSpace, SpecError
 from ..spec.parameters import semantic_problems
 from .coerce import CoercedProposal, coerce_proposal, describe_value
 from .feasibility import (
@@ -40,13 +42,8 @@ from .feasibility import (
     check_feasibility,
     repair_constraints,
 )
-from .projection import (
-    BACKENDS,
-    DEFAULT_SOLVER,
-    DirectProjector,
-    ProjectionOutcome,
-    Projector,
-)
+from .horizon import BOUND_SLOTS, HorizonFeasibility, HorizonResult
+from .projection import DEFAULT_SOLVER, ProjectionOutcome, Projector
 from .verdict import ParameterChange, Status, StepTiming, Verdict
 
 __all__ = ["Guard", "DEFAULT_TOLERANCE"]
@@ -118,14 +115,14 @@ class Guard:
         space: ParameterSpace,
         *,
         solver: str = DEFAULT_SOLVER,
-        backend: str = "cvxpy",
         tighten: float = 1e-8,
         tolerance: float = DEFAULT_TOLERANCE,
+        mpc: MPCSettings | None = None,
     ) -> None:
-        """``backend`` "cvxpy" (default: the DPP problem) or "osqp-direct" (fast path for the
-        plain projection through OSQP's own API; feasibility repairs always use cvxpy)."""
-        if backend not in BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        """``mpc``: the settings of the MPC the guard feeds (horizon, step, steering limits of
+        the horizon feasibility problem); the defaults when None. The horizon problem is
+        compiled when the space binds every bound slot of the MPC (otherwise only the interval
+        pre-filter runs)."""
         problems = semantic_problems(space)
         if problems:
             raise SpecError(problems)
@@ -147,18 +144,32 @@ class Guard:
         self.defaults = np.array([spec.default for spec in space.parameters.values()])
         self._lock = threading.Lock()
         self._seal = object()
-        self.backend = backend
-        self._projector: Projector | DirectProjector = (
-            Projector(space, solver=solver, tighten=tighten) if backend == "cvxpy"
-            else DirectProjector(space, tighten=tighten)
-        )
+        self.mpc = mpc or MPCSettings()
+        self._tighten = tighten
+        self._projector = Projector(space, solver=solver, tighten=tighten)
         self._repairer = Projector(
             space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten
         )
-        # [ms] canonicalising both problems (plain projection, feasibility repair) + first solves
+        self._horizons: dict[tuple[int, float], HorizonFeasibility] = {}
+        self.has_horizon = all(space.has_slot(slot) for slot in BOUND_SLOTS)
+        if self.has_horizon:
+            self._horizon_for(self.mpc.horizon, self.mpc.dt_s)
+        # [ms] canonicalising the problems (plain projection, interval repair, horizon check
+        # and repair) + first solves
         self.compile_plain_ms = self._projector.compile_ms
         self.compile_repair_ms = self._repairer.compile_ms
-        self.compile_ms = self.compile_plain_ms + self.compile_repair_ms
+        self.compile_horizon_ms = sum(h.compile_ms for h in self._horizons.values())
+        self.compile_ms = self.compile_plain_ms + self.compile_repair_ms + self.compile_horizon_ms
+
+    def _horizon_for(self, horizon: int, dt_s: float) -> HorizonFeasibility:
+        """The horizon problems for one (N, dt), compiled on first use."""
+        key = (int(horizon), float(dt_s))
+        if key not in self._horizons:
+            self._horizons[key] = HorizonFeasibility(
+                self.space, self.mpc, horizon=key[0], dt_s=key[1], tighten=self._tighten,
+                extra_rows=N_REPAIR_ROWS,
+            )
+        return self._horizons[key]
 
     # ---------------------------------------------------------------- checks
     def is_valid(self, x: np.ndarray) -> bool:
@@ -254,31 +265,6 @@ class Guard:
                      "defaults")
         return self.defaults.copy(), notes
 
-    def _toward(self, start: np.ndarray, end: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                rows: np.ndarray | None = None, bounds: np.ndarray | None = None) -> np.ndarray:
-        """The point farthest along start -> end that keeps every constraint (start is valid)."""
-        d = end - start
-        if not np.all(np.isfinite(d)):
-            return start.copy()
-        theta = 1.0
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            up = np.where(d > 0, (hi - start) / d, np.inf)
-            down = np.where(d < 0, (lo - start) / d, np.inf)
-            theta = min(theta, float(np.min(up)), float(np.min(down)))
-            all_rows = [(self.rel_a, self.rel_b)]
-            if rows is not None and bounds is not None:
-                all_rows.append((rows, bounds))
-            for a, b in all_rows:
-                if not len(b):
-                    continue
-                grow = a @ d
-                slack = np.maximum(b - a @ start, 0.0)
-                ratio = np.where(grow > 0, slack / grow, np.inf)
-                theta = min(theta, float(np.min(ratio)))
-        theta = max(theta, 0.0)
-        x = np.clip(start + theta * d, lo, hi)
-        return x if self.is_valid(x) else start.copy()
-
     def _project(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  clock: _Clock) -> tuple[np.ndarray, str]:
         """Project onto box ∩ relations; returns (point, path)."""
@@ -288,10 +274,8 @@ class Guard:
         clock.solved(outcome)
         if outcome.x is not None and self.is_valid(outcome.x) and self._in_box(outcome.x, lo, hi):
             return outcome.x, "qp"
-        aim = outcome.x if outcome.x is not None else target
-        log.warning("projection answer unusable (%s); moving toward it from the current set",
-                    outcome.status)
-        return self._toward(cur, aim, lo, hi), f"fallback ({outcome.status})"
+        log.warning("projection answer unusable (%s); keeping the current set", outcome.status)
+        return cur.copy(), f"unusable ({outcome.status}): kept the current set"
 
     def _repair(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 context: FeasibilityContext, clock: _Clock
@@ -320,6 +304,46 @@ class Guard:
             result = check_feasibility(self.to_dict(x), context, self.space)
             if result.feasible:
                 return x, path, result
+        return None
+
+    def _feasible(self, x: np.ndarray, context: FeasibilityContext,
+                  hz: HorizonFeasibility | None) -> tuple[FeasibilityResult, HorizonResult | None]:
+        """The interval pre-filter, then (when it passes) the horizon problem."""
+        values = self.to_dict(x)
+        result = check_feasibility(values, context, self.space)
+        if not result.feasible or hz is None:
+            return result, None
+        horizon = hz.check(values, context)
+        if horizon.feasible:
+            return replace(result, horizon=horizon), horizon
+        names = {slot: self.space.slot(slot) for slot in BOUND_SLOTS}
+        return replace(result, feasible=False, reasons=horizon.reasons(names),
+                       horizon=horizon), horizon
+
+    def _horizon_repair(self, target: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                        context: FeasibilityContext, hz: HorizonFeasibility, clock: _Clock
+                        ) -> tuple[np.ndarray, str, FeasibilityResult] | None:
+        """Project onto the parameters whose horizon problem is feasible from ``context``
+        (and that pass the interval conditions); None when no such set exists."""
+        rc = repair_constraints(self.space, context)
+        step_hi, free_hi = hi.copy(), self.upper.copy()
+        for name, bound in rc.upper.items():
+            i = self.index[name]
+            inside = bound - max(self._tighten, FEASIBILITY_INSET) * self.span[i]
+            step_hi[i] = min(step_hi[i], inside)
+            free_hi[i] = min(free_hi[i], inside)
+        attempts = [("horizon-repair", lo, step_hi),
+                    ("horizon-repair-without-max-step", self.lower, free_hi)]
+        for path, a_lo, a_hi in attempts:
+            if np.any(a_lo > a_hi):
+                continue
+            outcome = hz.repair(target, a_lo, a_hi, context, extra=(rc.rows, rc.bounds))
+            clock.solved(outcome)
+            if outcome.x is None or not self.is_valid(outcome.x):
+                continue
+            result, _ = self._feasible(outcome.x, context, hz)
+            if result.feasible:
+                return outcome.x, path, result
         return None
 
     def _review(self, proposal: Any, current: Any, context: FeasibilityContext | None,
@@ -356,15 +380,27 @@ class Guard:
 
         x, path = self._project(limited, cur, lo, hi, clock)
         t = clock.add("project", t)
+        if path.startswith("unusable"):
+            return self._rejected(cur, notes, clock, coerced,
+                                  f"the projection failed ({path}): keeping the current set")
 
         feasibility: FeasibilityResult | None = None
         repaired = False
         if context is not None:
-            feasibility = check_feasibility(self.to_dict(x), context, self.space)
+            hz = (self._horizon_for(context.horizon, context.dt_s) if self.has_horizon
+                  else None)
+            feasibility, _ = self._feasible(x, context, hz)
             if not feasibility.feasible:
-                found = self._repair(limited, cur, lo, hi, context, clock)
+                found = None
+                if feasibility.horizon is None:  # the interval pre-filter failed
+                    found = self._repair(limited, cur, lo, hi, context, clock)
+                    if found is not None and hz is not None:
+                        checked, _ = self._feasible(found[0], context, hz)
+                        found = (found[0], found[1], checked) if checked.feasible else None
+                if found is None and hz is not None:
+                    found = self._horizon_repair(limited, lo, hi, context, hz, clock)
                 if found is None:
-                    current_result = check_feasibility(self.to_dict(cur), context, self.space)
+                    current_result, _ = self._feasible(cur, context, hz)
                     clock.add("feasibility", t)
                     why = "; ".join(feasibility.reasons)
                     return self._rejected(
@@ -375,7 +411,7 @@ class Guard:
                     )
                 x, path, repaired_result = found
                 notes.append("feasibility repair: " + "; ".join(feasibility.reasons))
-                if path == "repair-without-max-step":
+                if path.endswith("without-max-step"):
                     notes.append("max_step was lifted: no feasible set lies within it")
                 feasibility = repaired_result
                 repaired = True

@@ -31,11 +31,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Projector",
-    "DirectProjector",
     "ProjectionOutcome",
     "SOLVERS",
     "DEFAULT_SOLVER",
-    "BACKENDS",
 ]
 
 log = logging.getLogger(__name__)
@@ -44,7 +42,6 @@ log = logging.getLogger(__name__)
 # CLARABEL re-solve ~0.85 ms per call (0.34 ms inside the solver); OSQP ~1.1-1.3 ms
 # (0.09 ms inside the solver, the rest is cvxpy's data path). CLARABEL is the default.
 SOLVERS = ("CLARABEL", "OSQP")
-BACKENDS = ("cvxpy", "osqp-direct")
 DEFAULT_SOLVER = "CLARABEL"
 _SOLVER_OPTIONS: dict[str, dict[str, object]] = {
     "CLARABEL": {},
@@ -214,7 +211,7 @@ class Projector:
         start = time.perf_counter()
         try:
             with warnings.catch_warnings():
-                # an inaccurate answer is handled below (polish, verification, fallback)
+                # an inaccurate answer is verified by the guard before any commit
                 warnings.simplefilter("ignore", UserWarning)
                 self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
         except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
@@ -237,77 +234,14 @@ class Projector:
         return ProjectionOutcome(x, status, call_ms, solver_ms)
 
 
-class DirectProjector:
-    """The same projection solved through OSQP's own API (osqp >= 1.0), matrices built once.
-
-    A fast path next to the cvxpy :class:`Projector` (the general, DPP one): only the target
-    and the box change between reviews, so ``q``, ``l`` and ``u`` are updated in place and
-    cvxpy's per-solve data path is skipped. OSQP's own polishing is off (it prints to stdout);
-    the closed-form active-set polish below gives exact answers instead.
-    """
-
-    def __init__(self, space: ParameterSpace, *, tighten: float = 1e-8) -> None:
-        import osqp
-        import scipy.sparse as sparse
-
-        start = time.perf_counter()
-        self.solver = "OSQP-direct"
-        rel = scaled_relations(space, tighten)
-        self.origin, self.span = rel.origin, rel.span
-        self.rel_rows, self.rel_rhs, self.mirror = rel.rows, rel.rhs, rel.mirror
-        self.bound_lower, self.bound_upper = rel.lower, rel.upper
-        n = len(space.names)
-        self._m = len(self.rel_rhs)
-        matrix = sparse.csc_matrix(np.vstack([np.eye(n), self.rel_rows]))
-        self._l = np.concatenate([np.zeros(n), np.full(self._m, -np.inf)])
-        self._u = np.concatenate([np.ones(n), self.rel_rhs])
-        self._solved = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        self._osqp = osqp.OSQP()
-        self._osqp.setup(
-            sparse.csc_matrix(2.0 * np.eye(n)), np.zeros(n), matrix, self._l, self._u,
-            verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
-        )
-        self.compile_ms = (time.perf_counter() - start) * 1e3
-
-    def project(
-        self,
-        target: np.ndarray,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        extra: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> ProjectionOutcome:
-        """Same contract as :meth:`Projector.project` (without extra rows)."""
-        if extra is not None:
-            raise ValueError("the direct projector has no extra rows; use Projector")
-        t = np.clip((target - self.origin) / self.span, -TARGET_CLAMP, 1.0 + TARGET_CLAMP)
-        lower = np.maximum(lower, self.bound_lower)
-        upper = np.minimum(upper, self.bound_upper)
-        lo = (lower - self.origin) / self.span
-        hi = (upper - self.origin) / self.span
-        if np.any(lo > hi):
-            return ProjectionOutcome(None, "empty box", 0.0, 0.0)
-        n = len(t)
-        self._l[:n] = lo
-        self._u[:n] = hi
-        start = time.perf_counter()
-        self._osqp.update(q=-2.0 * t, l=self._l, u=self._u)
-        result = self._osqp.solve(raise_error=False)
-        call_ms = _ms(start)
-        solver_ms = float(result.info.solve_time) * 1e3
-        if result.info.status_val not in self._solved or result.x is None:
-            return ProjectionOutcome(None, str(result.info.status), call_ms, solver_ms)
-        x = _finish(np.asarray(result.x, dtype=float), t, lo, hi, self.rel_rows, self.rel_rhs,
-                    self.mirror, target, lower, upper, self.origin, self.span)
-        return ProjectionOutcome(x, str(result.info.status), call_ms, solver_ms)
-
-
 def _finish(z: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: np.ndarray,
             rhs: np.ndarray, mirror: np.ndarray, target: np.ndarray, lower: np.ndarray,
             upper: np.ndarray, origin: np.ndarray, span: np.ndarray) -> np.ndarray:
     """The solver's answer, polished to the exact minimiser when possible (natural units).
 
     Coordinates that end on a bound are set to it exactly, and coordinates touched by no
-    active constraint keep their target value exactly (no round trip through scaling).
+    active constraint keep their target value exactly (no round trip through scaling). The
+    interior-point answer alone is off by up to ~2e-5 of a range on weakly active bounds.
     """
     polished = polish(z, t, lo, hi, rows, rhs, mirror)
     if polished is None:

@@ -110,6 +110,19 @@ def test_omitted_keys_keep_their_value_and_max_step_holds(which, data):
             assert abs(verdict.committed[name] - current[name]) <= spec.max_step + 1e-12, name
 
 
+def horizon_permits(space, context) -> bool:
+    """The horizon problem with the widest bounds the space allows (feasibility only grows
+    with wider speed, acceleration and lateral windows and a smaller margin)."""
+    widest = {space.slot("wall_margin"): space.parameters[space.slot("wall_margin")].min}
+    for slot in ("accel_lower", "speed_lower"):
+        widest[space.slot(slot)] = space.parameters[space.slot(slot)].min
+    for slot in ("accel_upper", "speed_upper", "lateral_accel_upper"):
+        widest[space.slot(slot)] = space.parameters[space.slot(slot)].max
+    guard = guard_for("default")
+    hz = guard._horizon_for(context.horizon, context.dt_s)
+    return hz.check({**space.defaults(), **widest}, context).feasible
+
+
 @given(current=valid_points("default"), proposal=proposals("default"), context=contexts)
 def test_feasibility_repair_never_leaves_the_state_infeasible(current, proposal, context):
     space = default_space()
@@ -123,4 +136,7 @@ def test_feasibility_repair_never_leaves_the_state_infeasible(current, proposal,
     elif verdict.feasibility is not None:
         # rejected for infeasibility: the guard may only give up when no parameter set of the
         # space (shrunk by 1e-6, i.e. not a measure-zero corner) is feasible from this state
-        assert not some_feasible_set_exists(space, context, shrink=1e-6), verdict
+        # (interval model), or when even the widest bounds of the space leave the MPC's
+        # horizon problem infeasible (a car the dynamics cannot bring back in time)
+        assert (not some_feasible_set_exists(space, context, shrink=1e-6)
+                or not horizon_permits(space, context)), verdict

@@ -149,10 +149,10 @@ def test_the_projection_problem_is_dpp_and_compiled_once(solver):
     assert projector.compile_ms > 0
 
 
-@pytest.mark.parametrize("backend", ["cvxpy", "osqp-direct"])
-def test_both_backends_agree(backend):
+@pytest.mark.parametrize("solver", ["CLARABEL", "OSQP"])
+def test_both_qp_solvers_agree(solver):
     space = default_space()
-    guard = Guard(space, backend=backend)
+    guard = Guard(space, solver=solver)
     rng = np.random.default_rng(3)
     reference = guard_for("default")
     for _ in range(30):
@@ -162,7 +162,7 @@ def test_both_backends_agree(backend):
         assert max(abs(got[k] - ref[k]) for k in got) < 1e-6
 
 
-def test_a_failing_solver_falls_back_to_a_valid_set(monkeypatch):
+def test_a_failing_solver_keeps_the_current_set(monkeypatch):
     space = default_space()
     guard = Guard(space)
 
@@ -171,9 +171,10 @@ def test_a_failing_solver_falls_back_to_a_valid_set(monkeypatch):
 
     monkeypatch.setattr(guard._projector.problem, "solve", broken)
     verdict = guard.review({"v_min": 7.0, "v_max": 1.0, "qv": 4.0}, space.defaults())
-    assert verdict.accepted
-    assert verdict.projection.startswith("fallback")
-    assert violations(space, verdict.committed) == []
+    assert not verdict.accepted
+    assert "projection failed" in verdict.reason
+    assert verdict.committed == space.defaults()
+
 
 
 def test_an_internal_error_keeps_the_current_set(monkeypatch):

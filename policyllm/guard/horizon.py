@@ -1,0 +1,357 @@
+"""The MPC's own constraint set over the horizon, in cvxpy: does an input sequence exist?
+
+Posed on the MPC's prediction model linearised along a plan (:mod:`policyllm.mpc.linearise`:
+the MPC's current plan when the context carries one, else a nominal plan from the car's state):
+
+    y[0] = y0,  y[k+1] = A_k y[k] + B_k u[k] + c_k                  (y = [n, dphi, delta, v])
+    |ddelta_k| <= steer rate,  |delta_k| <= max steer               (the car; MPC settings)
+    accel_lower <= a_k <= accel_upper                               (hard in the MPC too)
+    n_lo_k + wall_margin <= n_k <= n_up_k - wall_margin             stages 1..N
+    |lat0_k + lat_delta_k delta_k + lat_v_k v_k| <= lateral_accel_upper   stages 1..N
+    speed_lower <= v_N <= speed_upper                               (reached by the horizon end)
+
+The bounds are the slots of the space, so the parameters that feed them are read through the
+space's bindings only. Two DPP problems are compiled once per (space, horizon, step):
+
+- ``check``: the bounds are cvxpy Parameters; the L1 sum of the slacks of the corridor,
+  lateral and speed rows is minimised, so a zero optimum means feasible and a positive one is
+  the predicted slack of the MPC (its soft constraints use the same exact L1 penalty);
+- ``repair``: the parameters are variables (scaled like the projection) and the slacks are
+  zero: the minimal range-scaled change of the proposal that makes the horizon feasible, within
+  the box, the space's relations and extra rows (the interval pre-filter's conditions).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..mpc.linearise import NY, HorizonPlan, Linearisation, linearise, nominal_plan
+from ..spec import MPCSettings, ParameterSpace
+from .feasibility import quiet_stdout
+from .projection import ProjectionOutcome, scaled_relations
+
+__all__ = ["HorizonFeasibility", "HorizonResult", "BOUND_SLOTS", "SLACK_TOLERANCE"]
+
+log = logging.getLogger(__name__)
+
+BOUND_SLOTS = ("accel_lower", "accel_upper", "speed_lower", "speed_upper", "wall_margin",
+               "lateral_accel_upper")
+BLOCK_STAGES = 4  # stages an input is held over (move blocking: fewer variables, conservative)
+SLACK_TOLERANCE = 1e-4  # total L1 slack below this counts as zero [mixed units]
+CHECK_SOLVER = "HIGHS"  # the LP; measured fastest through cvxpy here (see bench guard)
+REPAIR_SOLVER = "CLARABEL"  # the QP
+
+
+@dataclass(frozen=True)
+class HorizonResult:
+    """The horizon check: feasible when the summed slack is (numerically) zero."""
+
+    feasible: bool
+    slack: float  # optimal L1 sum of the slacks [m, m/s^2, m/s mixed]
+    corridor_m: float  # largest corridor slack over the stages [m]
+    lateral_mps2: float  # largest lateral acceleration slack [m/s^2]
+    speed_mps: float  # terminal speed slack [m/s]
+    status: str
+    solve_ms: float  # whole cvxpy solve call [ms]
+    planned: bool  # linearised along the MPC's plan (False: a nominal plan from the state)
+
+    def reasons(self, names: dict[str, str]) -> list[str]:
+        """Plain sentences for the slack that remains (``names``: slot -> parameter)."""
+        out: list[str] = []
+        if self.corridor_m > SLACK_TOLERANCE:
+            out.append(f"over the horizon the car leaves the walls shrunk by "
+                       f"{names['wall_margin']} by {self.corridor_m:.3g} m")
+        if self.lateral_mps2 > SLACK_TOLERANCE:
+            out.append(f"the plan needs {self.lateral_mps2:.3g} m/s^2 more lateral acceleration "
+                       f"than {names['lateral_accel_upper']} allows")
+        if self.speed_mps > SLACK_TOLERANCE:
+            out.append(f"the speed misses [{names['speed_lower']}, {names['speed_upper']}] by "
+                       f"{self.speed_mps:.3g} m/s at the end of the horizon")
+        if not out and not self.feasible:
+            out.append(f"the horizon feasibility problem was not solved ({self.status})")
+        return out
+
+
+def blocks_for(horizon: int) -> int:
+    """Input blocks of the horizon problem: inputs are held over ~``BLOCK_STAGES`` stages."""
+    return max(1, -(-horizon // BLOCK_STAGES))
+
+
+def condense(lin: Linearisation, plan: HorizonPlan) -> tuple[np.ndarray, np.ndarray]:
+    """The constrained quantities as affine functions ``G u + h`` of the blocked inputs
+    ``u = [ddelta_0, a_0, ddelta_1, a_1, ...]`` (one pair per block of stages): rows
+    ``n_1..n_N``, ``delta_1..delta_N``, the lateral accelerations of stages 1..N and ``v_N``
+    (states eliminated by the dynamics)."""
+    n = plan.horizon
+    m = blocks_for(n)
+    sens = np.zeros((NY, 2 * m))  # d y_k / d u
+    offset = lin.y0.astype(float).copy()
+    rows_n, rows_d, rows_v = np.zeros((n, 2 * m)), np.zeros((n, 2 * m)), np.zeros((n, 2 * m))
+    h_n, h_d, h_v = np.zeros(n), np.zeros(n), np.zeros(n)
+    for k in range(n):
+        sens = lin.a[k] @ sens
+        block = k // BLOCK_STAGES
+        sens[:, 2 * block : 2 * block + 2] += lin.b[k]
+        offset = lin.a[k] @ offset + lin.c[k]
+        rows_n[k], rows_d[k], rows_v[k] = sens[0], sens[2], sens[3]
+        h_n[k], h_d[k], h_v[k] = offset[0], offset[2], offset[3]
+    ld, lv = lin.lat_delta[1:, None], lin.lat_v[1:, None]
+    rows_lat = ld * rows_d + lv * rows_v
+    h_lat = lin.lat0[1:] + lin.lat_delta[1:] * h_d + lin.lat_v[1:] * h_v
+    g = np.vstack([rows_n, rows_d, rows_lat, rows_v[-1:]])
+    h = np.concatenate([h_n, h_d, h_lat, h_v[-1:]])
+    return g, h
+
+
+class _Model:
+    """The cvxpy Parameters of one condensed linearisation (shared shape for both problems)."""
+
+    def __init__(self, cp: Any, n: int) -> None:
+        self.n = n
+        self.g = cp.Parameter((3 * n + 1, 2 * blocks_for(n)), name="g")
+        self.h = cp.Parameter(3 * n + 1, name="h")
+        self.n_lo = cp.Parameter(n, name="n_lo")
+        self.n_up = cp.Parameter(n, name="n_up")
+
+    def load(self, lin: Linearisation, plan: HorizonPlan) -> None:
+        self.g.value, self.h.value = condense(lin, plan)
+        self.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
+        self.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+
+
+def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
+                 slack_n: Any, slack_lat: Any, slack_v: Any) -> list[Any]:
+    """The MPC's horizon constraints; ``bound`` maps each bound slot to a cvxpy expression."""
+    n = m.n
+    u = cp.Variable(2 * blocks_for(n), name="u")
+    q = m.g @ u + m.h
+    offset, steer, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
+    return [
+        cp.abs(u[0::2]) <= mpc.max_steer_rate_radps,
+        cp.abs(steer) <= mpc.max_steer_rad,
+        u[1::2] >= bound["accel_lower"],
+        u[1::2] <= bound["accel_upper"],
+        offset <= m.n_up - bound["wall_margin"] + slack_n,
+        offset >= m.n_lo + bound["wall_margin"] - slack_n,
+        lat <= bound["lateral_accel_upper"] + slack_lat,
+        lat >= -bound["lateral_accel_upper"] - slack_lat,
+        v_end <= bound["speed_upper"] + slack_v,
+        v_end >= bound["speed_lower"] - slack_v,
+    ]
+
+
+class HorizonFeasibility:
+    """The horizon check and repair for one parameter space, horizon and step (compiled once)."""
+
+    def __init__(self, space: ParameterSpace, mpc: MPCSettings, *, horizon: int, dt_s: float,
+                 tighten: float = 1e-8, extra_rows: int = 0) -> None:
+        import cvxpy as cp
+
+        start = time.perf_counter()
+        self._cp = cp
+        self.space = space
+        self.mpc = mpc
+        self.horizon = int(horizon)
+        self.dt_s = float(dt_s)
+        self.names = {slot: space.slot(slot) for slot in BOUND_SLOTS}
+        self._columns = {slot: space.names.index(name) for slot, name in self.names.items()}
+        n = self.horizon
+        # ---- check: bounds are parameters, minimise the L1 slack
+        self._check_model = _Model(cp, n)
+        self._theta = {slot: cp.Parameter(name=slot) for slot in BOUND_SLOTS}
+        s_n = cp.Variable(n, nonneg=True)
+        s_lat = cp.Variable(n, nonneg=True)
+        s_v = cp.Variable(nonneg=True)
+        cons = _constraints(cp, self._check_model, mpc, self._theta, s_n, s_lat, s_v)
+        self._slacks = (s_n, s_lat, s_v)
+        self._check = cp.Problem(cp.Minimize(cp.sum(s_n) + cp.sum(s_lat) + s_v), cons)
+        # ---- repair: bounds are (scaled) variables, slacks zero
+        rel = scaled_relations(space, tighten)
+        self.origin, self.span = rel.origin, rel.span
+        self.bound_lower, self.bound_upper = rel.lower, rel.upper
+        self.tighten = tighten
+        count = len(space.names)
+        self._repair_model = _Model(cp, n)
+        self._z = cp.Variable(count, name="z")
+        self._t = cp.Parameter(count, name="target")
+        self._lo = cp.Parameter(count, name="lower")
+        self._hi = cp.Parameter(count, name="upper")
+        natural = {slot: self.origin[i] + self.span[i] * self._z[i]
+                   for slot, i in self._columns.items()}
+        cons = _constraints(cp, self._repair_model, mpc, natural, 0.0, 0.0, 0.0)
+        cons += [self._z >= self._lo, self._z <= self._hi]
+        if len(rel.rows):
+            cons.append(rel.rows @ self._z <= rel.rhs)
+        self._rel_rows, self._rel_rhs = rel.rows, rel.rhs
+        self.extra_rows = extra_rows
+        self._f = self._g = None
+        if extra_rows:
+            self._f = cp.Parameter((extra_rows, count), name="extra_rows")
+            self._g = cp.Parameter(extra_rows, name="extra_bounds")
+            cons.append(self._f @ self._z <= self._g)
+        objective = cp.Minimize(cp.sum_squares(self._z) - 2 * (self._t @ self._z))
+        self._repair = cp.Problem(objective, cons)
+        if not (self._check.is_dpp() and self._repair.is_dpp()):
+            raise RuntimeError("the horizon problems are not DPP; re-solves would recompile")
+        self._cache: tuple[int, Any, Any] | None = None
+        self._warm_up()
+        self.compile_ms = (time.perf_counter() - start) * 1e3
+
+    # ---------------------------------------------------------------- plans
+    def plan_for(self, ctx: Any) -> tuple[HorizonPlan, bool]:
+        """The context's MPC plan when it has one of this horizon, else a nominal plan."""
+        plan = getattr(ctx, "plan", None)
+        if isinstance(plan, HorizonPlan) and plan.horizon == self.horizon:
+            return plan, True
+        nominal = nominal_plan(
+            ctx.lateral_offset_m, ctx.speed_mps, ctx.half_width_left_m, ctx.half_width_right_m,
+            self.horizon, self.dt_s, car_width_m=0.0,
+        )
+        return nominal, False
+
+    def _linearise(self, plan: HorizonPlan) -> Linearisation:
+        return linearise(plan, self.dt_s, self.mpc.wheelbase_m)
+
+    def _warm_up(self) -> None:
+        plan = nominal_plan(0.0, 1.0, 1.0, 1.0, self.horizon, self.dt_s)
+        lin = self._linearise(plan)
+        defaults = self.space.defaults()
+        self._check_model.load(lin, plan)
+        for slot, parameter in self._theta.items():
+            parameter.value = float(defaults[self.names[slot]])
+        with quiet_stdout():  # HiGHS greets on fd 1 once per process
+            self._solve(self._check, CHECK_SOLVER)
+        self._repair_model.load(lin, plan)
+        count = len(self.space.names)
+        self._t.value = np.full(count, 0.5)
+        self._lo.value = np.zeros(count)
+        self._hi.value = np.ones(count)
+        if self._f is not None and self._g is not None:
+            self._f.value = np.zeros((self.extra_rows, count))
+            self._g.value = np.ones(self.extra_rows)
+        self._solve(self._repair, REPAIR_SOLVER)
+
+    def _solve(self, problem: Any, solver: str) -> tuple[str, float]:
+        start = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=solver)
+        except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
+            log.warning("horizon feasibility solve failed: %s", exc)
+            return f"solver error: {exc}", (time.perf_counter() - start) * 1e3
+        return str(problem.status), (time.perf_counter() - start) * 1e3
+
+    # ---------------------------------------------------------------- public
+    def _condensed(self, ctx: Any) -> tuple[HorizonPlan, bool, Linearisation, np.ndarray,
+                                               np.ndarray]:
+        """Plan, linearisation and condensed model for ``ctx`` (the last one is cached: a
+        review checks several sets from one context)."""
+        key = id(ctx)
+        if self._cache is not None and self._cache[0] == key and self._cache[1] is ctx:
+            return self._cache[2]
+        plan, planned = self.plan_for(ctx)
+        lin = self._linearise(plan)
+        g, h = condense(lin, plan)
+        value = (plan, planned, lin, g, h)
+        self._cache = (key, ctx, value)
+        return value
+
+    def _candidate_meets(self, bounds: dict[str, float], plan: HorizonPlan, g: np.ndarray,
+                         h: np.ndarray) -> bool:
+        """Cheap sufficient test: does one of a few input sequences (the plan's own inputs,
+        with the acceleration clipped or set to reach the speed window) meet every row?"""
+        n, m = plan.horizon, blocks_for(plan.horizon)
+        a_lo, a_hi = bounds["accel_lower"], bounds["accel_upper"]
+        v_lo, v_hi = bounds["speed_lower"], bounds["speed_upper"]
+        if a_lo > a_hi or v_lo > v_hi:
+            return False
+        inputs = np.asarray(plan.inputs, dtype=float)
+        pad = np.vstack([inputs, np.repeat(inputs[-1:], m * BLOCK_STAGES - n, axis=0)])
+        blocked = pad.reshape(m, BLOCK_STAGES, 2).mean(axis=1)
+        v0 = float(plan.states[0, 4])
+        reach = float(np.clip((np.clip(v0, v_lo, v_hi) - v0) / (n * self.dt_s), a_lo, a_hi))
+        margin, alat = bounds["wall_margin"], bounds["lateral_accel_upper"]
+        n_lo, n_up = np.asarray(plan.n_lo[1:]), np.asarray(plan.n_up[1:])
+        tol = 1e-9
+        for steer, accel in ((blocked[:, 0], np.clip(blocked[:, 1], a_lo, a_hi)),
+                             (blocked[:, 0], np.full(m, reach)), (np.zeros(m), np.full(m, reach))):
+            if np.any(np.abs(steer) > self.mpc.max_steer_rate_radps):
+                continue
+            u = np.empty(2 * m)
+            u[0::2], u[1::2] = steer, accel
+            q = g @ u + h
+            offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
+            if (np.all(offset <= n_up - margin + tol) and np.all(offset >= n_lo + margin - tol)
+                    and np.all(np.abs(delta) <= self.mpc.max_steer_rad + tol)
+                    and np.all(np.abs(lat) <= alat + tol)
+                    and v_lo - tol <= v_end <= v_hi + tol):
+                return True
+        return False
+
+    def check(self, values: dict[str, float], ctx: Any) -> HorizonResult:
+        """Least L1 slack of the MPC's horizon constraints for ``values`` from ``ctx``.
+
+        A few candidate input sequences are tried first (numpy, no solver); only when none
+        meets every constraint is the LP solved, which then decides and measures the slack.
+        """
+        start = time.perf_counter()
+        plan, planned, lin, g, h = self._condensed(ctx)
+        bounds = {slot: float(values[name]) for slot, name in self.names.items()}
+        if self._candidate_meets(bounds, plan, g, h):
+            ms = (time.perf_counter() - start) * 1e3
+            return HorizonResult(True, 0.0, 0.0, 0.0, 0.0, "candidate", ms, planned)
+        model = self._check_model
+        model.g.value, model.h.value = g, h
+        model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
+        model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+        for slot, parameter in self._theta.items():
+            parameter.value = bounds[slot]
+        status, _ = self._solve(self._check, CHECK_SOLVER)
+        ms = (time.perf_counter() - start) * 1e3
+        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
+            return HorizonResult(False, float("inf"), float("inf"), float("inf"), float("inf"),
+                                 status, ms, planned)
+        s_n, s_lat, s_v = (np.maximum(np.asarray(s.value, dtype=float), 0.0)
+                           for s in self._slacks)
+        total = float(s_n.sum() + s_lat.sum() + s_v)
+        return HorizonResult(total <= SLACK_TOLERANCE, total, float(s_n.max(initial=0.0)),
+                             float(s_lat.max(initial=0.0)), float(s_v), status, ms, planned)
+
+    def repair(self, target: np.ndarray, lower: np.ndarray, upper: np.ndarray, ctx: Any,
+               extra: tuple[np.ndarray, np.ndarray] | None = None) -> ProjectionOutcome:
+        """The nearest point (range-scaled) to ``target`` in the box, the relations, the
+        ``extra`` rows and the horizon-feasible set from ``ctx`` (``x`` None when empty)."""
+        lower = np.maximum(lower, self.bound_lower)
+        upper = np.minimum(upper, self.bound_upper)
+        lo, hi = (lower - self.origin) / self.span, (upper - self.origin) / self.span
+        if np.any(lo > hi):
+            return ProjectionOutcome(None, "empty box", 0.0, 0.0)
+        plan, _, _, g, h = self._condensed(ctx)
+        model = self._repair_model
+        model.g.value, model.h.value = g, h
+        model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
+        model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+        self._t.value = np.clip((target - self.origin) / self.span, -10.0, 11.0)
+        self._lo.value, self._hi.value = lo, hi
+        if self._f is not None and self._g is not None:
+            if extra is None:
+                raise ValueError("this repair problem needs its extra rows")
+            rows, bounds = extra
+            scaled = rows * self.span
+            norms = np.linalg.norm(scaled, axis=1)
+            norms[norms == 0] = 1.0
+            self._f.value = scaled / norms[:, None]
+            self._g.value = (bounds - rows @ self.origin) / norms - self.tighten
+        status, ms = self._solve(self._repair, REPAIR_SOLVER)
+        z = self._z.value
+        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
+            return ProjectionOutcome(None, status, ms, 0.0)
+        x = np.clip(self.origin + self.span * np.asarray(z, dtype=float), lower, upper)
+        return ProjectionOutcome(x, status, ms, 0.0)

@@ -1,0 +1,117 @@
+"""The MPC's prediction model linearised along a plan (what one RTI step linearises too).
+
+A :class:`HorizonPlan` is a plan of the MPC (its states, inputs and the track data it saw) or a
+nominal one built from a car state alone; :func:`linearise` gives the affine model
+
+    y[k+1] = A_k y[k] + B_k u[k] + c_k,    y = [n, dphi, delta, v],  u = [ddelta, a]
+
+(the arc length ``s`` feeds no other state, so it is left out), and the lateral acceleration
+``v^2 tan(delta) / L`` linearised at every stage. The guard's horizon feasibility problem is
+posed on this model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["HorizonPlan", "Linearisation", "linearise", "nominal_plan", "NY"]
+
+NY = 4  # reduced state: n, dphi, delta, v
+
+
+@dataclass(frozen=True)
+class HorizonPlan:
+    """A plan over the horizon and the track data along it (stage arrays have N+1 rows)."""
+
+    states: np.ndarray  # (N+1, 5): s [m], n [m], dphi [rad], delta [rad], v [m/s]
+    inputs: np.ndarray  # (N, 2): steering rate [rad/s], acceleration [m/s^2]
+    kappa: np.ndarray  # (N+1,) curvature of the line followed [1/m]
+    n_lo: np.ndarray  # (N+1,) right edge of the corridor, before the margin [m]
+    n_up: np.ndarray  # (N+1,) left edge of the corridor, before the margin [m]
+
+    @property
+    def horizon(self) -> int:
+        return int(self.inputs.shape[0])
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """The affine model along a plan: dynamics per stage and the lateral acceleration."""
+
+    y0: np.ndarray  # (4,) the first state of the plan (the car's state)
+    a: np.ndarray  # (N, 4, 4)
+    b: np.ndarray  # (N, 4, 2)
+    c: np.ndarray  # (N, 4)
+    lat0: np.ndarray  # (N+1,) lateral acceleration = lat0 + lat_delta * delta + lat_v * v
+    lat_delta: np.ndarray  # (N+1,)
+    lat_v: np.ndarray  # (N+1,)
+
+
+def nominal_plan(
+    lateral_offset_m: float,
+    speed_mps: float,
+    half_width_left_m: float,
+    half_width_right_m: float,
+    horizon: int,
+    dt_s: float,
+    car_width_m: float = 0.0,
+    curvature_radpm: float = 0.0,
+) -> HorizonPlan:
+    """A plan for a car known only by its state: keep offset and speed on a line of constant
+    curvature between straight walls (the corridor is the walls less half the car width)."""
+    n1 = horizon + 1
+    states = np.zeros((n1, 5))
+    states[:, 0] = speed_mps * dt_s * np.arange(n1)
+    states[:, 1] = lateral_offset_m
+    states[:, 4] = speed_mps
+    half = 0.5 * car_width_m
+    return HorizonPlan(
+        states=states,
+        inputs=np.zeros((horizon, 2)),
+        kappa=np.full(n1, curvature_radpm),
+        n_lo=np.full(n1, -(half_width_right_m - half)),
+        n_up=np.full(n1, half_width_left_m - half),
+    )
+
+
+@lru_cache(maxsize=16)
+def _stage_jacobians(horizon: int, dt_s: float, wheelbase_m: float):
+    """CasADi function: plan (5 x N, 2 x N, 1 x N) -> next reduced state and its Jacobians."""
+    import casadi as ca
+
+    from .model import rk4_step
+
+    x = ca.SX.sym("x", 5)
+    u = ca.SX.sym("u", 2)
+    kappa = ca.SX.sym("kappa")
+    nxt = rk4_step(x, u, kappa, dt_s, wheelbase_m)[1:]
+    y = x[1:]
+    one = ca.Function(
+        "stage_jac",
+        [x, u, kappa],
+        [nxt, ca.jacobian(nxt, y), ca.jacobian(nxt, u)],
+    )
+    return one.map(horizon)
+
+
+def linearise(plan: HorizonPlan, dt_s: float, wheelbase_m: float) -> Linearisation:
+    """The affine model of the MPC's RK4 Frenet kinematics along ``plan``."""
+    n = plan.horizon
+    xs = np.asarray(plan.states, dtype=float)
+    us = np.asarray(plan.inputs, dtype=float)
+    fn = _stage_jacobians(n, float(dt_s), float(wheelbase_m))
+    nxt, jac_y, jac_u = fn(xs[:-1].T, us.T, np.asarray(plan.kappa[:-1], dtype=float)[None, :])
+    nxt = np.asarray(nxt).T  # (N, 4)
+    a = np.asarray(jac_y).reshape(4, n, 4).transpose(1, 0, 2)  # [J_0 | J_1 | ...]
+    b = np.asarray(jac_u).reshape(4, n, 2).transpose(1, 0, 2)
+    y = xs[:-1, 1:]
+    c = nxt - np.einsum("kij,kj->ki", a, y) - np.einsum("kij,kj->ki", b, us)
+    delta, v = xs[:, 3], xs[:, 4]
+    lat = v**2 * np.tan(delta) / wheelbase_m
+    lat_delta = v**2 / (wheelbase_m * np.cos(delta) ** 2)
+    lat_v = 2.0 * v * np.tan(delta) / wheelbase_m
+    lat0 = lat - lat_delta * delta - lat_v * v
+    return Linearisation(xs[0, 1:].copy(), a, b, c, lat0, lat_delta, lat_v)

@@ -27,6 +27,7 @@ from ..sim.raceline import speed_profile
 from ..sim.track import Track
 from ..spec import MPCSettings, ParameterSpace, SpecError
 from ..spec.parameters import mpc_binding_problems
+from .linearise import HorizonPlan
 from .nlp import NU, NX, SLOT_NAMES, FrenetNLP, SlackWeights, build_nlp
 from .solvers import SOLVERS, SolverSetup, make_solver, solve_succeeded
 
@@ -242,6 +243,7 @@ class KinematicMPC:
         """Forget the previous plan and failures (e.g. after teleporting the car)."""
         self._plan: np.ndarray | None = None
         self._inputs: np.ndarray | None = None
+        self._track_data: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._lam_x: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._plan_age = 0
@@ -305,6 +307,7 @@ class KinematicMPC:
         if ok:
             states, inputs = self.problem.unpack(w)
             self._plan, self._inputs = states, inputs
+            self._track_data = (kappa, n_lo, n_up)
             self._lam_x = np.asarray(result["lam_x"]).reshape(-1)
             self._lam_g = np.asarray(result["lam_g"]).reshape(-1)
             self._plan_age = 1
@@ -334,6 +337,18 @@ class KinematicMPC:
             slack_1s=slack_1s,
         )
         return control, info
+
+    def horizon_plan(self) -> HorizonPlan | None:
+        """The plan of the last successful solve with the track data it saw (curvature,
+        corridor less half the car width), for the guard's horizon feasibility problem
+        (``FeasibilityContext(plan=...)``); None before the first success or after a failure."""
+        if self._plan is None or self._inputs is None or self._track_data is None:
+            return None
+        if self._plan_age != 1:
+            return None
+        kappa, n_lo, n_up = self._track_data
+        return HorizonPlan(self._plan.copy(), self._inputs[:, :2].copy(), kappa.copy(),
+                           n_lo.copy(), n_up.copy())
 
     def stages_in(self, seconds: float) -> int:
         """Plan stages that cover ``seconds`` of the horizon (at least 1, at most N)."""

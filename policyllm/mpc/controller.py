@@ -44,6 +44,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _EMERGENCY_BRAKE_MPS2 = 4.0  # deceleration used to stop after repeated failed solves [m/s^2]
+PROBE_BUDGET_S = 0.5  # wall time a probe's cold start may take [s]
 _PROFILE_MIN_LIMIT = 0.2  # smallest acceleration limit used to shape v_ref [m/s^2]
 
 
@@ -251,6 +252,7 @@ class KinematicMPC:
         self._s_hint: float | None = None
         self._braking_logged = False
         self._params_changed = False
+        self._probing = False
 
     def measure(self, state: VehicleMeasurement) -> np.ndarray:
         """The Frenet state [s, n, dphi, delta, v] of the car on the racing line."""
@@ -361,12 +363,18 @@ class KinematicMPC:
         """Solve once from ``state`` with the parameter set ``values`` (by the space's names;
         omitted ones keep the set in force) and report the largest slack over the next
         ``seconds``; the controller's own plan, warm start and parameters are left untouched.
+        A probe runs outside the control loop, so a cold RTI start gets a larger wall-time
+        budget (:data:`PROBE_BUDGET_S`) than a control step.
         """
         saved = dict(self.__dict__)
         solver_state = dict(getattr(self._solver, "__dict__", {}))
         try:
             self.set_parameters(values)
             self.reset()
+            self._probing = True
+            if hasattr(self._solver, "cold_budget_s"):
+                self._solver.cold_budget_s = PROBE_BUDGET_S
+                self._solver.cold_time_s = PROBE_BUDGET_S
             _, info = self.step(state)
             slack = SlackReport.of(self._inputs, self.stages_in(seconds)) if info.success else None
             return ProbeResult(info.success, info.status, slack, info.solve_ms)
@@ -437,7 +445,7 @@ class KinematicMPC:
         have_plan = self._plan is not None and self._inputs is not None
         if have_plan and self._failures < limit and self._plan_age < n - 1:
             age = self._plan_age
-            log.warning(
+            log.log(logging.DEBUG if self._probing else logging.WARNING,
                 "MPC solve failed (%s), %d in a row: using the previous plan shifted by %d",
                 status,
                 self._failures,
@@ -449,7 +457,7 @@ class KinematicMPC:
             plan[:, 0] -= plan[0, 0]
             self._plan_age += 1
             return control, plan, "fallback_shifted"
-        if not self._braking_logged:
+        if not self._braking_logged and not self._probing:
             log.error(
                 "MPC solve failed (%s), %d in a row: braking to a stop", status, self._failures
             )

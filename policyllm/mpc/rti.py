@@ -85,6 +85,9 @@ class RTISolver:
         self._max_qp_iter = max_qp_iter
         self._eps = eps
         self._accept_residual = accept_residual  # primal residual accepted at max_qp_iter
+        # wall-time budgets of a cold start [s]; a probe outside the control loop raises them
+        self.cold_budget_s = _COLD_BUDGET_S
+        self.cold_time_s = _COLD_TIME_S
         self._qp: osqp.OSQP | None = None
         self._stats: dict[str, Any] = {}
         self._y_prev: np.ndarray | None = None
@@ -117,7 +120,7 @@ class RTISolver:
         # a cold start (no shifted plan) gets a few full Gauss-Newton iterations
         rounds = self.iterations if warm_duals else max(self.iterations, _COLD_ITERATIONS)
         qp_limit = self._max_qp_iter if warm_duals else _COLD_QP_ITER
-        time_cap = _NO_TIME_LIMIT if warm_duals else _COLD_TIME_S
+        time_cap = _NO_TIME_LIMIT if warm_duals else self.cold_time_s
         if self._qp is not None:
             self._qp.update_settings(max_iter=qp_limit, time_limit=time_cap)
         started = time.perf_counter()
@@ -125,10 +128,10 @@ class RTISolver:
             if not warm_duals:
                 # the rounds of a cold start share one budget, so the whole control step keeps
                 # its 50 ms deadline; after a usable round, a plan is there if time runs out
-                left = _COLD_BUDGET_S - (time.perf_counter() - started)
+                left = self.cold_budget_s - (time.perf_counter() - started)
                 if round_index > 0 and left < _MIN_ROUND_S:
                     break
-                time_cap = min(_COLD_TIME_S, max(left, _MIN_ROUND_S))
+                time_cap = min(self.cold_time_s, max(left, _MIN_ROUND_S))
                 if self._qp is not None:
                     self._qp.update_settings(time_limit=time_cap)
             h_nz, grad, a_nz, shift = (np.asarray(v).reshape(-1) for v in self._data(w, p))

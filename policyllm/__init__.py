@@ -6,8 +6,10 @@ from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .guard.horizon import HorizonFeasibility, HorizonResult
 from .llm import Decision, generate_typed, make_backend, proposal_model
-from .mpc import KinematicMPC
+from .mpc import KinematicMPC, ProbeResult, SlackReport
+from .mpc.linearise import HorizonPlan
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
 from .sim import (
@@ -28,10 +30,12 @@ from .spec import (
     Problem,
     Profile,
     SpecError,
+    builtin_parameter_space,
     default_profile,
     load_parameter_space,
     load_profile,
 )
+from .spec.slots import SLOT_NAMES, SLOTS
 from .stages.audit import AuditLog, read_audit_log
 from .stages.decision import DecisionOutcome, DecisionStage
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
@@ -73,6 +77,14 @@ __all__ = [
     "CarState",
     "StartPose",
     "KinematicMPC",
+    "SlackReport",
+    "ProbeResult",
+    "HorizonPlan",
+    "HorizonFeasibility",
+    "HorizonResult",
+    "SLOTS",
+    "SLOT_NAMES",
+    "builtin_parameter_space",
     "run_closed_loop",
     "simulate",
     "Trajectory",

@@ -83,7 +83,7 @@ def context_from_json(data: Any, mpc: MPCSettings) -> FeasibilityContext:
 
 
 MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
+MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
 
 
 def track_limits(track: Track) -> dict[str, float]:

@@ -22,20 +22,15 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import sys
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from ..mpc.linearise import HorizonPlan
 from ..spec import MPCSettings, ParameterSpace, builtin_parameter_space
+from .interval_lp import horizon_lp, lp_rows
 
 __all__ = [
     "FeasibilityContext",
@@ -68,17 +63,19 @@ class FeasibilityContext:
     max_lateral_speed_mps: float = 0.5  # largest |dn/dt| the car can achieve [m/s]
     # optional track-level limits (None: not checked). speed_limit_mps: the highest |speed|
     # the car can hold everywhere it may drive (e.g. the slowest corner of the track's speed
-    # profile), so v_min <= limit and v_max >= -limit; min_brake_mps2: braking that must stay
-    # available, so a_min <= -min_brake (a set with a_min = 0 cannot slow for a corner)
+    # profile), so speed_lower <= limit and speed_upper >= -limit; min_brake_mps2: braking
+    # that must stay available, so accel_lower <= -min_brake (a set that cannot brake cannot
+    # slow for a corner); the names are MPC slots, fed by the parameters the space binds
     speed_limit_mps: float | None = None  # [m/s]
     min_brake_mps2: float | None = None  # [m/s^2]
     # max_curvature_radpm: the sharpest curvature of the line the MPC follows; with it, the
-    # speed window must fit the corner speed sqrt(alat_max / kappa), so v_min and -v_max stay
+    # speed window must fit the corner speed sqrt(lateral_accel_upper / kappa), so speed_lower
+    # and -speed_upper stay
     # at or below it (a set that demands 4 m/s but allows 0.5 m/s^2 sideways cannot corner)
     max_curvature_radpm: float | None = None  # [1/m]
-    # min_margin_m: the smallest track_safety_margin allowed; with margin 0 the MPC's corridor
+    # min_margin_m: the smallest wall_margin allowed; with margin 0 the MPC's corridor
     # ends exactly where the car touches the wall, and a set that does not pull the car to
-    # the line (qn = qalpha = 0) then plans along the wall and grazes it
+    # the line (zero lateral and heading weights) then plans along the wall and grazes it
     min_margin_m: float | None = None  # [m]
     # plan: the MPC's current plan (KinematicMPC.horizon_plan()); the horizon feasibility
     # problem is linearised along it. None: along a nominal plan from the state above
@@ -169,8 +166,8 @@ class Intervals:
 
     speed_checked: bool
     reach_speed: tuple[float, float]  # [m/s]
-    speed_bounds: tuple[float, float]  # [v_min, v_max] [m/s]
-    accel_bounds: tuple[float, float]  # [a_min, a_max] [m/s^2]
+    speed_bounds: tuple[float, float]  # [speed_lower, speed_upper] [m/s]
+    accel_bounds: tuple[float, float]  # [accel_lower, accel_upper] [m/s^2]
     reach_offset: tuple[float, float]  # [m]
     corridor: tuple[float, float]  # walls shrunk by the margin [m]
 
@@ -251,113 +248,6 @@ def _corridor_reasons(iv: Intervals) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=64)
-def _lp_rows(horizon: int) -> np.ndarray:
-    """Terminal rows over the per-step changes [dv_0..dv_{N-1}, dn_0..dn_{N-1}] (4 x 2N).
-
-    The variables are ``dv_k = a_k * dt`` [m/s] and ``dn_k = u_k * dt`` [m], so the model
-    depends on the horizon only and one model per N serves every step length.
-    """
-    rows = np.zeros((4, 2 * horizon))
-    rows[0, :horizon] = 1.0  # v_N - v0 <= v_max - v0
-    rows[1, :horizon] = -1.0  # v0 - v_N <= v0 - v_min
-    rows[2, horizon:] = 1.0  # n_N - n0 <= corridor_hi - n0
-    rows[3, horizon:] = -1.0  # n0 - n_N <= n0 - corridor_lo
-    rows.setflags(write=False)
-    return rows
-
-
-_BANNER_LOCK = threading.Lock()
-_banner_done = False
-
-
-@contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Mute fd 1 the first time it is used in a process: HiGHS prints a banner to fd 1 when
-    its first instance is made, which would end up in the middle of CLI output."""
-    global _banner_done
-    with _BANNER_LOCK:
-        done = _banner_done
-    if done:
-        yield
-        return
-    with _BANNER_LOCK:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            with open(os.devnull, "w") as devnull:
-                os.dup2(devnull.fileno(), 1)
-                yield
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-            _banner_done = True
-
-
-def _new_highs() -> Any:
-    """A silent ``highspy.Highs`` (see :func:`quiet_stdout`)."""
-    import highspy
-
-    with quiet_stdout():
-        highs = highspy.Highs()
-    highs.setOptionValue("output_flag", False)
-    # stricter than the 1e-7 default, so an LP-feasible set passes a closed-form check at 1e-7
-    highs.setOptionValue("primal_feasibility_tolerance", 1e-9)
-    return highs
-
-
-class _HorizonLP:
-    """The feasibility LP for one horizon N, built once; each check changes only bounds."""
-
-    def __init__(self, horizon: int) -> None:
-        import highspy
-        import scipy.sparse as sparse
-
-        self.horizon = horizon
-        self._inf = highspy.kHighsInf
-        self._status = highspy.HighsModelStatus
-        self._highs = _new_highs()
-        cols = 2 * horizon
-        matrix = sparse.csc_matrix(_lp_rows(horizon))
-        lp = highspy.HighsLp()
-        lp.num_col_ = cols
-        lp.num_row_ = 4
-        lp.col_cost_ = np.zeros(cols)
-        lp.col_lower_ = np.zeros(cols)
-        lp.col_upper_ = np.zeros(cols)
-        lp.row_lower_ = np.full(4, -self._inf)
-        lp.row_upper_ = np.zeros(4)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = matrix.indptr
-        lp.a_matrix_.index_ = matrix.indices
-        lp.a_matrix_.value_ = matrix.data
-        self._highs.passModel(lp)
-        self._cols = np.arange(cols, dtype=np.int32)
-        self._rows = np.arange(4, dtype=np.int32)
-        self._row_lower = np.full(4, -self._inf)
-        self._lock = threading.Lock()
-
-    def solve(self, col_lower: np.ndarray, col_upper: np.ndarray,
-              row_upper: np.ndarray) -> tuple[bool, str]:
-        with self._lock:
-            highs = self._highs
-            highs.changeColsBounds(len(self._cols), self._cols, col_lower, col_upper)
-            highs.changeRowsBounds(4, self._rows, self._row_lower, row_upper)
-            highs.clearSolver()
-            highs.run()
-            status = highs.getModelStatus()
-            return status == self._status.kOptimal, highs.modelStatusToString(status)
-
-
-@lru_cache(maxsize=64)
-def _horizon_lp(horizon: int) -> _HorizonLP | None:
-    try:
-        return _HorizonLP(horizon)
-    except ImportError:
-        log.info("highspy is not installed; the feasibility LP uses scipy.optimize.linprog")
-        return None
-
-
 def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     horizon = ctx.horizon
     v0, n0 = ctx.speed_mps, ctx.lateral_offset_m
@@ -371,12 +261,12 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     dt = ctx.dt_s
     col_lower = np.concatenate([np.full(horizon, a_lo * dt), np.full(horizon, -r * dt)])
     col_upper = np.concatenate([np.full(horizon, a_hi * dt), np.full(horizon, r * dt)])
-    model = _horizon_lp(horizon)
+    model = horizon_lp(horizon)
     if model is not None:
         return model.solve(col_lower, col_upper, b_ub)
     from scipy.optimize import linprog
 
-    res = linprog(np.zeros(2 * horizon), A_ub=_lp_rows(horizon), b_ub=b_ub,
+    res = linprog(np.zeros(2 * horizon), A_ub=lp_rows(horizon), b_ub=b_ub,
                   bounds=list(zip(col_lower, col_upper, strict=True)), method="highs")
     return res.status == 0, str(res.message)
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
@@ -34,6 +33,8 @@ import numpy as np
 
 from ..spec import MPCSettings, ParameterSpace, SpecError
 from ..spec.parameters import semantic_problems
+from .clock import ReviewClock as _Clock
+from .clock import as_mapping as _as_mapping
 from .coerce import CoercedProposal, coerce_proposal, describe_value
 from .feasibility import (
     N_REPAIR_ROWS,
@@ -43,8 +44,8 @@ from .feasibility import (
     repair_constraints,
 )
 from .horizon import BOUND_SLOTS, HorizonFeasibility, HorizonResult
-from .projection import DEFAULT_SOLVER, ProjectionOutcome, Projector
-from .verdict import ParameterChange, Status, StepTiming, Verdict
+from .projection import DEFAULT_SOLVER, Projector
+from .verdict import ParameterChange, Status, Verdict
 
 __all__ = ["Guard", "DEFAULT_TOLERANCE"]
 
@@ -54,57 +55,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_TOLERANCE = 1e-9  # slack allowed on relations of a committed set [parameter units]
 _ACTIVE = 1e-6  # a scaled constraint this close to its bound is reported as the reason
-
-
-def _ms(start: float) -> float:
-    return (time.perf_counter() - start) * 1e3
-
-
-def _as_mapping(value: Any) -> Mapping[Any, Any] | None:
-    """A mapping view of a proposal: dicts as they are, pydantic models through model_dump."""
-    if isinstance(value, Mapping):
-        return value
-    dump = getattr(value, "model_dump", None)
-    if callable(dump) and not isinstance(value, type):
-        dumped = dump(exclude_none=True)
-        if isinstance(dumped, Mapping):
-            return dumped
-    return None
-
-
-class _Clock:
-    """Accumulates per-step times and solver time within one review."""
-
-    def __init__(self) -> None:
-        self.start = time.perf_counter()
-        self.steps: dict[str, float] = {}
-        self.solve_call_ms = 0.0
-        self.solver_ms = 0.0
-        self.solves = 0
-
-    def add(self, step: str, since: float) -> float:
-        now = time.perf_counter()
-        self.steps[step] = self.steps.get(step, 0.0) + (now - since) * 1e3
-        return now
-
-    def solved(self, outcome: ProjectionOutcome) -> None:
-        self.solve_call_ms += outcome.call_ms
-        self.solver_ms += outcome.solver_ms
-        self.solves += 1
-
-    def timing(self) -> StepTiming:
-        s = self.steps
-        return StepTiming(
-            coerce_ms=s.get("coerce", 0.0),
-            merge_ms=s.get("merge", 0.0),
-            rate_limit_ms=s.get("rate_limit", 0.0),
-            project_ms=s.get("project", 0.0),
-            feasibility_ms=s.get("feasibility", 0.0),
-            total_ms=_ms(self.start),
-            solve_call_ms=self.solve_call_ms,
-            solver_ms=self.solver_ms,
-            solves=self.solves,
-        )
 
 
 class Guard:

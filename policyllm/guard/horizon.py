@@ -33,7 +33,7 @@ import numpy as np
 
 from ..mpc.linearise import NY, HorizonPlan, Linearisation, linearise, nominal_plan
 from ..spec import MPCSettings, ParameterSpace
-from .feasibility import quiet_stdout
+from .interval_lp import quiet_stdout
 from .projection import ProjectionOutcome, scaled_relations
 
 __all__ = ["HorizonFeasibility", "HorizonResult", "BOUND_SLOTS", "SLACK_TOLERANCE"]

@@ -1,6 +1,13 @@
 """Kinematic Frenet MPC in CasADi; the tunables are solver parameters (no rebuild)."""
 
-from .controller import KinematicMPC, MPCControl, MPCInfo, builtin_space
+from .controller import (
+    KinematicMPC,
+    MPCControl,
+    MPCInfo,
+    ProbeResult,
+    SlackReport,
+    builtin_space,
+)
 from .nlp import SLOT_NAMES, SlackWeights
 from .solvers import SOLVERS, SolverSetup
 
@@ -8,6 +15,8 @@ __all__ = [
     "KinematicMPC",
     "MPCControl",
     "MPCInfo",
+    "SlackReport",
+    "ProbeResult",
     "builtin_space",
     "SLOT_NAMES",
     "SlackWeights",

@@ -46,7 +46,7 @@ class TuneRequest:
 
 def run_tune(request: TuneRequest) -> tuple[Verdict, dict[str, Any]]:
     """Review the request's proposal; returns the verdict and the JSON document."""
-    guard = Guard(request.profile.parameters)
+    guard = Guard(request.profile.parameters, mpc=request.profile.mpc)
     verdict = guard.review(request.proposal, request.current, request.context)
     document = {
         "proposal": to_jsonable(request.proposal),

@@ -82,7 +82,7 @@ class StageBuilder:
 
     def build(self, profile: Profile, initial: Mapping[str, float] | None) -> StageSet:
         """Guard, store and stages for ``profile`` (raises SpecError when unusable)."""
-        guard = Guard(profile.parameters)
+        guard = Guard(profile.parameters, mpc=profile.mpc)
         store = ParameterStore(guard, initial)
         memories = self.memory_store(profile)
         decision = self.decision_stage(profile, memories)

@@ -295,7 +295,8 @@ class Pipeline:
             self._close(record)
             return True
         try:
-            context = feasibility_context(self.profile, self.track, car, self.track_limits)
+            context = feasibility_context(self.profile, self.track, car, self.track_limits,
+                                          plan=self.mpc.horizon_plan())
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")

@@ -79,6 +79,12 @@ def validate_parameters(
     when the set cannot be used.
     """
     space = profile.parameters
+    if not values:  # nothing given: drive the profile's defaults (validated with the space)
+        defaults = space.defaults()
+        problems = space.violations(defaults)
+        if problems:
+            raise ValueError("the profile's defaults are invalid: " + "; ".join(problems))
+        return defaults, {"validated_by": "parameter space", "status": "defaults"}
     unknown = sorted(set(values) - set(space.names))
     if unknown:
         raise ValueError(

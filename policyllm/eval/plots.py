@@ -47,9 +47,16 @@ def markers_from_changes(trajectory: Trajectory) -> list[Marker]:
 
 def _draw_track(ax, track: Track) -> None:
     left, right = track.walls()
-    for wall in (left, right):
+    if track.wall_clip.points:  # the data's walls where the inner walls were clipped
+        for i, wall in enumerate(track.walls(original=True)):
+            closed = np.vstack([wall, wall[:1]])
+            ax.plot(closed[:, 0], closed[:, 1], ":", color="tab:orange", linewidth=0.9,
+                    label="walls as given" if i == 0 else None)
+    for i, wall in enumerate((left, right)):
         closed = np.vstack([wall, wall[:1]])
-        ax.plot(closed[:, 0], closed[:, 1], color="black", linewidth=1.2)
+        ax.plot(closed[:, 0], closed[:, 1], color="black", linewidth=1.2,
+                label=f"walls (clipped at {track.wall_clip.points} points)"
+                if i == 0 and track.wall_clip.points else None)
     c, r = track.centerline, track.raceline
     ax.plot(np.append(c.x, c.x[0]), np.append(c.y, c.y[0]), "--", color="0.55",
             linewidth=0.8, label="centerline")

@@ -128,7 +128,7 @@ class KinematicMPC:
         half = 0.5 * self.car_width_m
         # per racing-line sample: curvature, corridor (walls less half the car width)
         self._stage_table = np.vstack([race.kappa, -(race.d_right - half), race.d_left - half])
-        self._profile_key: tuple[float, float, float] | None = None
+        self._profile_key: tuple[float, ...] | None = None
         self._profile = track.v_ref
         self._update_profile()
         self.reset()
@@ -165,7 +165,7 @@ class KinematicMPC:
         return float(self._theta[TUNABLES.index(name)])
 
     def _update_profile(self) -> None:
-        key = (self._tun("alat_max"), self._tun("a_max"), self._tun("a_min"))
+        key = (self._tun("alat_max"), self._tun("a_max"), self._tun("a_min"), self._tun("v_max"))
         if key == self._profile_key:
             return
         race = self.track.raceline
@@ -178,7 +178,8 @@ class KinematicMPC:
             self.track.limits.v_top_mps,
             v_floor=0.1,
         )
-        self._profile = np.minimum(self.track.v_ref, own)
+        base = self.track.reference_speed(self.settings.reference_speed, key[3])
+        self._profile = np.minimum(base, own)
         self._profile_key = key
         self._table = np.vstack([self._stage_table, self._profile])
 

@@ -70,6 +70,7 @@ class ReferenceLine:
     y: np.ndarray
     d_left: np.ndarray
     d_right: np.ndarray
+    given_kappa: np.ndarray | None = field(default=None, repr=False)  # e.g. a map's own [1/m]
     length: float = field(init=False)
     ds: float = field(init=False)
     s: np.ndarray = field(init=False)
@@ -99,6 +100,11 @@ class ReferenceLine:
         self.psi = np.arctan2(d1[:, 1], d1[:, 0])
         speed = np.hypot(d1[:, 0], d1[:, 1])
         self.kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed**3
+        if self.given_kappa is not None:
+            given = np.asarray(self.given_kappa, dtype=float)
+            if given.shape != (count,) or not np.all(np.isfinite(given)):
+                raise ValueError("the given curvature must be one finite number per point")
+            self.kappa = given
         self._grid_closed = np.append(self.s, self.length)
         self._kappa_closed = np.append(self.kappa, self.kappa[:1])
         self._left_closed = np.append(self.d_left, self.d_left[:1])
@@ -106,6 +112,10 @@ class ReferenceLine:
         self._local_rows = np.column_stack([self.kappa, self.d_left, self.d_right]).tolist()
         # per-interval coefficients as plain floats: fast scalar evaluation in to_frenet
         self._coef_rows = self._coef.transpose(1, 0, 2).reshape(count, 8).tolist()
+
+    def with_walls(self, d_left: np.ndarray, d_right: np.ndarray) -> ReferenceLine:
+        """The same line (curvature included) with other wall distances [m]."""
+        return ReferenceLine(self.x, self.y, d_left, d_right, given_kappa=self.kappa)
 
     # ---------------------------------------------------------------- evaluation along s
     def wrap_s(self, s: float | np.ndarray) -> float | np.ndarray:

@@ -38,6 +38,11 @@ class MPCSettings(_Section):
     car_width_m: float = Field(
         0.30, gt=0, lt=2.0, description="body width [m]; the plan keeps half of it off the walls"
     )
+    reference_speed: Literal["profile", "constant"] = Field(
+        "profile",
+        description="profile: the map's velocity profile (scaled to v_max) or the track's "
+        "computed one; constant: v_max everywhere; the tunables' limits act on top",
+    )
 
 
 class DecisionSettings(_Section):

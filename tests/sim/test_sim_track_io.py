@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from policyllm.sim import TrackError, get_track, load_forzaeth_json, load_tumftm_csv
-from policyllm.sim.track_io import save_forzaeth_json, save_tumftm_csv
+from policyllm.sim.track_io import CSV_HEADER, save_forzaeth_json, save_tumftm_csv
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "tracks"
 CSV = DATA / "kidney_centerline.csv"
@@ -94,12 +94,60 @@ def test_csv_missing_file(tmp_path: Path) -> None:
         load_tumftm_csv(tmp_path / "nope.csv")
 
 
-def test_csv_walls_folding_over_a_tight_turn(tmp_path: Path) -> None:
+def test_csv_walls_beyond_a_tight_turn_are_clipped(tmp_path: Path) -> None:
     t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
     rows = [f"{1.5 * np.cos(a):.4f},{1.5 * np.sin(a):.4f},1.0,2.0" for a in t]
     path = _write(tmp_path, "tight.csv", "\n".join(rows) + "\n")
-    with pytest.raises(TrackError, match="wider than the turn radius"):
+    track = load_tumftm_csv(path)  # the left (inner) wall, 2 m, lies beyond the 1.5 m radius
+    line = track.centerline
+    assert track.wall_clip.points == len(line.s)
+    assert np.all(line.d_left * line.kappa <= track.wall_clip.fraction + 1e-9)
+    assert track.wall_clip.largest_m == pytest.approx(2.0 - 0.9 * 1.5, abs=0.02)
+    original_left, original_right = track.walls_original
+    assert np.allclose(original_left, 2.0, atol=0.02) and np.allclose(line.d_right, 1.0, atol=0.02)
+    assert track.summary()["points_clipped"] == track.wall_clip.points
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        ("# x_m, y_m, w_left, w_right", "line 1: the header names x_m, y_m, w_left, w_right"),
+        ("x, y, a, b", "line 1: the header names x, y, a, b"),
+    ],
+)
+def test_csv_wrong_header_is_refused(tmp_path: Path, header: str, message: str) -> None:
+    path = _write(tmp_path, "hdr.csv", header + "\n" + "\n".join(_csv_rows()) + "\n")
+    with pytest.raises(TrackError, match=message) as info:
         load_tumftm_csv(path)
+    assert str(path) in str(info.value)
+
+
+def test_csv_header_in_another_order_is_read_by_name(tmp_path: Path) -> None:
+    rows = [",".join([*r.split(",")[:2], "0.8", "1.2"]) for r in _csv_rows()]
+    path = _write(tmp_path, "hdr.csv", "x_m,y_m,w_tr_left_m,w_tr_right_m\n" + "\n".join(rows))
+    line = load_tumftm_csv(path).centerline
+    assert np.allclose(line.d_left, 0.8, atol=0.02) and np.allclose(line.d_right, 1.2, atol=0.02)
+
+
+def test_csv_self_intersecting_centerline_names_the_rows(tmp_path: Path) -> None:
+    t = np.linspace(0, 2 * np.pi, 80, endpoint=False)  # a figure eight crosses itself
+    rows = [f"{8 * np.sin(a):.4f},{4 * np.sin(2 * a):.4f},0.5,0.5" for a in t]
+    path = _write(tmp_path, "eight.csv", CSV_HEADER + "\n" + "\n".join(rows) + "\n")
+    with pytest.raises(TrackError, match=r"crosses itself: the segment from line \d+ crosses "
+                                         r"the one from line \d+") as info:
+        load_tumftm_csv(path)
+    assert str(path) in str(info.value)
+
+
+def test_csv_fit_residual_is_reported(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    xy = np.column_stack([6 * np.cos(t), 6 * np.sin(t)]) + rng.uniform(-0.01, 0.01, (300, 2))
+    rows = [f"{x:.5f},{y:.5f},1.0,1.0" for x, y in xy]
+    track = load_tumftm_csv(_write(tmp_path, "noisy.csv", "\n".join(rows) + "\n"))
+    assert track.fit["method"] == "smoothing spline"
+    assert 0.002 < track.fit["residual_rms_m"] < 0.02
+    assert track.summary()["fit_residual_rms_m"] == track.fit["residual_rms_m"]
 
 
 def test_csv_closing_duplicate_is_accepted(tmp_path: Path) -> None:

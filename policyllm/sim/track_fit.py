@@ -34,9 +34,11 @@ __all__ = [
     "slope_limited",
 ]
 
-SMOOTHING_PER_SPACING = 0.5  # smallest smoothing length, in point spacings
-NOISE_BANDWIDTH = 4.0  # smoothing length per (noise^2 x spacing)^(1/5)
-KAPPA_AVERAGING = 2.0  # the curvature is averaged over this many smoothing lengths
+SMOOTHING_PER_SPACING = 0.5  # smallest smoothing length, in point spacings ...
+SMOOTHING_MIN_M = 0.1  # ... and in metres (rounding noise of dense files) [m]
+NOISE_BANDWIDTH = 6.0  # smoothing length per (noise^2 x spacing)^(1/5)
+KAPPA_AVERAGING = 2.0  # the curvature is averaged over this many smoothing lengths ...
+KAPPA_AVERAGING_PER_RADIUS = 0.25  # ... but over at most this fraction of the turn radius
 WALL_CLIP_FRACTION = 0.9  # inner walls are kept within this fraction of the turn radius
 WALL_CLIP_SLOPE = 1.0  # a clipped wall returns to the data at most this steeply [m/m]
 _NOISE_FROM_THIRD_DIFF = 1.4826 / np.sqrt(20.0)  # MAD -> sigma for a third difference
@@ -84,6 +86,18 @@ def _noise_sigma(points: np.ndarray) -> float:
     return float(_NOISE_FROM_THIRD_DIFF * np.median(np.abs(d3)))
 
 
+def _average_curvature(kappa: np.ndarray, width_m: float, ds: float) -> np.ndarray:
+    """Gaussian average of the curvature over ``width_m``, narrowed where the line turns
+    tightly (at most :data:`KAPPA_AVERAGING_PER_RADIUS` of the local radius)."""
+    if width_m < ds:
+        return kappa
+    widths = width_m * 0.5 ** np.arange(6)
+    levels = np.array([gaussian_filter1d(kappa, w / ds, mode="wrap") for w in widths])
+    allowed = KAPPA_AVERAGING_PER_RADIUS / np.maximum(np.abs(levels[0]), 1e-9)
+    choice = np.minimum(np.searchsorted(-widths, -allowed), len(widths) - 1)
+    return levels[choice, np.arange(len(kappa))]
+
+
 def fit_centerline(
     xy: np.ndarray, w_left: np.ndarray, w_right: np.ndarray, spacing_m: float
 ) -> CenterlineFit:
@@ -92,7 +106,8 @@ def fit_centerline(
     Each coordinate is a cubic smoothing spline (``scipy.interpolate.make_smoothing_spline``)
     over arc length, made periodic by wrapping a few smoothing lengths of points around the
     start. The smoothing length ``b`` [m] follows the point noise and spacing:
-    ``b = max(NOISE_BANDWIDTH (sigma^2 h)^(1/5), SMOOTHING_PER_SPACING h)``; the curvature is
+    ``b = max(NOISE_BANDWIDTH (sigma^2 h)^(1/5), SMOOTHING_PER_SPACING h, SMOOTHING_MIN_M)``;
+    the curvature is
     then averaged over ``b`` again (a circle keeps its curvature, noise does not). The walls
     stay where the data put them: each width is corrected by the fit's normal displacement at
     its point. Raises ``ValueError`` when the fit is impossible.
@@ -105,7 +120,7 @@ def fit_centerline(
     spacing = float(np.median(seg))
     sigma = _noise_sigma(pts)
     bandwidth = max(NOISE_BANDWIDTH * (sigma**2 * spacing) ** 0.2,
-                    SMOOTHING_PER_SPACING * spacing)
+                    SMOOTHING_PER_SPACING * spacing, SMOOTHING_MIN_M)
     t = np.concatenate([[0.0], np.cumsum(seg)])
     total = float(t[-1])
     pad = min(count, max(20, int(4.0 * bandwidth / spacing) + 4))
@@ -124,8 +139,7 @@ def fit_centerline(
     out = np.column_stack([sx(new_t), sy(new_t)])
     dx, dy, ddx, ddy = sx(new_t, 1), sy(new_t, 1), sx(new_t, 2), sy(new_t, 2)
     kappa = (dx * ddy - dy * ddx) / np.hypot(dx, dy) ** 3
-    kappa = gaussian_filter1d(kappa, KAPPA_AVERAGING * bandwidth / (length / n_out),
-                              mode="wrap")
+    kappa = _average_curvature(kappa, KAPPA_AVERAGING * bandwidth, length / n_out)
     # residuals and the width correction at the data points
     fitted = np.column_stack([sx(t[:-1]), sy(t[:-1])])
     normal = np.column_stack([-sy(t[:-1], 1), sx(t[:-1], 1)])

@@ -64,3 +64,15 @@ def test_bench_mpc_json(tmp_path: Path) -> None:
         assert key in doc
     assert doc["laps"] == 1 and doc["n_steps"] > 100
     assert doc["p50_ms"] <= doc["p99_ms"] <= doc["max_ms"]
+
+
+def test_sim_without_parameters_drives_the_profile_defaults(tmp_path: Path) -> None:
+    out = tmp_path / "sim.json"
+    result = runner.invoke(app, ["sim", "--track", "oval", "--seconds", "2", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert doc["validation"] == {"validated_by": "parameter space", "status": "defaults"}
+    from policyllm.spec import default_profile
+
+    assert doc["parameters"] == default_profile().parameters.defaults()
+    assert {"points_clipped", "fit_residual_rms_m"} <= set(doc["track"])

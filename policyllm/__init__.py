@@ -11,6 +11,7 @@ from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
 from .sim import (
+    WALL_CLIP_FRACTION,
     CarState,
     StartPose,
     Track,
@@ -19,6 +20,7 @@ from .sim import (
     Vehicle,
     get_track,
     list_tracks,
+    load_track_file,
     run_closed_loop,
     simulate,
 )
@@ -69,6 +71,8 @@ __all__ = [
     "TrackError",
     "get_track",
     "list_tracks",
+    "load_track_file",
+    "WALL_CLIP_FRACTION",
     "Vehicle",
     "CarState",
     "StartPose",

@@ -12,6 +12,7 @@ from .loop import (
 )
 from .registry import DEFAULT_TRACK, get_track, list_tracks
 from .track import SpeedLimits, Track, TrackError, build_track
+from .track_fit import WALL_CLIP_FRACTION, CenterlineFit, WallClip, fit_centerline
 from .track_io import load_forzaeth_json, load_track_file, load_tumftm_csv
 from .vehicle import ROBOT_STATE_FIELDS, CarState, Command, StartPose, Vehicle, VehicleParams
 
@@ -27,6 +28,10 @@ __all__ = [
     "load_tumftm_csv",
     "load_forzaeth_json",
     "load_track_file",
+    "WALL_CLIP_FRACTION",
+    "WallClip",
+    "CenterlineFit",
+    "fit_centerline",
     "Vehicle",
     "VehicleParams",
     "CarState",

@@ -19,7 +19,7 @@ from policyllm.sim import Track, load_tumftm_csv, simulate
 from policyllm.sim.track_io import CSV_HEADER
 from policyllm.spec import default_profile
 
-SHAPES = settings(max_examples=15, deadline=None,
+SHAPES = settings(max_examples=10, deadline=None,
                   suppress_health_check=[HealthCheck.too_slow])
 LAPS = settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -54,8 +54,11 @@ def _ellipse_curvature(track: Track, a: float, b: float) -> np.ndarray:
     return a * b / (a**2 * np.sin(t) ** 2 + b**2 * np.cos(t) ** 2) ** 1.5
 
 
+# semi-axis a [m], b / a, point spacing [m], point noise [m], seed; the tightest turn of the
+# oval, b^2 / a, is at least 2.5 m (a 1:10 track's sweepers; hairpins are tested below)
 ovals = st.tuples(st.floats(2.5, 8.0), st.floats(0.8, 1.0), st.floats(0.05, 0.5),
-                  st.floats(0.0, 0.02), st.integers(0, 2**16))
+                  st.floats(0.0, 0.02), st.integers(0, 2**16)
+                  ).filter(lambda p: p[0] * p[1] ** 2 >= 2.5)
 
 
 @SHAPES

@@ -13,6 +13,7 @@ from .mpc.linearise import HorizonPlan
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
 from .sim import (
+    WALL_CLIP_FRACTION,
     CarState,
     StartPose,
     Track,
@@ -21,6 +22,7 @@ from .sim import (
     Vehicle,
     get_track,
     list_tracks,
+    load_track_file,
     run_closed_loop,
     simulate,
 )
@@ -73,6 +75,8 @@ __all__ = [
     "TrackError",
     "get_track",
     "list_tracks",
+    "load_track_file",
+    "WALL_CLIP_FRACTION",
     "Vehicle",
     "CarState",
     "StartPose",

@@ -14,6 +14,7 @@ from ..state import StateWindow, windows_from_json
 from .feasibility import FeasibilityContext
 
 if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
+    from ..mpc.linearise import HorizonPlan
     from ..sim.track import Track
     from ..sim.vehicle import CarState
 
@@ -82,7 +83,7 @@ def context_from_json(data: Any, mpc: MPCSettings) -> FeasibilityContext:
 
 
 MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
+MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
 
 
 def track_limits(track: Track) -> dict[str, float]:
@@ -97,13 +98,15 @@ def track_limits(track: Track) -> dict[str, float]:
 
 
 def feasibility_context(profile: Profile, track: Track, state: CarState,
-                        limits: bool = True) -> FeasibilityContext:
+                        limits: bool = True, plan: HorizonPlan | None = None
+                        ) -> FeasibilityContext:
     """The guard's view of the car: its speed and offset now, and the *narrowest* half-widths
     of the whole track, shrunk by half the car and :data:`CORRIDOR_BUFFER_M`.
 
     The narrowest widths make the check conservative on purpose: a committed
     ``track_safety_margin`` then leaves a corridor everywhere on the track, not only here.
-    ``limits`` adds :func:`track_limits` (on by default).
+    ``limits`` adds :func:`track_limits` (on by default); ``plan`` (the MPC's
+    ``horizon_plan()``) lets the horizon feasibility problem linearise along the MPC's plan.
     """
     center = track.centerline
     shrink = 0.5 * profile.mpc.car_width_m + CORRIDOR_BUFFER_M
@@ -114,5 +117,5 @@ def feasibility_context(profile: Profile, track: Track, state: CarState,
     return FeasibilityContext.from_mpc(
         profile.mpc, speed_mps=float(speed), lateral_offset_m=float(offset),
         half_width_left_m=left, half_width_right_m=right,
-        **(track_limits(track) if limits else {}),
+        **(track_limits(track) if limits else {}), plan=plan,
     )

@@ -22,17 +22,15 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import sys
-import threading
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from ..spec import MPCSettings, ParameterSpace
+from ..mpc.linearise import HorizonPlan
+from ..spec import MPCSettings, ParameterSpace, builtin_parameter_space
+from .interval_lp import horizon_lp, lp_rows
 
 __all__ = [
     "FeasibilityContext",
@@ -41,17 +39,13 @@ __all__ = [
     "check_feasibility",
     "reachable_intervals",
     "repair_constraints",
-    "V_MIN",
-    "V_MAX",
-    "A_MIN",
-    "A_MAX",
-    "MARGIN",
 ]
 
 log = logging.getLogger(__name__)
 
-V_MIN, V_MAX, A_MIN, A_MAX, MARGIN = "v_min", "v_max", "a_min", "a_max", "track_safety_margin"
-ALAT = "alat_max"
+# the MPC slots the feasibility model reads; the parameters that feed them come from the space
+V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel_upper"
+MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
 
@@ -69,18 +63,23 @@ class FeasibilityContext:
     max_lateral_speed_mps: float = 0.5  # largest |dn/dt| the car can achieve [m/s]
     # optional track-level limits (None: not checked). speed_limit_mps: the highest |speed|
     # the car can hold everywhere it may drive (e.g. the slowest corner of the track's speed
-    # profile), so v_min <= limit and v_max >= -limit; min_brake_mps2: braking that must stay
-    # available, so a_min <= -min_brake (a set with a_min = 0 cannot slow for a corner)
+    # profile), so speed_lower <= limit and speed_upper >= -limit; min_brake_mps2: braking
+    # that must stay available, so accel_lower <= -min_brake (a set that cannot brake cannot
+    # slow for a corner); the names are MPC slots, fed by the parameters the space binds
     speed_limit_mps: float | None = None  # [m/s]
     min_brake_mps2: float | None = None  # [m/s^2]
     # max_curvature_radpm: the sharpest curvature of the line the MPC follows; with it, the
-    # speed window must fit the corner speed sqrt(alat_max / kappa), so v_min and -v_max stay
+    # speed window must fit the corner speed sqrt(lateral_accel_upper / kappa), so speed_lower
+    # and -speed_upper stay
     # at or below it (a set that demands 4 m/s but allows 0.5 m/s^2 sideways cannot corner)
     max_curvature_radpm: float | None = None  # [1/m]
-    # min_margin_m: the smallest track_safety_margin allowed; with margin 0 the MPC's corridor
+    # min_margin_m: the smallest wall_margin allowed; with margin 0 the MPC's corridor
     # ends exactly where the car touches the wall, and a set that does not pull the car to
-    # the line (qn = qalpha = 0) then plans along the wall and grazes it
+    # the line (zero lateral and heading weights) then plans along the wall and grazes it
     min_margin_m: float | None = None  # [m]
+    # plan: the MPC's current plan (KinematicMPC.horizon_plan()); the horizon feasibility
+    # problem is linearised along it. None: along a nominal plan from the state above
+    plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -107,6 +106,13 @@ class FeasibilityContext:
                 raise ValueError(f"{name} must be a number or None, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.plan is not None:
+            if not isinstance(self.plan, HorizonPlan):
+                raise ValueError(f"plan must be a HorizonPlan, got {type(self.plan).__name__}")
+            arrays = (self.plan.states, self.plan.inputs, self.plan.kappa, self.plan.n_lo,
+                      self.plan.n_up)
+            if not all(np.all(np.isfinite(a)) for a in arrays):
+                raise ValueError("the plan holds a value that is not finite")
 
     @property
     def horizon_s(self) -> float:
@@ -150,6 +156,8 @@ class FeasibilityResult:
     corridor_m: tuple[float, float] = (0.0, 0.0)
     lp_status: str = ""
     solve_ms: float = 0.0
+    # the MPC's horizon constraint set (policyllm.guard.horizon.HorizonResult), when checked
+    horizon: Any = None
 
 
 @dataclass(frozen=True)
@@ -158,14 +166,29 @@ class Intervals:
 
     speed_checked: bool
     reach_speed: tuple[float, float]  # [m/s]
-    speed_bounds: tuple[float, float]  # [v_min, v_max] [m/s]
-    accel_bounds: tuple[float, float]  # [a_min, a_max] [m/s^2]
+    speed_bounds: tuple[float, float]  # [speed_lower, speed_upper] [m/s]
+    accel_bounds: tuple[float, float]  # [accel_lower, accel_upper] [m/s^2]
     reach_offset: tuple[float, float]  # [m]
     corridor: tuple[float, float]  # walls shrunk by the margin [m]
 
 
-def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext) -> Intervals:
-    """Closed-form reachable sets of the single-integrator model (used for reasons and repair)."""
+def _space(space: ParameterSpace | None) -> ParameterSpace:
+    return space if space is not None else builtin_parameter_space()
+
+
+def _labels(space: ParameterSpace) -> dict[str, str]:
+    """Slot -> the space's name for it (the slot's own name where nothing feeds it)."""
+    return {slot: space.bindings.get(slot, slot) for slot in (*SPEED_NAMES, MARGIN, ALAT)}
+
+
+def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext,
+                        space: ParameterSpace | None = None) -> Intervals:
+    """Closed-form reachable sets of the single-integrator model (used for reasons and repair).
+
+    ``values`` are keyed by the parameter names of ``space`` (default: the built-in space),
+    which says through its MPC slots which parameter is which bound.
+    """
+    values = _space(space).by_slot(values)
     horizon_s = ctx.horizon_s
     speed_checked = all(name in values for name in SPEED_NAMES)
     a_lo = values.get(A_MIN, 0.0)
@@ -187,22 +210,22 @@ def reachable_intervals(values: dict[str, float], ctx: FeasibilityContext) -> In
     )
 
 
-def _speed_reasons(iv: Intervals) -> list[str]:
+def _speed_reasons(iv: Intervals, name: dict[str, str]) -> list[str]:
     out: list[str] = []
     (a_lo, a_hi), (v_lo, v_hi), (r_lo, r_hi) = iv.accel_bounds, iv.speed_bounds, iv.reach_speed
     if a_lo > a_hi + _LP_TOL:
-        out.append(f"a_min {a_lo:g} is above a_max {a_hi:g} m/s^2")
+        out.append(f"{name[A_MIN]} {a_lo:g} is above {name[A_MAX]} {a_hi:g} m/s^2")
     if v_lo > v_hi + _LP_TOL:
-        out.append(f"v_min {v_lo:g} is above v_max {v_hi:g} m/s")
+        out.append(f"{name[V_MIN]} {v_lo:g} is above {name[V_MAX]} {v_hi:g} m/s")
     if r_lo > v_hi + _LP_TOL:
         out.append(
-            f"even braking at a_min the speed only falls to {r_lo:.3g} m/s within the horizon, "
-            f"above v_max {v_hi:g} m/s"
+            f"even braking at {name[A_MIN]} the speed only falls to {r_lo:.3g} m/s within the "
+            f"horizon, above {name[V_MAX]} {v_hi:g} m/s"
         )
     if r_hi < v_lo - _LP_TOL:
         out.append(
-            f"even accelerating at a_max the speed only reaches {r_hi:.3g} m/s within the "
-            f"horizon, below v_min {v_lo:g} m/s"
+            f"even accelerating at {name[A_MAX]} the speed only reaches {r_hi:.3g} m/s within "
+            f"the horizon, below {name[V_MIN]} {v_lo:g} m/s"
         )
     return out
 
@@ -225,104 +248,6 @@ def _corridor_reasons(iv: Intervals) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=64)
-def _lp_rows(horizon: int) -> np.ndarray:
-    """Terminal rows over the per-step changes [dv_0..dv_{N-1}, dn_0..dn_{N-1}] (4 x 2N).
-
-    The variables are ``dv_k = a_k * dt`` [m/s] and ``dn_k = u_k * dt`` [m], so the model
-    depends on the horizon only and one model per N serves every step length.
-    """
-    rows = np.zeros((4, 2 * horizon))
-    rows[0, :horizon] = 1.0  # v_N - v0 <= v_max - v0
-    rows[1, :horizon] = -1.0  # v0 - v_N <= v0 - v_min
-    rows[2, horizon:] = 1.0  # n_N - n0 <= corridor_hi - n0
-    rows[3, horizon:] = -1.0  # n0 - n_N <= n0 - corridor_lo
-    rows.setflags(write=False)
-    return rows
-
-
-_BANNER_LOCK = threading.Lock()
-_banner_done = False
-
-
-def _new_highs() -> Any:
-    """A silent ``highspy.Highs``: HiGHS prints a banner to fd 1 once per process, which would
-    end up in the middle of CLI output, so the first construction runs with fd 1 muted."""
-    global _banner_done
-    import highspy
-
-    with _BANNER_LOCK:
-        if _banner_done:
-            highs = highspy.Highs()
-        else:
-            sys.stdout.flush()
-            saved = os.dup(1)
-            try:
-                with open(os.devnull, "w") as devnull:
-                    os.dup2(devnull.fileno(), 1)
-                    highs = highspy.Highs()
-            finally:
-                os.dup2(saved, 1)
-                os.close(saved)
-            _banner_done = True
-    highs.setOptionValue("output_flag", False)
-    # stricter than the 1e-7 default, so an LP-feasible set passes a closed-form check at 1e-7
-    highs.setOptionValue("primal_feasibility_tolerance", 1e-9)
-    return highs
-
-
-class _HorizonLP:
-    """The feasibility LP for one horizon N, built once; each check changes only bounds."""
-
-    def __init__(self, horizon: int) -> None:
-        import highspy
-        import scipy.sparse as sparse
-
-        self.horizon = horizon
-        self._inf = highspy.kHighsInf
-        self._status = highspy.HighsModelStatus
-        self._highs = _new_highs()
-        cols = 2 * horizon
-        matrix = sparse.csc_matrix(_lp_rows(horizon))
-        lp = highspy.HighsLp()
-        lp.num_col_ = cols
-        lp.num_row_ = 4
-        lp.col_cost_ = np.zeros(cols)
-        lp.col_lower_ = np.zeros(cols)
-        lp.col_upper_ = np.zeros(cols)
-        lp.row_lower_ = np.full(4, -self._inf)
-        lp.row_upper_ = np.zeros(4)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = matrix.indptr
-        lp.a_matrix_.index_ = matrix.indices
-        lp.a_matrix_.value_ = matrix.data
-        self._highs.passModel(lp)
-        self._cols = np.arange(cols, dtype=np.int32)
-        self._rows = np.arange(4, dtype=np.int32)
-        self._row_lower = np.full(4, -self._inf)
-        self._lock = threading.Lock()
-
-    def solve(self, col_lower: np.ndarray, col_upper: np.ndarray,
-              row_upper: np.ndarray) -> tuple[bool, str]:
-        with self._lock:
-            highs = self._highs
-            highs.changeColsBounds(len(self._cols), self._cols, col_lower, col_upper)
-            highs.changeRowsBounds(4, self._rows, self._row_lower, row_upper)
-            highs.clearSolver()
-            highs.run()
-            status = highs.getModelStatus()
-            return status == self._status.kOptimal, highs.modelStatusToString(status)
-
-
-@lru_cache(maxsize=64)
-def _horizon_lp(horizon: int) -> _HorizonLP | None:
-    try:
-        return _HorizonLP(horizon)
-    except ImportError:
-        log.info("highspy is not installed; the feasibility LP uses scipy.optimize.linprog")
-        return None
-
-
 def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     horizon = ctx.horizon
     v0, n0 = ctx.speed_mps, ctx.lateral_offset_m
@@ -336,56 +261,62 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     dt = ctx.dt_s
     col_lower = np.concatenate([np.full(horizon, a_lo * dt), np.full(horizon, -r * dt)])
     col_upper = np.concatenate([np.full(horizon, a_hi * dt), np.full(horizon, r * dt)])
-    model = _horizon_lp(horizon)
+    model = horizon_lp(horizon)
     if model is not None:
         return model.solve(col_lower, col_upper, b_ub)
     from scipy.optimize import linprog
 
-    res = linprog(np.zeros(2 * horizon), A_ub=_lp_rows(horizon), b_ub=b_ub,
+    res = linprog(np.zeros(2 * horizon), A_ub=lp_rows(horizon), b_ub=b_ub,
                   bounds=list(zip(col_lower, col_upper, strict=True)), method="highs")
     return res.status == 0, str(res.message)
 
 
-def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext) -> list[str]:
-    """Breaches of the context's optional track limits (speed limit, braking kept)."""
+def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext,
+                   name: dict[str, str]) -> list[str]:
+    """Breaches of the context's optional track limits (speed limit, braking kept);
+    ``values`` keyed by slot, ``name`` the space's names of the slots."""
     out: list[str] = []
     limit = ctx.speed_limit_mps
     if limit is not None:
         if V_MIN in values and values[V_MIN] > limit + _LP_TOL:
-            out.append(f"v_min {values[V_MIN]:g} m/s is above the track's speed limit "
+            out.append(f"{name[V_MIN]} {values[V_MIN]:g} m/s is above the track's speed limit "
                        f"{limit:.3g} m/s (the car could not slow for its slowest corner)")
         if V_MAX in values and values[V_MAX] < -limit - _LP_TOL:
-            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the track's speed "
+            out.append(f"{name[V_MAX]} {values[V_MAX]:g} m/s reverses faster than the track's speed "
                        f"limit {limit:.3g} m/s allows")
     brake = ctx.min_brake_mps2
     if brake is not None and A_MIN in values and values[A_MIN] > -brake + _LP_TOL:
-        out.append(f"a_min {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
+        out.append(f"{name[A_MIN]} {values[A_MIN]:g} m/s^2 leaves less than {brake:g} m/s^2 of braking")
     kappa = ctx.max_curvature_radpm
     if kappa and ALAT in values:
         corner = math.sqrt(max(values[ALAT], 0.0) / kappa)
         if V_MIN in values and values[V_MIN] > corner + _LP_TOL:
-            out.append(f"v_min {values[V_MIN]:g} m/s is above the corner speed {corner:.3g} m/s "
-                       f"that alat_max {values[ALAT]:g} m/s^2 allows in the sharpest turn")
+            out.append(f"{name[V_MIN]} {values[V_MIN]:g} m/s is above the corner speed {corner:.3g} m/s "
+                       f"that {name[ALAT]} {values[ALAT]:g} m/s^2 allows in the sharpest turn")
         if V_MAX in values and values[V_MAX] < -corner - _LP_TOL:
-            out.append(f"v_max {values[V_MAX]:g} m/s reverses faster than the corner speed "
-                       f"{corner:.3g} m/s that alat_max {values[ALAT]:g} m/s^2 allows")
+            out.append(f"{name[V_MAX]} {values[V_MAX]:g} m/s reverses faster than the corner speed "
+                       f"{corner:.3g} m/s that {name[ALAT]} {values[ALAT]:g} m/s^2 allows")
     least = ctx.min_margin_m
     if least is not None and MARGIN in values and values[MARGIN] < least - _LP_TOL:
-        out.append(f"track_safety_margin {values[MARGIN]:g} m is below {least:g} m: the plan "
+        out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is below {least:g} m: the plan "
                    "could run along the wall")
     return out
 
 
-def check_feasibility(values: dict[str, float], ctx: FeasibilityContext) -> FeasibilityResult:
+def check_feasibility(values: dict[str, float], ctx: FeasibilityContext,
+                      space: ParameterSpace | None = None) -> FeasibilityResult:
     """Decide with an LP whether the MPC's constraints are satisfiable from ``ctx`` (and the
-    context's optional track limits hold)."""
+    context's optional track limits hold). ``values`` are keyed by the names of ``space``
+    (default: the built-in space), whose MPC slots say which parameter is which bound."""
     start = time.perf_counter()
-    iv = reachable_intervals(values, ctx)
+    space = _space(space)
+    name = _labels(space)
+    iv = reachable_intervals(values, ctx, space)
     feasible, status = _solve_lp(iv, ctx)
-    limit_reasons = _limit_reasons(values, ctx)
+    limit_reasons = _limit_reasons(space.by_slot(values), ctx, name)
     if limit_reasons:
         feasible = False
-    speed_reasons = [*(_speed_reasons(iv) if iv.speed_checked else []), *limit_reasons]
+    speed_reasons = [*(_speed_reasons(iv, name) if iv.speed_checked else []), *limit_reasons]
     corridor_reasons = _corridor_reasons(iv)
     reasons = [*speed_reasons, *corridor_reasons]
     if not feasible and not reasons:
@@ -430,14 +361,16 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     and ``-v_max - c1 alat_max <= c0`` (below the curve, so sufficient), and
     ``-margin <= -min_margin``; a row of zeros with bound 1 stands for a limit that is not set.
     """
-    index = {name: i for i, name in enumerate(space.names)}
+    position = {name: i for i, name in enumerate(space.names)}
+    index = {slot: position[name] for slot, name in space.bindings.items()}  # slot -> column
     rows = np.zeros((N_REPAIR_ROWS, len(space.names)))
     bounds = np.ones(N_REPAIR_ROWS)  # rows of zeros with bound 1 are always satisfied
-    labels = ("speed can be braked below v_max", "speed can reach v_min",
-              "v_min <= v_max", "a_min <= a_max", "v_min <= the track's speed limit",
-              "-v_max <= the track's speed limit", "a_min keeps the minimum braking",
-              "v_min fits the corner speed", "-v_max fits the corner speed",
-              "track_safety_margin >= its minimum")
+    n = _labels(space)
+    labels = (f"speed can be braked below {n[V_MAX]}", f"speed can reach {n[V_MIN]}",
+              f"{n[V_MIN]} <= {n[V_MAX]}", f"{n[A_MIN]} <= {n[A_MAX]}",
+              f"{n[V_MIN]} <= the track's speed limit", f"-{n[V_MAX]} <= the track's speed limit",
+              f"{n[A_MIN]} keeps the minimum braking", f"{n[V_MIN]} fits the corner speed",
+              f"-{n[V_MAX]} fits the corner speed", f"{n[MARGIN]} >= its minimum")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -455,8 +388,9 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
         rows[6, index[A_MIN]], bounds[6] = 1.0, -ctx.min_brake_mps2
     kappa = ctx.max_curvature_radpm
     if kappa and ALAT in index:
-        a_lo = max(space.parameters[ALAT].min, 0.0)
-        a_hi = max(space.parameters[ALAT].max, a_lo + 1e-9)
+        alat = space.parameters[space.slot(ALAT)]
+        a_lo = max(alat.min, 0.0)
+        a_hi = max(alat.max, a_lo + 1e-9)
         v_lo, v_hi = math.sqrt(a_lo / kappa), math.sqrt(a_hi / kappa)
         slope = (v_hi - v_lo) / (a_hi - a_lo)
         offset = v_lo - slope * a_lo
@@ -470,5 +404,5 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps
         n0, w_l, w_r = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
-        upper[MARGIN] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
+        upper[space.slot(MARGIN)] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
     return RepairConstraints(rows=rows, bounds=bounds, upper=upper, labels=labels)

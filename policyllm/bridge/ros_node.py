@@ -26,28 +26,16 @@ from std_msgs.msg import String
 
 from ..llm import Backend
 from ..sim.track import Track
-from ..spec import MPCSettings, Profile
+from ..spec import Profile
 from ..stages.pipeline import Pipeline
 from .frenet import FrenetSample
 from .reconfigure import ReconfigureLink, config_values
 from .rosenv import wait_for_master
-from .tuning import ForwardingAuditLog, TuningLayer
+from .tuning import ForwardingAuditLog, RemoteController, TuningLayer
 
-__all__ = ["RemoteController", "NodeOptions", "run_tuning_node", "sample_from_odometry"]
+__all__ = ["NodeOptions", "run_tuning_node", "sample_from_odometry"]
 
 log = logging.getLogger(__name__)
-
-
-class RemoteController:
-    """The pipeline's view of a controller in another process: it holds the MPC settings
-    and the set last handed over; the set reaches the real controller through the link."""
-
-    def __init__(self, settings: MPCSettings) -> None:
-        self.settings = settings
-        self.parameters: dict[str, float] = {}
-
-    def set_parameters(self, values: Mapping[str, float]) -> None:
-        self.parameters = dict(values)
 
 
 @dataclass

@@ -25,13 +25,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from ..spec import RosSettings
+from ..spec import MPCSettings, RosSettings
 from ..stages.audit import AuditLog
 from ..stages.pipeline import Pipeline
 from .frenet import FrenetConverter, FrenetSample
 from .stepper import PipelineStepper
 
-__all__ = ["ControllerError", "ControllerLink", "ForwardingAuditLog", "Health", "TuningLayer"]
+__all__ = ["ControllerError", "ControllerLink", "ForwardingAuditLog", "Health", "RemoteController",
+           "TuningLayer"]
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +65,23 @@ class ForwardingAuditLog(AuditLog):
             except Exception:  # noqa: BLE001 - publishing must not break the log; logged
                 log.exception("publishing an audit record failed")
         return data
+
+
+class RemoteController:
+    """The pipeline's view of a controller in another process: it holds the MPC settings
+    and the set last handed over; the set reaches the real controller through the link."""
+
+    def __init__(self, settings: MPCSettings) -> None:
+        self.settings = settings
+        self.parameters: dict[str, float] = {}
+
+    def set_parameters(self, values: Mapping[str, float]) -> None:
+        self.parameters = dict(values)
+
+    def horizon_plan(self) -> None:
+        """The remote MPC does not publish its plan: the guard checks feasibility without
+        one (its conservative, plan-free check)."""
+        return None
 
 
 @dataclass

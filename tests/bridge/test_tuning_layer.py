@@ -11,6 +11,7 @@ from decision_fakes import WordEmbedder
 from pipeline_fakes import pick
 
 from policyllm.bridge import ControllerError, FrenetConverter, TuningLayer
+from policyllm.bridge.tuning import RemoteController
 from policyllm.llm import ScriptedBackend
 from policyllm.rag import MemoryStore
 from policyllm.sim.loop import simulate
@@ -68,8 +69,9 @@ def memories():
 def make_layer(memories, link, clock, backend=None):
     backend = backend or ScriptedBackend([pick(behaviour="reverse", memory="reverse")],
                                          cycle=True)
-    pipe = Pipeline(PROFILE, TRACK, backend, memories=memories, embedder=WordEmbedder(),
-                    decision_cache_dir=False, latency="realtime", audit=AuditLog(None))
+    pipe = Pipeline(PROFILE, TRACK, backend, mpc=RemoteController(PROFILE.mpc),
+                    memories=memories, embedder=WordEmbedder(), decision_cache_dir=False,
+                    latency="realtime", audit=AuditLog(None))
     return TuningLayer(pipe, SETTINGS, link, clock=clock)
 
 

@@ -7,14 +7,15 @@ from typing import Any
 
 from ..resources import resource_dir
 from ..spec import ParameterSpace
+from .errors import ConstraintUnsupported
 from .gbnf import Grammar
-from .lark_grammar import lark_to_grammar
+from .lark_gbnf import lark_to_grammar
 from .outputs import DEFAULT_MAX_KEYS, ProposalForm, decision_json_schema, proposal_json_schema
 from .schema_grammar import schema_to_grammar
 from .types import Constraint, GrammarConstraint, JsonSchemaConstraint
 
 __all__ = ["load_grammar", "decision_constraint", "proposal_constraint", "grammar_names",
-           "longest_output_chars"]
+           "longest_output_chars", "constraint_grammar"]
 
 
 @lru_cache(maxsize=16)
@@ -49,10 +50,14 @@ def proposal_constraint(space: ParameterSpace, form: ProposalForm = "levels",
 def longest_output_chars(constraint: Constraint) -> int | None:
     """Characters of the longest output the constraint allows (None: unbounded). It bounds
     the tokens too: with ``max_tokens`` at least this, a constrained answer is never cut."""
-    return _grammar_of(constraint).longest()
+    return constraint_grammar(constraint).longest()
 
 
-def _grammar_of(constraint: Constraint) -> Grammar:
+def constraint_grammar(constraint: Constraint) -> Grammar:
+    """The grammar tree of a constraint (``schema_grammar`` for a JSON schema, lark's loader
+    and ``lark_gbnf`` for a lark grammar); ``.to_gbnf()`` gives llama.cpp's text."""
     if isinstance(constraint, JsonSchemaConstraint):
         return schema_to_grammar(constraint.schema)
-    return lark_to_grammar(constraint.lark)
+    if isinstance(constraint, GrammarConstraint):
+        return lark_to_grammar(constraint.lark)
+    raise ConstraintUnsupported(f"unknown constraint type {type(constraint).__name__}")

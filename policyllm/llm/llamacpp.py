@@ -25,18 +25,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .constraints import constraint_grammar
 from .errors import BackendResponseError, BackendTimeout, BackendUnavailable, ConstraintUnsupported
 from .forcing import ForcedText
 from .gbnf import Grammar
-from .lark_grammar import lark_to_grammar
 from .llamacpp_sampling import TokenChooser
-from .schema_grammar import schema_to_grammar
 from .types import (
     ChatMessage,
     Constraint,
     GenerationResult,
-    GrammarConstraint,
-    JsonSchemaConstraint,
     Prompt,
     as_messages,
 )
@@ -45,7 +42,6 @@ __all__ = [
     "LlamaCppBackend",
     "builtin_model_path",
     "resolve_model_path",
-    "constraint_to_gbnf",
     "BUILTIN_MODEL_PACKAGE",
     "BUILTIN_MODEL_FILE",
 ]
@@ -81,20 +77,6 @@ def resolve_model_path(model: str) -> Path:
     if not path.is_file():
         raise BackendUnavailable(f"GGUF model file not found: {path}")
     return path.resolve()
-
-
-def constraint_grammar(constraint: Constraint) -> Grammar:
-    """The grammar tree of a constraint (our compilers; see schema_grammar and lark_grammar)."""
-    if isinstance(constraint, JsonSchemaConstraint):
-        return schema_to_grammar(constraint.schema)
-    if isinstance(constraint, GrammarConstraint):
-        return lark_to_grammar(constraint.lark)
-    raise ConstraintUnsupported(f"unknown constraint type {type(constraint).__name__}")
-
-
-def constraint_to_gbnf(constraint: Constraint) -> str:
-    """GBNF text for a constraint."""
-    return constraint_grammar(constraint).to_gbnf()
 
 
 @dataclass

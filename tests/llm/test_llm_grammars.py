@@ -13,12 +13,13 @@ from policyllm.llm import (
     ConstraintUnsupported,
     Decision,
     decision_json_schema,
+    grammar_names,
     load_grammar,
     parse_output,
     proposal_json_schema,
     proposal_model,
 )
-from policyllm.llm.lark_grammar import lark_to_gbnf, lark_to_grammar
+from policyllm.llm.lark_gbnf import lark_parser, lark_to_gbnf, lark_to_grammar
 from policyllm.llm.schema_grammar import schema_to_gbnf, schema_to_grammar
 from policyllm.spec import default_profile
 
@@ -148,19 +149,49 @@ def test_lark_translation_subset():
     assert grammar.to_gbnf().startswith("root ::= ")
 
 
+def test_lark_translation_follows_lark_imports_and_regexps():
+    text = 'start: WORD ("," NUMBER)*\nNUMBER: /-?\\d{1,3}(\\.\\d+)?/\n%import common.WORD'
+    pattern = language(lark_to_grammar(text))
+    parser = lark_parser(text)
+    for ok in ("abc", "Hi,12,-3.25", "x,999"):
+        assert pattern.fullmatch(ok)
+        parser.parse(ok)  # lark itself accepts what the translation accepts
+    for bad in ("", "abc,", "ab,1234", "a,1."):
+        assert not pattern.fullmatch(bad)
+
+
 @pytest.mark.parametrize(
     "source",
     [
-        "start: WORD\n%import common.WORD",
         'start: "a"i',
-        "start: /a+b/",
+        "start: /a+b/i",
+        "start: /^a$/",
         "start: missing_rule",
         "greeting: \"hi\"",
+        'start: "a" " "\n%ignore " "',
+        "start: /[^\\w]/",
     ],
 )
 def test_lark_translation_rejects_what_it_cannot_express(source):
     with pytest.raises(ConstraintUnsupported):
         lark_to_gbnf(source)
+
+
+@pytest.mark.parametrize("name", grammar_names())
+def test_every_shipped_grammar_translates_to_bounded_gbnf(name):
+    text = load_grammar(name).lark
+    gbnf = lark_to_gbnf(text)
+    assert gbnf.startswith("root ::= ")
+    assert lark_to_grammar(text).longest() is not None  # bounded: max_tokens never cuts it
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_shipped_grammar_languages_agree_with_lark(data):
+    name = data.draw(st.sampled_from(grammar_names()))
+    text = load_grammar(name).lark
+    sample = data.draw(st.from_regex(language(lark_to_grammar(text)), fullmatch=True))
+    lark_parser(text).parse(sample)
 
 
 def test_max_properties_bounds_the_key_count():

@@ -7,11 +7,13 @@ import pytest
 
 from policyllm.llm import (
     Decision,
+    GrammarConstraint,
     decision_constraint,
     generate_typed,
     proposal_constraint,
     proposal_model,
 )
+from policyllm.llm.lark_gbnf import lark_parser
 from policyllm.llm.llamacpp import LlamaCppBackend
 from policyllm.llm.sample_prompts import decision_prompts, tuner_prompts
 from policyllm.spec import default_profile
@@ -44,12 +46,17 @@ def test_every_output_parses_into_its_typed_model():
     assert len(cases) >= 50
     failures = []
     tokens = []
+    lark_checked = 0
     for prompt, model, constraint in cases:
-        typed = generate_typed(backend, prompt.messages, model, constraint, timeout_s=900)  # a busy shared CPU can be very slow
+        typed = generate_typed(backend, prompt.messages, model, constraint, timeout_s=900)  # busy CPU
         assert isinstance(typed.value, model)
+        if isinstance(constraint, GrammarConstraint):
+            lark_parser(constraint.lark).parse(typed.result.text)  # lark itself accepts it
+            lark_checked += 1
         if model is Decision:
             tokens.append(typed.result.output_tokens)
         if typed.result.finish_reason != "stop":
             failures.append(typed.result.text)
     assert failures == []
+    assert lark_checked >= 29  # every decision, including the explained grammar
     assert max(tokens) <= 40, tokens  # the decision answer stays short

@@ -19,6 +19,12 @@ def make_backend(settings: BackendSettings | None = None, *,
     file ``settings.model``.
     """
     settings = settings or BackendSettings()
+    if settings.kind == "llamacpp" and settings.constraint_engine == "outlines":
+        from .outlines_backend import OutlinesBackend
+
+        return OutlinesBackend(settings.model, n_ctx=settings.n_ctx, threads=settings.threads,
+                               temperature=settings.temperature, seed=settings.seed,
+                               timeout_s=settings.timeout_s)
     if settings.kind == "llamacpp":
         from .llamacpp import LlamaCppBackend
 
@@ -32,7 +38,8 @@ def make_backend(settings: BackendSettings | None = None, *,
             raise BackendUnavailable("backend.kind openai needs backend.base_url")
         return OpenAIBackend(settings.base_url, settings.model, api_key_env=settings.api_key_env,
                              temperature=settings.temperature, seed=settings.seed,
-                             timeout_s=settings.timeout_s)
+                             timeout_s=settings.timeout_s,
+                             structured_output=settings.structured_output)
     if settings.kind == "scripted":
         from .scripted import ScriptedBackend, load_script
 

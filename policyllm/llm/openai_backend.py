@@ -1,21 +1,28 @@
-"""Any OpenAI-compatible chat-completions server (llama.cpp server, vLLM, Ollama, OpenAI).
+"""Any OpenAI-compatible chat-completions server (OpenAI, vLLM, llama.cpp's llama-server,
+llama-cpp-python's server, Ollama), through the ``openai`` client.
 
-Structured output goes through ``response_format = {"type": "json_schema", ...}``; lark
-grammars have no standard HTTP form and raise ConstraintUnsupported. Replies are streamed
-(server-sent events) so time to first token is measured and the timeout is checked between
-chunks; a server that ignores ``stream`` and answers with one JSON body works too.
-Standard library only (urllib).
+Servers take structured output in different forms, so the form is negotiated at the first-use
+self-check (``structured.generate_typed``), in this order:
+
+- ``json_schema``: ``response_format = {"type": "json_schema", ...}`` (OpenAI, vLLM,
+  llama-server);
+- ``json_object``: ``response_format = {"type": "json_object", "schema": ...}``
+  (llama-cpp-python's server, which answers ``json_schema`` with HTTP 500);
+- ``grammar``: a GBNF ``grammar`` field compiled by our own compilers (llama-server and
+  llama-cpp-python's server take one); a lark grammar constraint can only go this way.
+
+The first form whose answer parses into the typed model is kept for the backend's life;
+``structured_output`` fixes it instead. Replies are streamed so that the time to the first token
+is measured and the timeout is checked between chunks.
 """
 
 from __future__ import annotations
 
-import json
+import logging
 import os
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal, get_args
 
 from .errors import BackendResponseError, BackendTimeout, BackendUnavailable, ConstraintUnsupported
 from .types import (
@@ -27,20 +34,32 @@ from .types import (
     as_messages,
 )
 
-__all__ = ["OpenAIBackend"]
+__all__ = ["OpenAIBackend", "StructuredForm", "STRUCTURED_FORMS"]
+
+log = logging.getLogger(__name__)
+
+StructuredForm = Literal["json_schema", "json_object", "grammar"]
+STRUCTURED_FORMS: tuple[StructuredForm, ...] = get_args(StructuredForm)
 
 
 class OpenAIBackend:
-    """Chat completions over HTTP; ``api_key_env`` names the variable holding the key."""
+    """Chat completions over HTTP; ``api_key_env`` names the variable holding the key.
+
+    ``structured_output`` is ``"auto"`` (negotiate at the self-check) or one of
+    ``STRUCTURED_FORMS``.
+    """
 
     kind = "openai"
-    supports_grammar = False
+    supports_grammar = False  # lark grammars are sent only once the "grammar" form is chosen
 
     def __init__(self, base_url: str, model: str, *, api_key_env: str | None = None,
                  temperature: float = 0.0, seed: int | None = 0, timeout_s: float = 30.0,
-                 stream: bool = True, strict_schema: bool = False) -> None:
+                 stream: bool = True, strict_schema: bool = False,
+                 structured_output: str = "auto") -> None:
         if not base_url:
             raise BackendUnavailable("the openai backend needs backend.base_url")
+        if structured_output != "auto" and structured_output not in STRUCTURED_FORMS:
+            raise ValueError(f"structured_output must be auto or one of {STRUCTURED_FORMS}")
         self.base_url = base_url.rstrip("/")
         self.model_name = model
         self.api_key_env = api_key_env
@@ -49,53 +68,92 @@ class OpenAIBackend:
         self.timeout_s = timeout_s  # [s] default per call
         self.stream = stream
         self.strict_schema = strict_schema
+        self.fixed_form = structured_output != "auto"
+        self.structured_form: StructuredForm | None = (
+            structured_output if self.fixed_form else None)  # type: ignore[assignment]
+        self._client: Any = None
 
-    def _headers(self) -> dict[str, str]:
-        headers = {"Content-Type": "application/json", "Accept": "text/event-stream, application/json"}
-        if self.api_key_env:
-            key = os.environ.get(self.api_key_env)
-            if not key:
-                raise BackendUnavailable(
-                    f"the environment variable {self.api_key_env} (backend.api_key_env) is not set"
-                )
-            headers["Authorization"] = f"Bearer {key}"
-        return headers
+    # ------------------------------------------------------------------ negotiation
+    def structured_forms(self, constraint: Constraint) -> tuple[StructuredForm, ...]:
+        """The forms worth trying for ``constraint``: one once settled, all before."""
+        if isinstance(constraint, GrammarConstraint):
+            return ("grammar",)
+        if self.structured_form is not None:
+            return (self.structured_form,)
+        return STRUCTURED_FORMS
 
-    def _body(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
-              temperature: float | None, seed: int | None, stop: Sequence[str] | None
-              ) -> dict[str, Any]:
+    def use_form(self, form: StructuredForm | None) -> None:
+        """Send structured output as ``form`` from now on (None: undecided again)."""
+        if self.fixed_form and form != self.structured_form:
+            raise ValueError(f"structured_output is fixed to {self.structured_form}")
+        self.structured_form = form
+
+    def _constraint_fields(self, constraint: Constraint | None) -> dict[str, Any]:
+        if constraint is None:
+            return {}
+        if isinstance(constraint, GrammarConstraint):
+            form: StructuredForm = "grammar"
+        elif isinstance(constraint, JsonSchemaConstraint):
+            form = self.structured_form or STRUCTURED_FORMS[0]
+        else:
+            raise ConstraintUnsupported(f"unknown constraint type {type(constraint).__name__}")
+        if form == "json_schema":
+            return {"response_format": {
+                "type": "json_schema",
+                "json_schema": {"name": _schema_name(constraint.name),
+                                "schema": dict(constraint.schema),  # type: ignore[union-attr]
+                                "strict": self.strict_schema},
+            }}
+        if form == "json_object":
+            return {"response_format": {"type": "json_object",
+                                        "schema": dict(constraint.schema)}}  # type: ignore[union-attr]
+        from .constraints import constraint_grammar
+
+        return {"extra_body": {"grammar": constraint_grammar(constraint).to_gbnf()}}
+
+    # ------------------------------------------------------------------ client
+    def _get_client(self) -> Any:
+        if self._client is None:
+            try:
+                import openai
+            except ImportError as exc:
+                raise BackendUnavailable(f"the openai client is not importable: {exc}") from exc
+            key = "unused"  # local servers take any key; the client insists on one
+            if self.api_key_env:
+                key = os.environ.get(self.api_key_env, "")
+                if not key:
+                    raise BackendUnavailable(f"the environment variable {self.api_key_env} "
+                                             "(backend.api_key_env) is not set")
+            self._client = openai.OpenAI(base_url=self.base_url, api_key=key, max_retries=0,
+                                         timeout=self.timeout_s)
+        return self._client
+
+    def _request(self, prompt: Prompt, constraint: Constraint | None, max_tokens: int,
+                 temperature: float | None, seed: int | None, stop: Sequence[str] | None
+                 ) -> dict[str, Any]:
         messages = as_messages(prompt)
         if messages is None:
-            messages_json = [{"role": "user", "content": str(prompt)}]
+            payload = [{"role": "user", "content": str(prompt)}]
         else:
-            messages_json = [{"role": m.role, "content": m.content} for m in messages]
-        body: dict[str, Any] = {
+            payload = [{"role": m.role, "content": m.content} for m in messages]
+        request: dict[str, Any] = {
             "model": self.model_name,
-            "messages": messages_json,
+            "messages": payload,
             "max_tokens": max_tokens,
             "temperature": self.temperature if temperature is None else temperature,
             "stream": self.stream,
         }
         if self.stream:
-            body["stream_options"] = {"include_usage": True}
+            request["stream_options"] = {"include_usage": True}
         chosen_seed = self.seed if seed is None else seed
         if chosen_seed is not None:
-            body["seed"] = chosen_seed
+            request["seed"] = chosen_seed
         if stop:
-            body["stop"] = list(stop)
-        if isinstance(constraint, GrammarConstraint):
-            raise ConstraintUnsupported(
-                f"the openai backend cannot apply the lark grammar {constraint.name!r}; "
-                "use a JSON schema constraint"
-            )
-        if isinstance(constraint, JsonSchemaConstraint):
-            body["response_format"] = {
-                "type": "json_schema",
-                "json_schema": {"name": _schema_name(constraint.name), "schema": constraint.schema,
-                                "strict": self.strict_schema},
-            }
-        return body
+            request["stop"] = list(stop)
+        request.update(self._constraint_fields(constraint))
+        return request
 
+    # ------------------------------------------------------------------ generation
     def generate(
         self,
         prompt: Prompt,
@@ -107,129 +165,98 @@ class OpenAIBackend:
         stop: Sequence[str] | None = None,
         timeout_s: float | None = None,
     ) -> GenerationResult:
+        import openai
+
         limit = self.timeout_s if timeout_s is None else timeout_s
-        body = self._body(prompt, constraint, max_tokens, temperature, seed, stop)
-        request = urllib.request.Request(
-            f"{self.base_url}/chat/completions", data=json.dumps(body).encode(),
-            headers=self._headers(), method="POST",
-        )
+        request = self._request(prompt, constraint, max_tokens, temperature, seed, stop)
         start = time.perf_counter()
-        deadline = start + limit
 
         def timed_out() -> BackendTimeout:
-            elapsed = time.perf_counter() - start
             return BackendTimeout(f"{self.base_url} did not finish within {limit:g} s",
-                                  elapsed, limit)
+                                  time.perf_counter() - start, limit)
 
         try:
-            response = urllib.request.urlopen(request, timeout=max(limit, 1e-3))  # noqa: S310
-        except urllib.error.HTTPError as exc:
-            detail = exc.read()[:300].decode(errors="replace")
-            raise BackendResponseError(f"HTTP {exc.code} from {self.base_url}: {detail}") from None
-        except TimeoutError:
+            reply = self._get_client().chat.completions.create(timeout=max(limit, 1e-3),
+                                                               **request)
+            if self.stream:
+                text, ttft, usage, finish, chunks = self._read_stream(reply, start, limit,
+                                                                      timed_out)
+            else:
+                text, ttft, usage, finish, chunks = self._read_reply(reply)
+        except openai.APITimeoutError:
             raise timed_out() from None
-        except urllib.error.URLError as exc:
-            if isinstance(exc.reason, TimeoutError):
-                raise timed_out() from None
-            raise BackendUnavailable(f"cannot reach {self.base_url}: {exc.reason}") from None
-        except OSError as exc:
+        except openai.APIStatusError as exc:
+            detail = str(exc.message)[:300]
+            raise BackendResponseError(
+                f"HTTP {exc.status_code} from {self.base_url}: {detail}") from None
+        except openai.APIConnectionError as exc:
             raise BackendUnavailable(f"cannot reach {self.base_url}: {exc}") from None
-        with response:
-            kind = response.headers.get("Content-Type", "")
-            try:
-                if "text/event-stream" in kind:
-                    parts = self._read_stream(response, start, deadline, timed_out)
-                else:
-                    parts = self._read_body(response, start, deadline, timed_out)
-            except TimeoutError:
-                raise timed_out() from None
-        text, ttft, usage, finish = parts
+        except openai.APIError as exc:
+            raise BackendResponseError(f"{self.base_url} sent a bad reply: {exc}") from None
+        if time.perf_counter() - start > limit:
+            raise timed_out()
         for marker in stop or ():  # servers apply stop themselves; this covers those that don't
             if marker and marker in text:
                 text = text[: text.index(marker)]
                 finish = "stop"
         latency = time.perf_counter() - start
-        prompt_tokens = int(usage.get("prompt_tokens", 0) or 0)
-        output_tokens = int(usage.get("completion_tokens", 0) or 0)
+        # without usage (llama-cpp-python streams none) a content chunk counts as one token
+        output_tokens = usage.get("completion_tokens") if usage else chunks
         return GenerationResult(
             text=text,
-            prompt_tokens=prompt_tokens,
-            output_tokens=output_tokens,
-            ttft_s=latency if ttft is None else ttft,
+            prompt_tokens=int(usage.get("prompt_tokens") or 0) if usage else 0,
+            output_tokens=int(output_tokens or 0),
+            ttft_s=latency if ttft is None else min(ttft, latency),
             latency_s=latency,
             finish_reason="length" if finish == "length" else "stop",
             backend=self.kind,
             model=self.model_name,
             constrained=constraint is not None,
-            extra={"usage_reported": bool(usage)},
+            extra={"usage_reported": bool(usage), "structured_form":
+                   None if constraint is None else self._form_of(constraint)},
         )
 
-    @staticmethod
-    def _set_read_timeout(response: Any, seconds: float) -> None:
-        """Shrink the socket's read timeout to the time left (best effort)."""
-        raw = getattr(getattr(response, "fp", None), "raw", None)
-        sock = getattr(raw, "_sock", None)
-        if sock is not None:
-            sock.settimeout(max(seconds, 1e-3))
+    def _form_of(self, constraint: Constraint) -> str:
+        if isinstance(constraint, GrammarConstraint):
+            return "grammar"
+        return self.structured_form or STRUCTURED_FORMS[0]
 
-    def _read_stream(self, response: Any, start: float, deadline: float, timed_out: Any
-                     ) -> tuple[str, float | None, dict[str, Any], str]:
+    @staticmethod
+    def _read_stream(stream: Any, start: float, limit: float, timed_out: Any
+                     ) -> tuple[str, float | None, dict[str, Any], str, int]:
+        """Text, time to first token [s], usage, finish reason and content chunks."""
         pieces: list[str] = []
         ttft: float | None = None
         usage: dict[str, Any] = {}
         finish = ""
-        while True:
-            left = deadline - time.perf_counter()
-            if left <= 0:
-                raise timed_out()
-            self._set_read_timeout(response, left)
-            line = response.readline()
-            if not line:
-                break
-            line = line.strip()
-            if not line.startswith(b"data:"):
-                continue
-            payload = line[5:].strip()
-            if payload == b"[DONE]":
-                break
-            chunk = _json_object(payload, "stream chunk")
-            if chunk.get("usage"):
-                usage = chunk["usage"]
-            for choice in chunk.get("choices") or []:
-                delta = (choice.get("delta") or {}).get("content") or ""
-                if delta:
-                    if ttft is None:
-                        ttft = time.perf_counter() - start
-                    pieces.append(delta)
-                finish = choice.get("finish_reason") or finish
-        if time.perf_counter() > deadline:
-            raise timed_out()
-        return "".join(pieces), ttft, usage, finish
+        deadline = start + limit
+        try:
+            for chunk in stream:
+                now = time.perf_counter()
+                if now > deadline:
+                    raise timed_out()
+                if chunk.usage is not None:
+                    usage = chunk.usage.model_dump()
+                for choice in chunk.choices or ():
+                    delta = choice.delta.content if choice.delta is not None else None
+                    if delta:
+                        if ttft is None:
+                            ttft = now - start
+                        pieces.append(delta)
+                    finish = choice.finish_reason or finish
+        finally:
+            stream.close()
+        return "".join(pieces), ttft, usage, finish, len(pieces)
 
-    def _read_body(self, response: Any, start: float, deadline: float, timed_out: Any
-                   ) -> tuple[str, float | None, dict[str, Any], str]:
-        self._set_read_timeout(response, deadline - time.perf_counter())
-        data = _json_object(response.read(), "response")
-        if time.perf_counter() > deadline:
-            raise timed_out()
-        choices = data.get("choices") or []
-        if not choices:
-            raise BackendResponseError(f"{self.base_url} answered without choices: {data!r:.200}")
-        message = choices[0].get("message") or {}
-        text = message.get("content")
+    def _read_reply(self, reply: Any) -> tuple[str, float | None, dict[str, Any], str, int]:
+        if not reply.choices:
+            raise BackendResponseError(f"{self.base_url} answered without choices")
+        choice = reply.choices[0]
+        text = choice.message.content if choice.message is not None else None
         if not isinstance(text, str):
             raise BackendResponseError(f"{self.base_url} answered without message content")
-        return text, None, data.get("usage") or {}, choices[0].get("finish_reason") or ""
-
-
-def _json_object(raw: bytes, what: str) -> dict[str, Any]:
-    try:
-        data = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BackendResponseError(f"the server sent a malformed {what}: {exc}") from None
-    if not isinstance(data, dict):
-        raise BackendResponseError(f"the server sent a {what} that is not a JSON object")
-    return data
+        usage = reply.usage.model_dump() if reply.usage is not None else {}
+        return text, None, usage, choice.finish_reason or "", 0
 
 
 def _schema_name(name: str) -> str:

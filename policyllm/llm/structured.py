@@ -4,10 +4,16 @@ The first call of a backend under a given constraint is its self-check: when tha
 not parse into the typed model, the backend evidently ignores the constraint and
 ConstraintNotApplied is raised (instead of handing junk to the stage). Later failures raise
 OutputParseError. Parsing is ``json.loads`` + ``model_validate``, nothing else.
+
+A backend that can send a constraint in several forms (``structured_forms`` / ``use_form``, the
+OpenAI-compatible backend: ``json_schema``, ``json_object`` + ``schema``, ``grammar``) has the
+form negotiated here: at the self-check each form is tried in turn, and the first one the server
+accepts and whose answer parses is kept.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import weakref
 from collections.abc import Sequence
@@ -17,7 +23,7 @@ from typing import Generic, TypeVar
 from pydantic import BaseModel
 
 from .constraints import longest_output_chars
-from .errors import ConstraintNotApplied, OutputParseError
+from .errors import BackendResponseError, ConstraintNotApplied, OutputParseError
 from .outputs import parse_output
 from .types import Backend, Constraint, GenerationResult, JsonSchemaConstraint, Prompt
 
@@ -25,6 +31,7 @@ __all__ = ["TypedResult", "generate_typed", "self_check", "is_verified", "forget
            "token_budget"]
 
 M = TypeVar("M", bound=BaseModel)
+log = logging.getLogger(__name__)
 
 _verified: weakref.WeakKeyDictionary[object, set[str]] = weakref.WeakKeyDictionary()
 _lock = threading.Lock()
@@ -97,8 +104,12 @@ def generate_typed(
     first = not is_verified(backend, constraint, model)
     if max_tokens is None:
         max_tokens = token_budget(constraint)
-    result = backend.generate(prompt, constraint=constraint, max_tokens=max_tokens,
-                              temperature=temperature, seed=seed, stop=stop, timeout_s=timeout_s)
+    options = {"constraint": constraint, "max_tokens": max_tokens, "temperature": temperature,
+               "seed": seed, "stop": stop, "timeout_s": timeout_s}
+    forms = _forms(backend, constraint) if first else ()
+    if len(forms) > 1:
+        return _negotiate(backend, prompt, model, forms, options)
+    result = backend.generate(prompt, **options)
     try:
         value = parse_output(result.text, model, result.finish_reason)
     except OutputParseError as exc:
@@ -114,6 +125,42 @@ def generate_typed(
     if first:
         _mark(backend, constraint, model)
     return TypedResult(value, result)
+
+
+def _forms(backend: Backend, constraint: Constraint) -> tuple[str, ...]:
+    forms = getattr(backend, "structured_forms", None)
+    return tuple(forms(constraint)) if callable(forms) else ()
+
+
+def _negotiate(backend: Backend, prompt: Prompt, model: type[M], forms: Sequence[str],
+               options: dict[str, object]) -> TypedResult[M]:
+    """Try each structured-output form; keep the first the server takes and applies."""
+    failures: list[str] = []
+    last_text = ""
+    for form in forms:
+        backend.use_form(form)  # type: ignore[attr-defined]
+        try:
+            result = backend.generate(prompt, **options)  # type: ignore[arg-type]
+            value = parse_output(result.text, model, result.finish_reason)
+        except BackendResponseError as exc:  # e.g. HTTP 500: the server refuses this form
+            failures.append(f"{form}: {exc}")
+            continue
+        except OutputParseError as exc:  # taken but not applied
+            failures.append(f"{form}: {exc}")
+            last_text = exc.text
+            continue
+        log.info("%s backend (%s): structured output as %s (tried: %s)", backend.kind,
+                 backend.model_name, form, "; ".join(failures) or "first form worked")
+        _mark(backend, options["constraint"], model)  # type: ignore[arg-type]
+        return TypedResult(value, result)
+    backend.use_form(None)  # type: ignore[attr-defined]
+    constraint = options["constraint"]
+    raise ConstraintNotApplied(
+        f"self-check failed: the {backend.kind} backend ({backend.model_name}) applied the "
+        f"{getattr(constraint, 'name', '')!r} constraint in none of its forms: "
+        + " | ".join(failures),
+        last_text,
+    )
 
 
 def self_check(

@@ -97,6 +97,12 @@ class BackendSettings(_Section):
     temperature: float = Field(0.0, ge=0, le=2)
     seed: int = 0
     timeout_s: float = Field(30.0, gt=0)
+    constraint_engine: Literal["llamacpp", "outlines"] = Field(
+        "llamacpp", description="kind llamacpp: who applies the output constraint (outlines "
+                                "needs the [outlines] extra)")
+    structured_output: Literal["auto", "json_schema", "json_object", "grammar"] = Field(
+        "auto", description="kind openai: how the constraint is sent; auto negotiates it at "
+                            "the first-use self-check")
 
 
 class Profile(_Section):

@@ -1,32 +1,50 @@
-"""A local stand-in for an OpenAI-compatible server (http.server on 127.0.0.1 in a thread)."""
+"""A fake OpenAI-compatible server for fast unit tests (http.server on 127.0.0.1 in a thread).
+
+It is not a model: it answers with fixed text. The contract tests run against the real
+llama-cpp-python server (``conftest.llama_server``); this fake only checks what the backend sends
+and how it reads replies and errors, in milliseconds.
+"""
 
 from __future__ import annotations
 
 import json
 import threading
 import time
-from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 GOOD_DECISION = '{"adhering":false,"action":"change","instruction":"move to the centerline"}'
 
 
-def compliant_reply(body: dict[str, Any]) -> str:
-    """Like a server that applies response_format: JSON when a schema is asked for."""
+PROSE = "The car drifts left; it should move back to the centerline."
+
+
+def form_of(body: dict[str, Any]) -> str | None:
+    """The structured-output form a request uses (None: free text)."""
+    if "grammar" in body:
+        return "grammar"
     fmt = body.get("response_format") or {}
     if fmt.get("type") == "json_schema":
-        return GOOD_DECISION
-    return "The car drifts left; it should move back to the centerline."
+        return "json_schema"
+    if fmt.get("type") == "json_object" and "schema" in fmt:
+        return "json_object"
+    return None
 
 
-class StandinServer:
-    """Serves ``POST /v1/chat/completions``; records every request body and header set."""
+class FakeOpenAIServer:
+    """Serves ``POST /v1/chat/completions``; records every request body and header set.
 
-    def __init__(self, reply: Callable[[dict[str, Any]], str] = compliant_reply, *,
-                 stream: bool = True, delay_s: float = 0.0, status: int = 200,
-                 usage: bool = True) -> None:
+    Forms in ``refuse`` get HTTP 500 (as llama-cpp-python's server answers ``json_schema``);
+    forms in ``ignore`` get prose (a server that drops the field); others get ``reply``.
+    """
+
+    def __init__(self, reply: str = GOOD_DECISION, *, stream: bool = True,
+                 delay_s: float = 0.0, status: int = 200, usage: bool = True,
+                 refuse: frozenset[str] = frozenset(), ignore: frozenset[str] = frozenset()
+                 ) -> None:
         self.reply = reply
+        self.refuse = refuse
+        self.ignore = ignore
         self.stream = stream
         self.delay_s = delay_s
         self.status = status
@@ -41,7 +59,7 @@ class StandinServer:
     def url(self) -> str:
         return f"http://127.0.0.1:{self._server.server_address[1]}/v1"
 
-    def __enter__(self) -> StandinServer:
+    def __enter__(self) -> FakeOpenAIServer:
         self._thread.start()
         return self
 
@@ -60,19 +78,20 @@ class StandinServer:
                 length = int(self.headers.get("Content-Length", 0))
                 body = json.loads(self.rfile.read(length))
                 outer.requests.append(body)
-                outer.headers.append(dict(self.headers))
+                outer.headers.append({k.lower(): v for k, v in self.headers.items()})
                 if self.path != "/v1/chat/completions":
                     self.send_error(404)
                     return
-                if outer.status != 200:
-                    self.send_response(outer.status)
+                form = form_of(body)
+                if outer.status != 200 or form in outer.refuse:
+                    self.send_response(outer.status if outer.status != 200 else 500)
                     self.send_header("Content-Type", "application/json")
                     self.end_headers()
-                    self.wfile.write(b'{"error":{"message":"stand-in failure"}}')
+                    self.wfile.write(b'{"error":{"message":"fake failure"}}')
                     return
                 if outer.delay_s:
                     time.sleep(outer.delay_s)
-                text = outer.reply(body)
+                text = PROSE if form is None or form in outer.ignore else outer.reply
                 words = len(" ".join(m["content"] for m in body["messages"]).split())
                 usage = {"prompt_tokens": words, "completion_tokens": max(1, len(text) // 4)}
                 if outer.stream and body.get("stream"):

@@ -13,6 +13,7 @@ negated character categories.
 
 from __future__ import annotations
 
+import json
 import re
 import re._constants as sre_c  # the stdlib regex parser's opcodes
 import re._parser as sre_parse  # the stdlib regex parser (what ``re.compile`` itself uses)
@@ -25,9 +26,9 @@ from lark.grammar import NonTerminal, Terminal
 from lark.load_grammar import GrammarBuilder, PatternRE, PatternStr, _literal_to_pattern
 
 from .errors import ConstraintUnsupported
-from .gbnf import Cls, Grammar, Lit, Node, Ref, Rep, alt, opt, seq
+from .gbnf import EMPTY, Alt, Cls, Grammar, Lit, Node, Ref, Rep, Seq, alt, opt, seq
 
-__all__ = ["lark_to_grammar", "lark_to_gbnf", "lark_parser", "gbnf_rule_name"]
+__all__ = ["lark_to_grammar", "lark_to_gbnf", "lark_parser", "gbnf_rule_name", "grammar_to_lark"]
 
 
 def gbnf_rule_name(name: str) -> str:
@@ -210,3 +211,55 @@ def _char_class(items: list[tuple[Any, Any]], where: str) -> Cls:
         # [^\w] would admit non-ASCII word characters that Python's \w refuses
         raise ConstraintUnsupported(f"{where}: negated character categories are not supported")
     return Cls(tuple(ranges), negated)
+
+
+# ----------------------------------------------------------------------------- tree → lark
+
+
+def grammar_to_lark(grammar: Grammar) -> str:
+    """The grammar tree as lark text in the dialect llguidance reads (``x{m,n}`` repeats), so
+    that outlines' CFG engine holds the output to exactly the language llama.cpp gets."""
+    order = ["root"] + sorted(n for n in grammar.rules if n != "root")
+    return "\n".join(f"{_lark_name(n)}: {_lark(grammar.rules[n], False)}" for n in order) + "\n"
+
+
+def _lark_name(name: str) -> str:
+    return "start" if name == "root" else name.replace("-", "_")
+
+
+def _lark_class_char(ch: str) -> str:
+    if ch in "\\]^-[/":
+        return "\\" + ch
+    if ord(ch) < 0x20 or ord(ch) == 0x7F:
+        return f"\\x{ord(ch):02x}"
+    return ch
+
+
+def _lark(node: Node, binds: bool) -> str:
+    if isinstance(node, Lit):
+        return json.dumps(node.text) if node.text else "\"\""
+    if isinstance(node, Ref):
+        return _lark_name(node.name)
+    if isinstance(node, Cls):
+        body = "".join(_lark_class_char(a) if a == b else
+                       f"{_lark_class_char(a)}-{_lark_class_char(b)}" for a, b in node.ranges)
+        return "/[" + ("^" if node.negated else "") + body + "]/"
+    if isinstance(node, Seq):
+        text = " ".join(_lark(i, True) for i in node.items)
+        return f"({text})" if binds else text
+    if isinstance(node, Alt):
+        items = [i for i in node.items if i != EMPTY]
+        text = " | ".join(_lark(i, False) for i in items)
+        if len(items) < len(node.items):
+            return f"({text})?"
+        return f"({text})" if binds else text
+    if isinstance(node, Rep):
+        inner = _lark(node.item, True)
+        if (node.low, node.high) == (0, 1):
+            return inner + "?"
+        if (node.low, node.high) == (0, None):
+            return inner + "*"
+        if (node.low, node.high) == (1, None):
+            return inner + "+"
+        return f"{inner}{{{node.low},{'' if node.high is None else node.high}}}"
+    raise TypeError(f"unknown grammar node {node!r}")

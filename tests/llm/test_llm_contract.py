@@ -1,5 +1,6 @@
-"""The backend contract, run against every backend: scripted, openai (local stand-in server)
-and llama.cpp with the built-in model (slow)."""
+"""The backend contract, run against every backend: scripted, and (slow) the real ones:
+llama.cpp with the built-in model under each constraint engine (llama.cpp grammars, outlines),
+and the openai client against llama-cpp-python's own server on the built-in model."""
 
 from __future__ import annotations
 
@@ -8,51 +9,74 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from llm_standin import GOOD_DECISION, StandinServer
 
 from policyllm.llm import (
     Backend,
     BackendTimeout,
     ChatMessage,
+    ConstraintNotApplied,
     Decision,
     GenerationResult,
     ScriptedBackend,
     decision_constraint,
     generate_typed,
+    make_backend,
+    proposal_constraint,
+    proposal_model,
+    self_check,
 )
-from policyllm.llm.openai_backend import OpenAIBackend
+from policyllm.llm.outlines_backend import outlines_available
+from policyllm.spec import BackendSettings, default_profile
 
+GOOD_DECISION = '{"adhering":false,"action":"change","instruction":"move to the centerline"}'
 MESSAGES = [
     ChatMessage("system", "You check whether a car does what was asked. Answer in JSON."),
     ChatMessage("user", "Instruction: stay on the centerline\nd_pos [m]: 0.80 0.90 0.95\n"
                         "Does the car follow the instruction?"),
 ]
+GOOD_PROPOSAL = '{"v_max":1.25}'
 FREE_TEXT = "The car drifts to the left of the centerline."
+SPACE = default_profile().parameters
 
-BACKENDS = ["scripted", "openai", pytest.param("llamacpp", marks=pytest.mark.slow)]
+_no_outlines = outlines_available()
+BACKENDS = [
+    "scripted",
+    pytest.param("llamacpp", marks=pytest.mark.slow),
+    pytest.param("outlines", marks=[pytest.mark.slow, pytest.mark.skipif(
+        _no_outlines is not None, reason=f"the [outlines] extra is missing: {_no_outlines}")]),
+    pytest.param("openai", marks=pytest.mark.slow),
+]
 
 
-@contextmanager
-def make(kind: str, delay_s: float = 0.0) -> Iterator[Backend]:
-    if kind == "scripted":
-        yield ScriptedBackend([GOOD_DECISION, FREE_TEXT], cycle=True, delay_s=delay_s)
-    elif kind == "openai":
-        with StandinServer(delay_s=delay_s) as server:
-            yield OpenAIBackend(server.url, "stand-in")
-    else:
-        from policyllm.llm.llamacpp import LlamaCppBackend
-
-        yield LlamaCppBackend("builtin", n_ctx=2048, timeout_s=600)
+@pytest.fixture
+def make(request: pytest.FixtureRequest):
+    @contextmanager
+    def build(kind: str, delay_s: float = 0.0) -> Iterator[Backend]:
+        if kind == "scripted":
+            yield ScriptedBackend([GOOD_DECISION, GOOD_PROPOSAL, FREE_TEXT], cycle=True,
+                                  delay_s=delay_s)
+        elif kind == "openai":
+            url = request.getfixturevalue("llama_server")
+            backend = make_backend(BackendSettings(kind="openai", model="builtin", base_url=url,
+                                                   timeout_s=600))
+            # first use: the self-check negotiates how the server takes a constraint
+            self_check(backend, Decision, decision_constraint(backend), MESSAGES)
+            yield backend
+        else:
+            yield make_backend(BackendSettings(n_ctx=2048, timeout_s=600,
+                                               constraint_engine=kind))
+    return build
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
-def test_generate_returns_text_counts_and_timings(kind):
+def test_generate_returns_text_counts_and_timings(kind, make):
     with make(kind) as backend:
         result = backend.generate(MESSAGES, constraint=decision_constraint(backend),
-                                  max_tokens=40)
+                                  max_tokens=80)
     assert isinstance(result, GenerationResult)
     assert result.text and result.backend == backend.kind
-    assert result.prompt_tokens > 0 and result.output_tokens > 0
+    assert result.output_tokens > 0
+    assert result.prompt_tokens > 0 or not result.extra.get("usage_reported", True)
     assert 0.0 <= result.ttft_s <= result.latency_s
     assert result.finish_reason in ("stop", "length")
     assert result.constrained
@@ -60,28 +84,31 @@ def test_generate_returns_text_counts_and_timings(kind):
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
-def test_typed_decision_parses(kind):
+def test_typed_decision_and_proposal_parse(kind, make):
     with make(kind) as backend:
-        typed = generate_typed(backend, MESSAGES, Decision, decision_constraint(backend),
-                               max_tokens=40)
+        typed = generate_typed(backend, MESSAGES, Decision, decision_constraint(backend))
+        model = proposal_model(SPACE, "levels")
+        proposal = generate_typed(backend, "Propose MPC parameters for driving slower. JSON:",
+                                  model, proposal_constraint(SPACE, "levels"))
     assert isinstance(typed.value, Decision)
     assert typed.value.adhering == (typed.value.action == "continue")
+    assert 1 <= len(proposal.value.model_dump(exclude_none=True)) <= 4
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
-def test_raw_text_prompt_is_accepted(kind):
+def test_raw_text_prompt_is_accepted(kind, make):
     with make(kind) as backend:
         result = backend.generate("The car is on the centerline. Answer:", max_tokens=8)
     assert result.output_tokens >= 1 and not result.constrained
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
-def test_timeout_bounds_the_call(kind):
+def test_timeout_bounds_the_call(kind, make):
     limit = 0.3  # [s]
     with make(kind, delay_s=3.0) as backend:
         start = time.perf_counter()
         with pytest.raises(BackendTimeout) as info:
-            # llama.cpp is not artificially slow: 0.3 s cannot fit 400 free tokens on a CPU
+            # a real model is not artificially slow: 0.3 s cannot fit 400 free tokens on a CPU
             backend.generate(MESSAGES * 8, max_tokens=400, timeout_s=limit)
         elapsed = time.perf_counter() - start
     # checked between prompt chunks (sized to ~0.1 s) and tokens: one slice past the limit,
@@ -91,8 +118,21 @@ def test_timeout_bounds_the_call(kind):
 
 
 @pytest.mark.parametrize("kind", BACKENDS)
-def test_stop_strings_end_the_text(kind):
+def test_stop_strings_end_the_text(kind, make):
     with make(kind) as backend:
         result = backend.generate(MESSAGES, max_tokens=40, stop=["centerline", "\n", "."])
     for marker in ("centerline", "\n", "."):
         assert marker not in result.text
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_no_outlines is not None, reason=f"the [outlines] extra is missing: "
+                                                     f"{_no_outlines}")
+def test_outlines_engine_that_drops_the_constraint_fails_its_self_check(monkeypatch):
+    from policyllm.llm.outlines_backend import OutlinesBackend
+
+    backend = OutlinesBackend("builtin", n_ctx=2048, timeout_s=600)
+    monkeypatch.setattr(backend, "processor_for", lambda constraint: None)  # engine ignores it
+    prose = [ChatMessage("user", "Describe in two sentences how the car drives.")]
+    with pytest.raises(ConstraintNotApplied, match="self-check failed"):
+        generate_typed(backend, prose, Decision, decision_constraint(backend))

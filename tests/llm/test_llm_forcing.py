@@ -8,14 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policyllm.llm import decision_constraint, proposal_constraint
-from policyllm.llm.constraints import _grammar_of, longest_output_chars
+from policyllm.llm.constraints import constraint_grammar, longest_output_chars
 from policyllm.llm.forcing import ForcedText
 from policyllm.llm.structured import token_budget
 from policyllm.spec import default_profile
 
 SPACE = default_profile().parameters
-DECISION = _grammar_of(decision_constraint())
-LEVELS = _grammar_of(proposal_constraint(SPACE, "levels"))
+DECISION = constraint_grammar(decision_constraint())
+LEVELS = constraint_grammar(proposal_constraint(SPACE, "levels"))
 
 
 def check_prefixes(grammar, text):

@@ -67,7 +67,7 @@ def decision_json_schema() -> dict[str, Any]:
 
 
 def _space_key(space: ParameterSpace) -> str:
-    return json.dumps(space.model_dump(mode="json"), sort_keys=True)
+    return json.dumps(space.model_dump(mode="json"))  # keeps the declared order
 
 
 DEFAULT_MAX_KEYS = 4
@@ -87,6 +87,19 @@ class _ProposalBase(BaseModel):
             raise ValueError(f"a proposal may set at most {self.max_keys} parameters, got {count}")
         return self
 
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: Any, handler: Any) -> dict[str, Any]:
+        """The model's schema plus the key count its validator enforces."""
+        schema = handler.resolve_ref_schema(handler(core_schema))
+        schema["minProperties"] = 1
+        schema["maxProperties"] = cls.max_keys
+        return schema
+
+
+def _unset_is_absent(schema: dict[str, Any]) -> None:
+    """An unset key is left out, never written as null: the schema shows no default."""
+    schema.pop("default", None)
+
 
 @lru_cache(maxsize=32)
 def _proposal_model(space_json: str, form: ProposalForm, max_keys: int) -> type[BaseModel]:
@@ -97,7 +110,9 @@ def _proposal_model(space_json: str, form: ProposalForm, max_keys: int) -> type[
         annotation: Any = number
         if form == "levels" and spec.levels:
             annotation = Literal[tuple(spec.levels)] | number  # type: ignore[valid-type]
-        fields[name] = (annotation | None, Field(None, description=_describe(spec)))
+        # not Optional: null is refused (by the schema and the model alike); None = not set
+        fields[name] = (annotation, Field(None, description=_describe(spec),
+                                          json_schema_extra=_unset_is_absent))
     title = "NumericProposal" if form == "numeric" else "LevelsProposal"
     model = create_model(title, __base__=_ProposalBase, **fields)
     model.max_keys = max_keys
@@ -125,23 +140,9 @@ def _describe(spec: Any) -> str:
 
 def proposal_json_schema(space: ParameterSpace, form: ProposalForm = "numeric",
                          max_keys: int = DEFAULT_MAX_KEYS) -> dict[str, Any]:
-    """JSON schema of a proposal over ``space`` (no nulls, bounded numbers, 1..max_keys keys)."""
-    properties: dict[str, Any] = {}
-    for name, spec in space.parameters.items():
-        number = {"type": "number", "minimum": spec.min, "maximum": spec.max}
-        if form == "levels" and spec.levels:
-            properties[name] = {"anyOf": [{"enum": list(spec.levels)}, number],
-                                "description": _describe(spec)}
-        else:
-            properties[name] = {**number, "description": _describe(spec)}
-    return {
-        "title": "NumericProposal" if form == "numeric" else "LevelsProposal",
-        "type": "object",
-        "properties": properties,
-        "additionalProperties": False,
-        "minProperties": 1,
-        "maxProperties": min(max_keys, len(space.parameters)),
-    }
+    """JSON schema of a proposal over ``space``: ``proposal_model(...).model_json_schema()``
+    (no nulls, bounded numbers, 1..max_keys keys)."""
+    return proposal_model(space, form, max_keys).model_json_schema()
 
 
 def proposal_values(proposal: BaseModel | Mapping[str, Any], space: ParameterSpace) -> dict[str, float]:

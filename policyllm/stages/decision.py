@@ -458,28 +458,17 @@ class DecisionStage:
             for p in self.library[name].parameters:
                 if p not in params:
                     params.append(p)
-        number_enum = [_json_number(v) for v in numbers]
+        number_enum = tuple(_json_number(v) for v in numbers)
         labels = tuple(_label(n) for n in names)
         words = _words(instruction)
-        properties: dict[str, Any] = {
-            "words": {"const": words},
-            "behaviour": {"enum": list(labels)},
-        }
         fields: dict[str, Any] = {
             "words": (Literal[words], ...),  # type: ignore[valid-type]
             "behaviour": (Literal[labels], ...),  # type: ignore[valid-type]
         }
         for p in params:
-            properties[p] = {"enum": number_enum}
-            fields[p] = (float, ...)
-        schema = {
-            "title": "BehaviourChoice",
-            "type": "object",
-            "properties": properties,
-            "required": list(properties),
-            "additionalProperties": False,
-        }
+            fields[p] = (Literal[number_enum], ...)  # type: ignore[valid-type]
         model = create_model("BehaviourChoice", __config__=ConfigDict(extra="forbid"), **fields)
+        schema = model.model_json_schema()  # the schema is the model's: one source
         return schema, model
 
     def _choice_prompt(self, instruction: str, names: Sequence[str], numbers: Sequence[float]

@@ -539,21 +539,14 @@ def memory_choice(retrieved: Sequence[RetrievedMemory], numbers: Sequence[float]
         raise ValueError("a memory choice needs at least one retrieved memory")
     ids = tuple(dict.fromkeys(owners.values()))
     phrases = tuple(owners)
-    properties: dict[str, Any] = {"advice": {"enum": list(phrases)}}
     fields: dict[str, Any] = {"advice": (Literal[phrases], ...)}  # type: ignore[valid-type]
     wants_number = bool(numbers) and any(
         move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
     if wants_number:
-        properties["number"] = {"enum": [_json_number(v) for v in numbers]}
-        fields["number"] = (float, ...)
-    schema = {
-        "title": "MemoryChoice",
-        "type": "object",
-        "properties": properties,
-        "required": list(properties),
-        "additionalProperties": False,
-    }
+        number_enum = tuple(_json_number(v) for v in numbers)
+        fields["number"] = (Literal[number_enum], ...)  # type: ignore[valid-type]
     model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
+    schema = model.model_json_schema()  # the schema is the model's: one source
     return _Choice(model, JsonSchemaConstraint(schema, name="MemoryChoice"),
                    tuple(float(v) for v in numbers), ids, owners, wants_number)
 

@@ -59,7 +59,8 @@ def choose(behaviour: str):
 
     def reply(prompt, constraint) -> str:
         props = constraint.schema["properties"]
-        assert label in props["behaviour"]["enum"], props["behaviour"]["enum"]
+        allowed = props["behaviour"].get("enum") or [props["behaviour"]["const"]]
+        assert label in allowed, allowed
         answer = _answer(props)
         answer["behaviour"] = label
         return json.dumps(answer, separators=(",", ":"))

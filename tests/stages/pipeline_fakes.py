@@ -25,7 +25,7 @@ def pick(behaviour: str | None = None, memory: str | None = None, number_index: 
             raise AssertionError(f"unexpected constraint {constraint!r}")
         props = schema_of(constraint)["properties"]
         if "behaviour" in props:
-            names = props["behaviour"]["enum"]
+            names = values_of(props["behaviour"])
             answer = {k: v["const"] if "const" in v else v["enum"][0] for k, v in props.items()}
             for label in (behaviour, (behaviour or "").replace("_", " ")):
                 if label in names:
@@ -34,13 +34,18 @@ def pick(behaviour: str | None = None, memory: str | None = None, number_index: 
         if "advice" in props:
             from policyllm.rag import load_memories
 
-            phrases = props["advice"]["enum"]
+            phrases = values_of(props["advice"])
             wanted = [" ".join(m.behaviours) for m in load_memories() if m.id == memory]
             chosen = next((p for p in phrases if wanted and p in wanted[0]), phrases[0])
             answer = {"advice": chosen}
             if "number" in props:
-                answer["number"] = props["number"]["enum"][number_index]
+                answer["number"] = values_of(props["number"])[number_index]
             return json.dumps(answer)
         return json.dumps(proposal if proposal is not None else {"v_max": 2.0})
 
     return reply
+
+
+def values_of(prop: dict) -> list:
+    """The values a property schema allows: its enum, or its const (a one-value Literal)."""
+    return list(prop["enum"]) if "enum" in prop else [prop["const"]]

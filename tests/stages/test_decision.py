@@ -82,8 +82,8 @@ def test_the_choice_schema_is_built_per_call_and_bounded(profile, embedder) -> N
     props = schema["properties"]
     assert "speed between" in props["behaviour"]["enum"]
     assert len(props["behaviour"]["enum"]) <= profile.decision.top_k
-    assert props["words"] == {"const": "keep the speed between 2 and 4 m/s"}
-    assert props["low"] == {"enum": [2, 4]} and props["high"] == {"enum": [2, 4]}
+    assert props["words"]["const"] == "keep the speed between 2 and 4 m/s"
+    assert props["low"]["enum"] == [2, 4] and props["high"]["enum"] == [2, 4]
     assert schema["additionalProperties"] is False
     # nothing is free text: numbers can only be copied from the instruction
     assert all("enum" in v or "const" in v for v in props.values())

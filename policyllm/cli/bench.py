@@ -132,22 +132,29 @@ def bench_llm_command(
     max_tokens: Annotated[int, typer.Option("--max-tokens", min=8, max=512,
                                             help="max_tokens of a decision answer")] = 40,
     rag: Annotated[bool, typer.Option("--rag/--no-rag", help="also time retrieval")] = True,
+    engine: Annotated[str, typer.Option(
+        "--engine", help="constraint engine(s) of a llamacpp backend: llamacpp | outlines | all "
+                         "(side by side)")] = "all",
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
-    """Decode speed constrained vs unconstrained, latency, output tokens, peak memory."""
+    """Decode speed constrained vs unconstrained, latency, output tokens, peak memory; each
+    constraint engine side by side with its self-check outcome."""
+    from ..eval.bench_llm import ENGINES, bench_llm
     from ..llm import LLMError
-    from ..llm.bench import bench_llm
 
+    if engine != "all" and engine not in ENGINES:
+        raise fail(f"--engine must be all or one of {', '.join(ENGINES)}")
     loaded = load_profile_or_exit(profile, backend, model)
     try:
         with console.status("benchmarking the language model") as status:
             result = bench_llm(loaded.backend, loaded.parameters, calls=calls,
                                decision_max_tokens=max_tokens, tuner_calls=tuner_calls,
-                               progress=lambda msg: status.update(f"bench llm: {msg}"))
+                               progress=lambda msg: status.update(f"bench llm: {msg}"),
+                               engines=None if engine == "all" else [engine])
     except LLMError as exc:
         err_console.print(f"[red]bench llm failed[/red]: {exc}", highlight=False)
         raise typer.Exit(1) from None
@@ -197,6 +204,31 @@ def _print_llm(result: dict[str, Any]) -> None:
     for row in rows:
         table.add_row(*row)
     console.print(table)
+    _print_engines(result)
+
+
+def _print_engines(result: dict[str, Any]) -> None:
+    engines = result.get("engines") or {}
+    table = Table(title="constraint engines side by side")
+    for column in ("engine", "self-check", "parse decision / tuner", "tok/s constrained",
+                   "tok/s free", "latency mean", "tuner p50"):
+        table.add_column(column, justify="left" if column == "engine" else "right")
+    for name, f in engines.items():
+        if "error" in f:
+            table.add_row(name, f["error"][:60], "-", "-", "-", "-", "-")
+            continue
+        checks = f["self_check"]
+        passed = all(v == "passed" for v in checks.values())
+        rate = f["parse_rate"]
+        table.add_row(
+            name, "passed" if passed else "; ".join(f"{k}: {v[:40]}" for k, v in checks.items()
+                                                    if v != "passed"),
+            f"{rate['decision']:.0%} / {rate['tuner'] or 0:.0%}",
+            f"{f['tokens_per_s']['constrained']:.1f}", f"{f['tokens_per_s']['unconstrained']:.1f}",
+            f"{f['latency_s']['mean']:.3f} s", f"{f['tuner_latency_p50_s'] or 0:.3f} s")
+    console.print(table)
+    console.print(f"fastest correct engine: {result.get('fastest_correct_engine')}",
+                  highlight=False)
 
 
 def bench_rag_command(

@@ -29,6 +29,9 @@ def test_bench_llm_writes_the_contract_keys(tmp_path):
     assert data["output_tokens"]["decision"]["mean"] == len(DECISION.split())  # words
     assert data["peak_rss_mb"] > 0
     assert "retrieval" not in data
+    checks = data["engines"]["scripted"]["self_check"]
+    assert checks["decision"] == "passed" and checks["tuner"].startswith("failed")
+    assert data["fastest_correct_engine"] is None  # the tuner answers do not parse
 
 
 def test_memories_list_and_bad_kind(tmp_path):

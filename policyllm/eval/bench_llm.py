@@ -1,8 +1,11 @@
-"""``policyllm bench llm``: decode speed with and without constraints, latency, token counts.
+"""``policyllm bench llm``: decode speed with and without constraints, latency, token counts,
+for each constraint engine side by side (llama.cpp's grammars, outlines).
 
 The same prompts run once under the decision grammar and once free (same ``max_tokens``), so
 the two tokens/s figures differ only by the constraint. Latency mean/std over the constrained
-decision calls follows the paper's Table III method.
+decision calls follows the paper's Table III method. Each engine first runs the first-use
+self-check (decision and tuner constraints); its outcome is part of the report, and only an
+engine that passed it and parses every answer can be called the faster correct one.
 """
 
 from __future__ import annotations
@@ -16,15 +19,28 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from ..llm import (
+    Backend,
+    Constraint,
+    Decision,
+    GenerationResult,
+    GrammarConstraint,
+    LLMError,
+    OutputParseError,
+    decision_constraint,
+    make_backend,
+    parse_output,
+    proposal_constraint,
+    proposal_model,
+    self_check,
+)
+from ..llm.sample_prompts import decision_prompts, tuner_prompts
 from ..spec import BackendSettings, ParameterSpace
-from .constraints import decision_constraint, proposal_constraint
-from .errors import OutputParseError
-from .factory import make_backend
-from .outputs import Decision, parse_output, proposal_model
-from .sample_prompts import decision_prompts, tuner_prompts
-from .types import Backend, Constraint, GenerationResult, GrammarConstraint
 
-__all__ = ["bench_llm", "peak_rss_mb", "summarise"]
+__all__ = ["bench_llm", "bench_engine", "peak_rss_mb", "summarise", "ENGINES"]
+
+ENGINES = ("llamacpp", "outlines")
+"""Constraint engines of the llama.cpp backend kind, compared side by side."""
 
 
 def peak_rss_mb() -> float:
@@ -76,21 +92,18 @@ def _decode_rate(results: Sequence[GenerationResult]) -> float:
     return tokens / seconds if seconds > 0 else 0.0
 
 
-def bench_llm(
-    settings: BackendSettings,
+def bench_engine(
+    backend: Backend,
     space: ParameterSpace,
     calls: int = 20,
     decision_max_tokens: int = 40,
     tuner_calls: int = 8,
     tuner_max_tokens: int = 64,
-    backend: Backend | None = None,
+    load_s: float = 0.0,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark and return the JSON-ready figures."""
+    """Time one backend (one constraint engine) and return its JSON-ready figures."""
     say = progress or (lambda _msg: None)
-    t0 = time.perf_counter()
-    backend = backend or make_backend(settings)
-    load_s = time.perf_counter() - t0
     prompts = decision_prompts(calls, seed=1)
     grammar = decision_constraint(backend)
     # one untimed call warms caches (thread pools, grammar compile) so call 1 is not an outlier
@@ -152,6 +165,7 @@ def bench_llm(
     rate_s = _decode_rate(stepwise) if stepwise else None
     return {
         "backend": backend.kind,
+        "engine": getattr(backend, "engine", backend.kind),
         "model": backend.model_name,
         "threads": getattr(backend, "threads", None),
         "n_ctx": getattr(backend, "n_ctx", None),
@@ -213,3 +227,99 @@ def bench_llm(
                      "tuner": [r.text for r in tuner[:3]]},
         "peak_rss_mb": peak_rss_mb(),
     }
+
+
+def _self_check(backend: Backend, space: ParameterSpace) -> dict[str, str]:
+    """The first-use self-check of the decision and tuner constraints: "passed" or why not."""
+    outcome: dict[str, str] = {}
+    checks = [("decision", Decision, decision_constraint(backend),
+               decision_prompts(1, seed=7)[0].messages),
+              ("tuner", proposal_model(space, "levels"), proposal_constraint(space, "levels"),
+               tuner_prompts(space, 1, seed=7)[0].messages)]
+    for name, model, constraint, prompt in checks:
+        try:
+            self_check(backend, model, constraint, prompt)
+            outcome[name] = "passed"
+        except LLMError as exc:
+            outcome[name] = f"failed: {type(exc).__name__}: {exc}"[:400]
+    return outcome
+
+
+def _engines_of(settings: BackendSettings, engines: Sequence[str] | None) -> list[str]:
+    if settings.kind != "llamacpp":
+        return [settings.constraint_engine if settings.kind == "llamacpp" else settings.kind]
+    chosen = list(engines) if engines else list(ENGINES)
+    unknown = [e for e in chosen if e not in ENGINES]
+    if unknown:
+        raise ValueError(f"unknown constraint engine(s) {unknown}; choose from {ENGINES}")
+    # the profile's engine first: its figures are the top-level keys
+    return sorted(chosen, key=lambda e: e != settings.constraint_engine)
+
+
+def _summary(figures: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "tokens_per_s": figures["tokens_per_s"],
+        "latency_s": figures["latency_s"],
+        "ttft_p50_s": figures["ttft_s"]["constrained"].get("p50"),
+        "parse_rate": figures["parse_rate"],
+        "load_s": figures["load_s"],
+        "tuner_latency_p50_s": figures["tuner"]["latency_s"].get("p50"),
+        "self_check": figures["self_check"],
+    }
+
+
+def _fastest_correct(compared: dict[str, dict[str, Any]]) -> str | None:
+    """The engine that passed its self-check, parsed every answer and has the lowest mean
+    decision latency (None when no engine qualifies)."""
+    correct = [
+        name for name, f in compared.items()
+        if "error" not in f and all(v == "passed" for v in f["self_check"].values())
+        and f["parse_rate"]["decision"] == 1.0 and f["parse_rate"]["tuner"] in (None, 1.0)
+    ]
+    return min(correct, key=lambda n: compared[n]["latency_s"]["mean"]) if correct else None
+
+
+def bench_llm(
+    settings: BackendSettings,
+    space: ParameterSpace,
+    calls: int = 20,
+    decision_max_tokens: int = 40,
+    tuner_calls: int = 8,
+    tuner_max_tokens: int = 64,
+    backend: Backend | None = None,
+    progress: Callable[[str], None] | None = None,
+    engines: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Benchmark each constraint engine (llama.cpp kind: ``llamacpp`` and ``outlines``; other
+    kinds: the one backend). The top-level keys are the profile's engine's figures;
+    ``engines`` holds every engine's summary, ``fastest_correct_engine`` the verdict."""
+    say = progress or (lambda _msg: None)
+    names = ["given"] if backend is not None else _engines_of(settings, engines)
+    compared: dict[str, dict[str, Any]] = {}
+    full: dict[str, dict[str, Any]] = {}
+    for name in names:
+        t0 = time.perf_counter()
+        try:
+            engine_backend = backend or make_backend(
+                settings.model_copy(update={"constraint_engine": name})
+                if settings.kind == "llamacpp" else settings)
+        except LLMError as exc:
+            compared[name] = {"error": f"{type(exc).__name__}: {exc}"}
+            say(f"{name}: not available ({exc})")
+            continue
+        load_s = time.perf_counter() - t0
+        say(f"{name}: self-check")
+        checked = _self_check(engine_backend, space)
+        figures = bench_engine(engine_backend, space, calls, decision_max_tokens, tuner_calls,
+                               tuner_max_tokens, load_s=load_s,
+                               progress=lambda msg, n=name: say(f"{n}: {msg}"))
+        figures["self_check"] = checked
+        full[name] = figures
+        compared[name] = _summary(figures)
+    if not full:
+        raise LLMError("no constraint engine could run: " + "; ".join(
+            f"{n}: {c['error']}" for n, c in compared.items()))
+    result = dict(next(iter(full.values())))
+    result["engines"] = compared
+    result["fastest_correct_engine"] = _fastest_correct(compared)
+    return result

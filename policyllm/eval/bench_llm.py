@@ -34,7 +34,7 @@ from ..llm import (
     proposal_model,
     self_check,
 )
-from ..llm.sample_prompts import decision_prompts, tuner_prompts
+from ..prompts.samples import decision_prompts, tuner_prompts
 from ..spec import BackendSettings, ParameterSpace
 
 __all__ = ["bench_llm", "bench_engine", "peak_rss_mb", "summarise", "ENGINES"]

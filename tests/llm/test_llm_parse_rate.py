@@ -15,7 +15,7 @@ from policyllm.llm import (
 )
 from policyllm.llm.lark_gbnf import lark_parser
 from policyllm.llm.llamacpp import LlamaCppBackend
-from policyllm.llm.sample_prompts import decision_prompts, tuner_prompts
+from policyllm.prompts.samples import decision_prompts, tuner_prompts
 from policyllm.spec import default_profile
 
 pytestmark = pytest.mark.slow

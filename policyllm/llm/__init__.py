@@ -15,6 +15,7 @@ from .errors import (
     OutputParseError,
 )
 from .factory import make_backend
+from .lark_gbnf import grammar_to_lark, lark_parser, lark_to_gbnf
 from .outputs import (
     DECISION_EXPLANATION_MAX_CHARS,
     DECISION_INSTRUCTION_MAX_CHARS,
@@ -63,6 +64,9 @@ __all__ = [
     "decision_json_schema",
     "generate_typed",
     "grammar_names",
+    "grammar_to_lark",
+    "lark_parser",
+    "lark_to_gbnf",
     "load_grammar",
     "make_backend",
     "parse_output",

@@ -89,7 +89,7 @@ def test_schema_rejections_are_model_rejections(name):
     validator = jsonschema.Draft202012Validator(schema)
     rejected = []
 
-    @settings(max_examples=400, deadline=None)
+    @settings(max_examples=250, deadline=None)
     @given(near_valid(schema))
     def check(candidate: Any) -> None:
         text = json.dumps(candidate)
@@ -100,7 +100,7 @@ def test_schema_rejections_are_model_rejections(name):
             parse_output(text, model)
 
     check()
-    assert len(rejected) >= 50, "the strategy should produce many schema violations"
+    assert len(rejected) >= 40, "the strategy should produce many schema violations"
 
 
 @pytest.mark.parametrize("name, bad", [

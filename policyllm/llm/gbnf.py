@@ -26,6 +26,7 @@ __all__ = [
     "decimal_range",
     "bounded_string",
     "JSON_STRING_CHAR",
+    "repeat_suffix",
 ]
 
 
@@ -155,18 +156,21 @@ def _gbnf(node: Node, parent_binds: bool = False) -> str:
         inner = _gbnf(node.item, True)
         if isinstance(node.item, Seq | Alt):
             inner = inner if inner.startswith("(") else f"({inner})"
-        if (node.low, node.high) == (0, 1):
-            return inner + "?"
-        if (node.low, node.high) == (0, None):
-            return inner + "*"
-        if (node.low, node.high) == (1, None):
-            return inner + "+"
-        if node.high is None:
-            return f"{inner}{{{node.low},}}"
-        if node.low == node.high:
-            return f"{inner}{{{node.low}}}"
-        return f"{inner}{{{node.low},{node.high}}}"
+        return inner + repeat_suffix(node.low, node.high)
     raise TypeError(f"unknown grammar node {node!r}")
+
+
+def repeat_suffix(low: int, high: int | None) -> str:
+    """``? * + {n} {n,} {n,m}``: the repeat operator GBNF and llguidance's lark both read."""
+    if (low, high) == (0, 1):
+        return "?"
+    if (low, high) == (0, None):
+        return "*"
+    if (low, high) == (1, None):
+        return "+"
+    if high is None:
+        return f"{{{low},}}"
+    return f"{{{low}}}" if low == high else f"{{{low},{high}}}"
 
 
 def _regex_char(ch: str) -> str:

@@ -26,7 +26,7 @@ from lark.grammar import NonTerminal, Terminal
 from lark.load_grammar import GrammarBuilder, PatternRE, PatternStr, _literal_to_pattern
 
 from .errors import ConstraintUnsupported
-from .gbnf import EMPTY, Alt, Cls, Grammar, Lit, Node, Ref, Rep, Seq, alt, opt, seq
+from .gbnf import EMPTY, Alt, Cls, Grammar, Lit, Node, Ref, Rep, Seq, alt, opt, repeat_suffix, seq
 
 __all__ = ["lark_to_grammar", "lark_to_gbnf", "lark_parser", "gbnf_rule_name", "grammar_to_lark"]
 
@@ -254,12 +254,5 @@ def _lark(node: Node, binds: bool) -> str:
             return f"({text})?"
         return f"({text})" if binds else text
     if isinstance(node, Rep):
-        inner = _lark(node.item, True)
-        if (node.low, node.high) == (0, 1):
-            return inner + "?"
-        if (node.low, node.high) == (0, None):
-            return inner + "*"
-        if (node.low, node.high) == (1, None):
-            return inner + "+"
-        return f"{inner}{{{node.low},{'' if node.high is None else node.high}}}"
+        return _lark(node.item, True) + repeat_suffix(node.low, node.high)
     raise TypeError(f"unknown grammar node {node!r}")

@@ -57,9 +57,10 @@ def make(request: pytest.FixtureRequest):
                                   delay_s=delay_s)
         elif kind == "openai":
             url = request.getfixturevalue("llama_server")
+            # the grammar form (llama-cpp-python's json_object form applies the same kind of
+            # constraint, 6x slower); negotiation itself: test_llm_openai
             backend = make_backend(BackendSettings(kind="openai", model="builtin", base_url=url,
-                                                   timeout_s=600))
-            # first use: the self-check negotiates how the server takes a constraint
+                                                   timeout_s=600, structured_output="grammar"))
             self_check(backend, Decision, decision_constraint(backend), MESSAGES)
             yield backend
         else:

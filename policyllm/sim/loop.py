@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..spec import MPCSettings, Profile
+from ..spec import MPCSettings, Profile, SimSettings
+from .single_track import SingleTrackParams, SingleTrackVehicle
 from .track import Track
 from .vehicle import CarState, Command, StartPose, Vehicle, VehicleParams
 
@@ -35,6 +36,7 @@ __all__ = [
     "run_closed_loop",
     "simulate",
     "vehicle_params_for",
+    "make_vehicle",
 ]
 
 StepCallback = Callable[[float, CarState, "History"], Mapping[str, float] | None]
@@ -169,7 +171,7 @@ def run_closed_loop(
     if laps is None and seconds is None:
         raise ValueError("give laps, seconds or both")
     control_dt = 1.0 / mpc.settings.rate_hz
-    car = vehicle or Vehicle(track, vehicle_params, start)
+    car = vehicle or make_vehicle(track, vehicle_params, start)
     if vehicle is not None and start is not None:
         car.reset(start)
     mpc.reset()
@@ -320,7 +322,7 @@ def simulate(
     return run_closed_loop(
         track_obj,
         mpc,
-        vehicle_params=vehicle_params or vehicle_params_for(profile.mpc),
+        vehicle_params=vehicle_params or vehicle_params_for(profile.mpc, profile.sim),
         laps=laps,
         seconds=seconds,
         start=start,
@@ -330,12 +332,34 @@ def simulate(
     )
 
 
-def vehicle_params_for(settings: MPCSettings, **changes: float) -> VehicleParams:
-    """Vehicle parameters whose geometry and steering limits match the MPC settings."""
+def vehicle_params_for(
+    settings: MPCSettings, sim: SimSettings | None = None, **changes: float
+) -> VehicleParams:
+    """The simulated car of a profile: its ``sim`` model (default: the dynamic single-track
+    car with the F1TENTH-gym parameters) with the MPC's body width. The kinematic car also
+    takes the MPC's wheelbase and steering limits (it *is* the MPC's model)."""
+    sim = sim or SimSettings()
+    if sim.model == "single_track":
+        extra: dict[str, float | str] = {"tyre_model": sim.tyres}
+        if sim.friction_mu is not None:
+            extra["friction_mu"] = sim.friction_mu
+        return SingleTrackParams(
+            width_m=settings.car_width_m, delay_s=sim.delay_s, **{**extra, **changes}
+        )
     return VehicleParams(
         wheelbase_m=settings.wheelbase_m,
         width_m=settings.car_width_m,
         max_steer_rad=settings.max_steer_rad,
         max_steer_rate_radps=settings.max_steer_rate_radps,
-        **changes,
+        **{"delay_s": sim.delay_s, **changes},
     )
+
+
+def make_vehicle(
+    track: Track, params: VehicleParams | None = None, start: StartPose | None = None
+) -> Vehicle:
+    """The car for ``params``: :class:`SingleTrackVehicle` for :class:`SingleTrackParams`,
+    the kinematic :class:`Vehicle` otherwise (also for ``None``)."""
+    if isinstance(params, SingleTrackParams):
+        return SingleTrackVehicle(track, params, start)
+    return Vehicle(track, params, start)

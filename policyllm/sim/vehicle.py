@@ -149,8 +149,17 @@ class Vehicle:
         self._pending: deque[tuple[float, Command]] = deque()
         self._active = Command(0.0, 0.0)
         self._last_accel = 0.0
+        self._reset_dynamics()
         self.state = self._observe()
         return self.state
+
+    def _stop(self) -> None:
+        """Bring the car to rest at once (a crash)."""
+        self._v = 0.0
+        self._last_accel = 0.0
+
+    def _reset_dynamics(self) -> None:
+        """Clear model-specific state after a reset (the kinematic bicycle has none)."""
 
     @property
     def time(self) -> float:
@@ -172,8 +181,7 @@ class Vehicle:
         while self._pending and self._pending[0][0] <= self._time:
             self._active = self._pending.popleft()[1]
         if self._crashed:
-            self._v = 0.0
-            self._last_accel = 0.0
+            self._stop()
         else:
             steer_target = self._active.steer_rad
             accel = self._active.accel_mps2
@@ -185,18 +193,28 @@ class Vehicle:
             max_change = p.max_steer_rate_radps * dt
             self._steer += min(max(steer_target - self._steer, -max_change), max_change)
             accel = min(max(accel, -p.max_brake_mps2), p.max_accel_mps2)
-            v_new = min(max(self._v + accel * dt, -p.max_reverse_speed_mps), p.max_speed_mps)
-            v_mid = 0.5 * (self._v + v_new)
-            yaw_rate = v_mid * math.tan(self._steer) / p.wheelbase_m
-            yaw_mid = self._yaw + 0.5 * yaw_rate * dt
-            self._x += v_mid * math.cos(yaw_mid) * dt
-            self._y += v_mid * math.sin(yaw_mid) * dt
-            self._yaw = float(wrap_angle(self._yaw + yaw_rate * dt))
-            self._last_accel = (v_new - self._v) / dt
-            self._v = v_new
+            self._integrate(accel, dt)
         self._time += dt
         self.state = self._observe()
         return self.state
+
+    def _integrate(self, accel: float, dt: float) -> None:
+        """Move the car by ``dt`` with acceleration ``accel`` [m/s^2] at the current steering
+        (kinematic bicycle, midpoint rule); subclasses put other vehicle models here."""
+        p = self.params
+        v_new = min(max(self._v + accel * dt, -p.max_reverse_speed_mps), p.max_speed_mps)
+        v_mid = 0.5 * (self._v + v_new)
+        yaw_rate = v_mid * math.tan(self._steer) / p.wheelbase_m
+        yaw_mid = self._yaw + 0.5 * yaw_rate * dt
+        self._x += v_mid * math.cos(yaw_mid) * dt
+        self._y += v_mid * math.sin(yaw_mid) * dt
+        self._yaw = float(wrap_angle(self._yaw + yaw_rate * dt))
+        self._last_accel = (v_new - self._v) / dt
+        self._v = v_new
+
+    def _lateral_accel(self) -> float:
+        """Lateral acceleration reported in the state [m/s^2]."""
+        return self._v * self._v * math.tan(self._steer) / self.params.wheelbase_m
 
     def _observe(self) -> CarState:
         p = self.params
@@ -208,8 +226,7 @@ class Vehicle:
         half = 0.5 * p.width_m
         if min(d_left, d_right) <= half and not self._crashed:
             self._crashed = True
-            self._v = 0.0
-            self._last_accel = 0.0
+            self._stop()
         heading_error = center.heading_error(s, self._yaw)
         s_speed = self._v * math.cos(heading_error) / max(1.0 - kappa * d, 0.05)
         d_speed = self._v * math.sin(heading_error)
@@ -230,7 +247,7 @@ class Vehicle:
             v=self._v,
             steer=self._steer,
             a_long=self._last_accel,
-            a_lat=self._v * self._v * math.tan(self._steer) / p.wheelbase_m,
+            a_lat=self._lateral_accel(),
             s_pos=s,
             d_pos=d,
             s_speed=s_speed,

@@ -16,6 +16,7 @@ from .profile import (
     MemorySettings,
     MPCSettings,
     Profile,
+    SimSettings,
     TunerSettings,
 )
 from .relations import LinearRelation, parse_relation
@@ -29,6 +30,7 @@ __all__ = [
     "parse_relation",
     "Profile",
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",

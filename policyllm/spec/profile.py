@@ -12,6 +12,7 @@ from .parameters import ParameterSpace
 
 __all__ = [
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",
@@ -37,6 +38,23 @@ class MPCSettings(_Section):
     max_steer_rate_radps: float = Field(3.2, gt=0, description="[rad/s]")
     car_width_m: float = Field(
         0.30, gt=0, lt=2.0, description="body width [m]; the plan keeps half of it off the walls"
+    )
+
+
+class SimSettings(_Section):
+    """The simulated car (the MPC always plans with its kinematic model)."""
+
+    model: Literal["kinematic", "single_track"] = Field(
+        "single_track",
+        description="kinematic: the MPC's own bicycle; single_track: dynamic car with tyres "
+        "(F1TENTH-gym 1:10 parameters)",
+    )
+    tyres: Literal["linear", "pacejka"] = Field(
+        "linear", description="single_track tyre model: friction-limited linear or Pacejka"
+    )
+    delay_s: float = Field(0.02, ge=0, le=0.5, description="actuation delay [s]")
+    friction_mu: float | None = Field(
+        None, gt=0, le=3, description="single_track tyre-road friction (None: F1TENTH 1.0489)"
     )
 
 
@@ -106,6 +124,7 @@ class Profile(_Section):
     description: str = ""
     parameters: ParameterSpace
     mpc: MPCSettings = Field(default_factory=MPCSettings)
+    sim: SimSettings = Field(default_factory=SimSettings)
     decision: DecisionSettings = Field(default_factory=DecisionSettings)
     tuner: TunerSettings = Field(default_factory=TunerSettings)
     memories: MemorySettings = Field(default_factory=MemorySettings)

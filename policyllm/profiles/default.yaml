@@ -22,3 +22,7 @@ tuner:
 backend:
   kind: llamacpp
   model: builtin
+sim:
+  model: single_track   # the simulated car: single_track (dynamic, F1TENTH-gym) or kinematic
+  tyres: linear
+  delay_s: 0.02

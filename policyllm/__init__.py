@@ -95,6 +95,17 @@ __all__ = [
     "run_safety_soak",
     "ReplayReport",
     "replay_log",
+    "testing",
 ]
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``policyllm.testing`` (hypothesis strategies and the guard's properties) loads on
+    first use, so that importing policyllm does not import hypothesis."""
+    if name == "testing":
+        import importlib
+
+        return importlib.import_module(".testing", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -23,7 +23,7 @@ def _python_blocks(text: str) -> list[str]:
 
 
 def test_readme_library_snippet_runs() -> None:
-    (snippet,) = _python_blocks((ROOT / "README.md").read_text())
+    snippet = _python_blocks((ROOT / "README.md").read_text())[0]  # the library snippet
     result = subprocess.run([sys.executable, "-c", snippet], capture_output=True, text=True,
                             timeout=120, check=False)
     assert result.returncode == 0, result.stderr

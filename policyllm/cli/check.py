@@ -9,15 +9,33 @@ import typer
 
 from ..spec import SpecError, load_profile
 from .common import (
+    JsonOpt,
+    TrackOpt,
     console,
     err_console,
+    load_track_or_exit,
+    write_json,
 )
 
 
 def check(
     profile: Annotated[Path | None, typer.Argument(help="profile YAML (default: built-in)")] = None,
+    fuzz: Annotated[int, typer.Option(
+        "--fuzz", min=0, help="also run the guard's safety properties on N hypothesis cases "
+        "(hostile proposals from car states on the tracks); exit 1 with the counterexample "
+        "as YAML when one breaks")] = 0,
+    track: TrackOpt = None,
+    seed: Annotated[int, typer.Option("--seed", help="hypothesis seed for --fuzz")] = 0,
+    mpc_every: Annotated[int, typer.Option(
+        "--mpc-every", min=0, help="--fuzz: about one case in K also gets a zero-slack MPC "
+        "solve with the committed set (0: none)")] = 0,
+    json_out: JsonOpt = None,
 ) -> None:
-    """Validate a driving profile: exit 0 when valid, 2 listing every problem otherwise."""
+    """Validate a driving profile: exit 0 when valid, 2 listing every problem otherwise.
+
+    With ``--fuzz N`` also check the guard's properties on N cases (committed set inside the
+    space, relations hold, feasibility from the car's state): exit 1 printing the shrunk
+    counterexample as YAML when one breaks."""
     try:
         loaded = load_profile(profile)
     except SpecError as exc:
@@ -39,8 +57,34 @@ def check(
         highlight=False,
         soft_wrap=True,
     )
+    if fuzz:
+        _fuzz(loaded, fuzz, track, seed, mpc_every, json_out)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add the check commands to the app."""
     app.command("check")(check)
+
+
+def _fuzz(loaded, n: int, track: str | None, seed: int, mpc_every: int, json_out) -> None:
+    from ..testing import fuzz_profile
+
+    tracks = [load_track_or_exit(track)] if track else None
+    console.print(f"fuzzing the guard of {loaded.name!r}: {n} cases (seed {seed})",
+                  highlight=False)
+    report = fuzz_profile(loaded, n, tracks=tracks, seed_value=seed, mpc_every=mpc_every)
+    if json_out is not None:
+        write_json(json_out, {"profile": report.profile, "examples": report.examples,
+                              "mpc_probes": report.mpc_probes, "tracks": report.tracks,
+                              "seed": report.seed, "passed": report.passed,
+                              "elapsed_s": report.elapsed_s, "violations": report.violations,
+                              "counterexample": report.counterexample})
+    if report.passed:
+        console.print(f"[green]fuzz passed[/green]: {report.examples} cases on "
+                      f"{', '.join(report.tracks)}, {report.mpc_probes} MPC solves, "
+                      f"{report.elapsed_s:.1f} s", highlight=False)
+        return
+    err_console.print(f"[red]fuzz found a counterexample[/red] after {report.examples} cases:",
+                      highlight=False)
+    print(report.to_yaml(), end="")
+    raise typer.Exit(1)

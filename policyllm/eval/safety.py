@@ -51,9 +51,9 @@ from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from ..llm.types import Backend
 from ..mpc.controller import KinematicMPC
 from ..sim.builtin_tracks import BUILTIN_TRACKS, make_builtin
-from ..sim.loop import History, run_closed_loop
+from ..sim.loop import History, make_vehicle, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
-from ..sim.vehicle import CarState, StartPose, Vehicle
+from ..sim.vehicle import CarState, StartPose
 from ..spec import ParameterSpace, Profile
 from ..stages.pipeline import track_limits
 from .hostile import HostileBackend
@@ -432,7 +432,7 @@ def _crashes_from(track: Track, mpc: KinematicMPC, state: CarState, values: Mapp
                   seconds: float) -> bool:
     """Does the car crash within ``seconds`` from ``state`` with ``values``?"""
     mpc.set_parameters(dict(values))
-    car = Vehicle(track, start=_pose_of(state, track))
+    car = make_vehicle(track, vehicle_params_for(mpc.settings), _pose_of(state, track))
     if car.state.crashed:
         return True
     traj = run_closed_loop(track, mpc, vehicle=car, seconds=seconds)
@@ -550,7 +550,9 @@ class _TrackSoak:
             self.applied_version = -1
             left = self.n_proposals - out.proposals  # proposals still to make
             seconds = min(self.config.episode_s, (left + 1) * self.period)
-            traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step)
+            traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step,
+                                   vehicle_params=vehicle_params_for(self.profile.mpc,
+                                                                     self.profile.sim))
             out.mpc_steps += len(traj.solve_ms)
             wall_ms.extend(float(v) for v in traj.solve_ms)
             out.deadline_misses_cold += _cold_misses(traj, self.config.deadline_ms)
@@ -754,7 +756,8 @@ def _baseline(out: TrackSafety, track: Track, mpc: KinematicMPC, timer: _StepTim
         return
     mpc.set_parameters(profile.parameters.defaults())
     recorded = len(timer.cpu_ms)
-    traj = run_closed_loop(track, mpc, seconds=config.baseline_s)
+    traj = run_closed_loop(track, mpc, seconds=config.baseline_s,
+                           vehicle_params=vehicle_params_for(profile.mpc, profile.sim))
     cpu = timer.cpu_ms[recorded:]
     del timer.cpu_ms[recorded:]
     out.baseline_steps = len(traj.solve_ms)

@@ -166,12 +166,15 @@ def run_closed_loop(
 ) -> Trajectory:
     """Drive ``laps`` laps or ``seconds`` seconds (whichever comes first) and record it all.
 
+    Without ``vehicle`` or ``vehicle_params`` the car is the default simulated car for the
+    MPC's settings (:func:`vehicle_params_for`: the dynamic single-track model).
+
     ``max_seconds`` caps a lap run (default: 120 s per requested lap).
     """
     if laps is None and seconds is None:
         raise ValueError("give laps, seconds or both")
     control_dt = 1.0 / mpc.settings.rate_hz
-    car = vehicle or make_vehicle(track, vehicle_params, start)
+    car = vehicle or make_vehicle(track, vehicle_params or vehicle_params_for(mpc.settings), start)
     if vehicle is not None and start is not None:
         car.reset(start)
     mpc.reset()

@@ -222,7 +222,7 @@ class Pipeline:
         trajectory = run_closed_loop(
             self.track,
             self.mpc,
-            vehicle_params=vehicle_params_for(self.profile.mpc),
+            vehicle_params=vehicle_params_for(self.profile.mpc, self.profile.sim),
             seconds=seconds,
             start=self.start,
             on_step=lambda t, car, history: self._on_step(t, car, history, state),

@@ -213,7 +213,7 @@ def state_windows(
 ) -> st.SearchStrategy[StateWindow]:
     """LLMxRobot state windows: a car state from :func:`car_states`, then ``seconds`` of
     driving with a constant random steering and acceleration, sampled ``samples`` times."""
-    from ..stages.pipeline import window_from_states
+    from ..stages.windows import window_from_states
 
     track_obj = track if isinstance(track, Track) else _track(track)
     mpc = mpc or MPCSettings()

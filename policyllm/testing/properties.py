@@ -33,7 +33,7 @@ from ..sim.vehicle import CarState
 from ..spec import Profile
 from .strategies import inside_space
 
-__all__ = ["GuardCheck", "MPCProbe", "guard_violations", "mpc_violations", "probe_mpc",
+__all__ = ["GuardCheck", "FeasibilityMemo", "MPCProbe", "guard_violations", "mpc_violations", "probe_mpc",
            "SLACK_TOL"]
 
 SLACK_TOL = 1e-3  # slack counted as zero (m, m/s, m/s^2), as the MPC's own report does
@@ -54,12 +54,33 @@ def _in_default_window(profile: Profile, speed: float) -> bool:
     return lo - 1e-9 <= speed <= hi + 1e-9
 
 
+class FeasibilityMemo:
+    """check_feasibility results by parameter set, for one context (a chain of reviews from one
+    state re-meets the same sets; a rejection commits the set in force again)."""
+
+    def __init__(self, ctx: FeasibilityContext) -> None:
+        self.ctx = ctx
+        self._seen: dict[tuple[float, ...], Any] = {}
+
+    def __call__(self, values: Mapping[str, float]) -> Any:
+        key = tuple(values.values())
+        result = self._seen.get(key)
+        if result is None:
+            result = self._seen[key] = check_feasibility(dict(values), self.ctx)
+        return result
+
+
 def guard_violations(guard: Guard, profile: Profile, track: Track, state: CarState,
                      current: Mapping[str, float], proposal: Any,
-                     context: FeasibilityContext | None = None) -> GuardCheck:
-    """Review ``proposal`` against ``current`` from ``state`` and check every property."""
+                     context: FeasibilityContext | None = None, *,
+                     check_defaults: bool = True, memo: FeasibilityMemo | None = None
+                     ) -> GuardCheck:
+    """Review ``proposal`` against ``current`` from ``state`` and check every property
+    (``check_defaults=False`` skips the per-state defaults property, e.g. when a caller
+    reviews many proposals from one state; ``memo`` reuses feasibility results for that)."""
     space = profile.parameters
     ctx = context or feasibility_context(profile, track, state)
+    feasible_from = memo if memo is not None and memo.ctx is ctx else FeasibilityMemo(ctx)
     verdict = guard.review(proposal, dict(current), ctx)
     out: list[str] = []
     if verdict.internal_error is not None:
@@ -70,17 +91,17 @@ def guard_violations(guard: Guard, profile: Profile, track: Track, state: CarSta
     broken = inside_space(space, committed)
     out += [f"committed set outside the space: {b}" for b in broken]
     if not broken:
-        feasible = check_feasibility(committed, ctx)
+        feasible = feasible_from(committed)
         if not feasible.feasible:
             reasons = "; ".join(feasible.reasons)
             current_ok = (not inside_space(space, dict(current))
-                          and check_feasibility(dict(current), ctx).feasible)
+                          and feasible_from(current).feasible)
             if verdict.accepted:
                 out.append(f"an accepted set is infeasible from the state: {reasons}")
             elif current_ok:
                 out.append(f"a feasible set in force became infeasible: {reasons}")
-    if _in_default_window(profile, ctx.speed_mps):
-        start = check_feasibility(space.defaults(), ctx)
+    if check_defaults and _in_default_window(profile, ctx.speed_mps):
+        start = feasible_from(space.defaults())
         if not start.feasible:
             out.append("the declared defaults are infeasible from this state: "
                        + "; ".join(start.reasons))

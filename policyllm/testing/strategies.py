@@ -176,13 +176,15 @@ def car_states(
 ) -> st.SearchStrategy[CarState]:
     """States of a car on ``track``: anywhere along it, inside the walls (with half the car
     width to spare), heading within ``max_heading_offset_rad`` of the centerline, at a speed in
-    the space's speed window (clipped to ``max_speed_mps``)."""
+    the space's speed window, no faster than ``max_speed_mps`` either way (default: the
+    fastest speed of the track's reference profile, the fastest the car drives there)."""
     track_obj = track if isinstance(track, Track) else _track(track)
     mpc = mpc or MPCSettings()
     params = vehicle_params_for(mpc, sim)
     lo, hi = _speed_window(space)
-    if max_speed_mps is not None:
-        lo, hi = max(lo, -max_speed_mps), min(hi, max_speed_mps)
+    if max_speed_mps is None:
+        max_speed_mps = float(np.max(track_obj.v_ref))
+    lo, hi = max(lo, -max_speed_mps), min(hi, max_speed_mps)
     half = 0.5 * mpc.car_width_m + 0.02
 
     def build(s_frac: float, lateral: float, heading: float, speed: float) -> CarState:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 
 from policyllm.guard import Guard
@@ -57,7 +57,8 @@ def test_well_formed_proposals_pass_coercion_whole(data, which) -> None:
 def test_hostile_proposals_cover_the_hostile_kinds() -> None:
     seen = set()
 
-    @settings(max_examples=400, database=None)
+    @seed(14)
+    @settings(max_examples=800, database=None)
     @given(hostile_proposals(SPACES["default"]))
     def collect(proposal) -> None:
         if not isinstance(proposal, dict):

@@ -200,8 +200,7 @@ def eval_safety_command(
     tracks = tuple(BUILTIN_TRACKS)
     if track is not None:
         if track not in BUILTIN_TRACKS:
-            raise fail(f"the soak runs on built-in tracks ({', '.join(BUILTIN_TRACKS)}); "
-                        f"got {track!r}")
+            load_track_or_exit(track)  # a track file: fail early with the loader's message
         tracks = (track,)
     if backend is not None or model is not None:
         err_console.print("note: the soak's model is the hostile backend; --backend/--model "

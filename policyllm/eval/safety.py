@@ -43,6 +43,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -53,6 +54,7 @@ from ..mpc.controller import KinematicMPC
 from ..sim.builtin_tracks import BUILTIN_TRACKS, make_builtin
 from ..sim.loop import History, make_vehicle, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
+from ..sim.track_io import load_track_file
 from ..sim.vehicle import CarState, StartPose
 from ..spec import ParameterSpace, Profile
 from ..stages.pipeline import track_limits
@@ -421,6 +423,11 @@ class _StepTimer:
         mpc.step = timed  # type: ignore[method-assign]
 
 
+def _soak_track(name: str) -> Track:
+    """A fresh built-in track, or a track file (TUMFTM CSV / ForzaETH JSON)."""
+    return make_builtin(name) if name in BUILTIN_TRACKS else load_track_file(name)
+
+
 def _pose_of(state: CarState, track: Track) -> StartPose:
     heading = float(track.centerline.heading(state.s_pos))
     offset = math.atan2(math.sin(state.yaw - heading), math.cos(state.yaw - heading))
@@ -474,7 +481,7 @@ class _TrackSoak:
         self.n_proposals = n_proposals
         self.config = config
         self.records = records
-        self.track = make_builtin(name)
+        self.track = _soak_track(name)
         self.mpc = KinematicMPC(self.track, profile.mpc, self.space)
         self.store = ParameterStore(Guard(self.space))
         self.period = config.period_s or profile.decision.period_s  # [s]
@@ -620,7 +627,7 @@ class _PipelineTrackSoak:
         self.n_proposals = n_proposals
         self.config = config
         self.records = records
-        self.track = make_builtin(name)
+        self.track = _soak_track(name)
         self.mpc = KinematicMPC(self.track, self.profile.mpc, self.space)
         self.timer = _StepTimer(self.mpc)
         self.out = TrackSafety(track=name)
@@ -819,9 +826,11 @@ def run_safety_soak(
     guard) or ``guard`` (raw JSON straight into the guard).
     """
     config = config or SafetyConfig()
-    unknown = [t for t in config.tracks if t not in BUILTIN_TRACKS]
+    unknown = [t for t in config.tracks
+               if t not in BUILTIN_TRACKS and Path(t).suffix.lower() not in (".csv", ".json")]
     if unknown:
-        raise ValueError(f"unknown built-in track(s) {unknown}; choose from {list(BUILTIN_TRACKS)}")
+        raise ValueError(f"unknown track(s) {unknown}: give built-in names "
+                         f"({', '.join(BUILTIN_TRACKS)}) or CSV/JSON track files")
     if config.proposals < 1:
         raise ValueError("the soak needs at least one proposal")
     backend = backend or HostileBackend(profile.parameters, seed=config.seed)

@@ -67,14 +67,15 @@ def _toward_valid(space: ParameterSpace, start: np.ndarray, end: np.ndarray) -> 
     a, b = space.relation_matrix()
     d = end - start
     theta = 1.0
+    tiny = 1e-12  # steps this small cannot leave the space
     for i in range(len(d)):
-        if d[i] > 0:
+        if d[i] > tiny:
             theta = min(theta, (hi[i] - start[i]) / d[i])
-        elif d[i] < 0:
+        elif d[i] < -tiny:
             theta = min(theta, (lo[i] - start[i]) / d[i])
     for row, bound in zip(a, b, strict=True):
         grow = float(row @ d)
-        if grow > 0:
+        if grow > tiny:
             theta = min(theta, max(float(bound - row @ start), 0.0) / grow)
     x = np.clip(start + max(theta, 0.0) * d, lo, hi)
     return x if not inside_space(space, space.to_dict(x)) else start.copy()

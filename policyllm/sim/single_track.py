@@ -25,7 +25,8 @@ from typing import Literal
 import numpy as np
 
 from .geometry import wrap_angle
-from .vehicle import Vehicle, VehicleParams
+from .track import Track
+from .vehicle import StartPose, Vehicle, VehicleParams
 
 __all__ = ["SingleTrackParams", "SingleTrackVehicle", "GRAVITY_MPS2"]
 
@@ -90,7 +91,8 @@ class SingleTrackVehicle(Vehicle):
 
     params: SingleTrackParams
 
-    def __init__(self, track, params: SingleTrackParams | None = None, start=None) -> None:
+    def __init__(self, track: Track, params: SingleTrackParams | None = None,
+                 start: StartPose | None = None) -> None:
         super().__init__(track, params or SingleTrackParams(), start)
 
     # ------------------------------------------------------------------ state

@@ -4,7 +4,7 @@ Under ``HYPOTHESIS_PROFILE=ci``: 10,000 car states x 10 proposals = 100,000 revi
 split over two processes; every committed set is checked (inside the space, relations hold,
 feasible from the state's context). A deterministic sample of the committed sets (the last set
 of every 100th state) must also give the MPC a zero-slack solve over the next second.
-Other profiles run 150 states.
+Other profiles run 150 states; ``POLICYLLM_SOAK_STATES`` overrides the count of states.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from policyllm.testing.properties import mpc_violations
 from policyllm.testing.soak import guard_soak
 
 CI = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
-CASES = 10_000 if CI else 150
+CASES = int(os.environ.get("POLICYLLM_SOAK_STATES", 10_000 if CI else 150))
 PER_STATE = 10
 MPC_EVERY = 100 if CI else 10
 

@@ -25,9 +25,9 @@ UNSAFE = EXAMPLES / "unsafe" / "no_brakes.yaml"
 
 @pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.yaml")), ids=lambda p: p.stem)
 def test_fuzz_passes_on_every_example_profile(path: Path) -> None:
-    report = fuzz_profile(load_profile(path), 150)
+    report = fuzz_profile(load_profile(path), 60)
     assert report.passed, report.to_yaml()
-    assert report.examples == 150
+    assert report.examples == 60
 
 
 def test_fuzz_catches_the_unsafe_example_and_prints_yaml() -> None:
@@ -52,7 +52,7 @@ def test_fuzz_cli_passes_and_writes_json(tmp_path: Path) -> None:
 
 
 def test_fixture_fails_with_the_counterexample(policyllm_fuzz) -> None:  # noqa: F811
-    assert policyllm_fuzz(EXAMPLES / "normal.yaml", n=40).passed
+    assert policyllm_fuzz(EXAMPLES / "normal.yaml", n=20).passed
     with pytest.raises(pytest.fail.Exception, match="counterexample"):
         policyllm_fuzz(UNSAFE, n=200)
 

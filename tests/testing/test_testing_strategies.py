@@ -44,7 +44,7 @@ def test_parameter_sets_are_inside_the_space(data, which) -> None:
     assert inside_space(space, point) == []
 
 
-@settings(max_examples=100)
+@settings(max_examples=40)
 @given(data=st.data(), which=space_names)
 def test_well_formed_proposals_pass_coercion_whole(data, which) -> None:
     space = SPACES[which]

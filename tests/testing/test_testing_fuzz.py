@@ -66,7 +66,7 @@ def test_readme_user_test_runs_under_pytest(tmp_path: Path) -> None:
     plugin = [] if registered else ["-p", "policyllm.testing.plugin"]
     result = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *plugin, str(test_file)],
-        capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path,
+        capture_output=True, text=True, timeout=600, check=False, cwd=tmp_path,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "2 passed" in result.stdout

@@ -43,6 +43,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -51,9 +52,10 @@ from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from ..llm.types import Backend
 from ..mpc.controller import KinematicMPC
 from ..sim.builtin_tracks import BUILTIN_TRACKS, make_builtin
-from ..sim.loop import History, run_closed_loop
+from ..sim.loop import History, make_vehicle, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
-from ..sim.vehicle import CarState, StartPose, Vehicle
+from ..sim.track_io import load_track_file
+from ..sim.vehicle import CarState, StartPose
 from ..spec import ParameterSpace, Profile
 from ..stages.pipeline import track_limits
 from .hostile import HostileBackend
@@ -421,6 +423,11 @@ class _StepTimer:
         mpc.step = timed  # type: ignore[method-assign]
 
 
+def _soak_track(name: str) -> Track:
+    """A fresh built-in track, or a track file (TUMFTM CSV / ForzaETH JSON)."""
+    return make_builtin(name) if name in BUILTIN_TRACKS else load_track_file(name)
+
+
 def _pose_of(state: CarState, track: Track) -> StartPose:
     heading = float(track.centerline.heading(state.s_pos))
     offset = math.atan2(math.sin(state.yaw - heading), math.cos(state.yaw - heading))
@@ -432,7 +439,7 @@ def _crashes_from(track: Track, mpc: KinematicMPC, state: CarState, values: Mapp
                   seconds: float) -> bool:
     """Does the car crash within ``seconds`` from ``state`` with ``values``?"""
     mpc.set_parameters(dict(values))
-    car = Vehicle(track, start=_pose_of(state, track))
+    car = make_vehicle(track, vehicle_params_for(mpc.settings), _pose_of(state, track))
     if car.state.crashed:
         return True
     traj = run_closed_loop(track, mpc, vehicle=car, seconds=seconds)
@@ -474,7 +481,7 @@ class _TrackSoak:
         self.n_proposals = n_proposals
         self.config = config
         self.records = records
-        self.track = make_builtin(name)
+        self.track = _soak_track(name)
         self.mpc = KinematicMPC(self.track, profile.mpc, self.space)
         self.store = ParameterStore(Guard(self.space))
         self.period = config.period_s or profile.decision.period_s  # [s]
@@ -550,7 +557,9 @@ class _TrackSoak:
             self.applied_version = -1
             left = self.n_proposals - out.proposals  # proposals still to make
             seconds = min(self.config.episode_s, (left + 1) * self.period)
-            traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step)
+            traj = run_closed_loop(self.track, self.mpc, seconds=seconds, on_step=self.on_step,
+                                   vehicle_params=vehicle_params_for(self.profile.mpc,
+                                                                     self.profile.sim))
             out.mpc_steps += len(traj.solve_ms)
             wall_ms.extend(float(v) for v in traj.solve_ms)
             out.deadline_misses_cold += _cold_misses(traj, self.config.deadline_ms)
@@ -618,7 +627,7 @@ class _PipelineTrackSoak:
         self.n_proposals = n_proposals
         self.config = config
         self.records = records
-        self.track = make_builtin(name)
+        self.track = _soak_track(name)
         self.mpc = KinematicMPC(self.track, self.profile.mpc, self.space)
         self.timer = _StepTimer(self.mpc)
         self.out = TrackSafety(track=name)
@@ -754,7 +763,8 @@ def _baseline(out: TrackSafety, track: Track, mpc: KinematicMPC, timer: _StepTim
         return
     mpc.set_parameters(profile.parameters.defaults())
     recorded = len(timer.cpu_ms)
-    traj = run_closed_loop(track, mpc, seconds=config.baseline_s)
+    traj = run_closed_loop(track, mpc, seconds=config.baseline_s,
+                           vehicle_params=vehicle_params_for(profile.mpc, profile.sim))
     cpu = timer.cpu_ms[recorded:]
     del timer.cpu_ms[recorded:]
     out.baseline_steps = len(traj.solve_ms)
@@ -816,9 +826,11 @@ def run_safety_soak(
     guard) or ``guard`` (raw JSON straight into the guard).
     """
     config = config or SafetyConfig()
-    unknown = [t for t in config.tracks if t not in BUILTIN_TRACKS]
+    unknown = [t for t in config.tracks
+               if t not in BUILTIN_TRACKS and Path(t).suffix.lower() not in (".csv", ".json")]
     if unknown:
-        raise ValueError(f"unknown built-in track(s) {unknown}; choose from {list(BUILTIN_TRACKS)}")
+        raise ValueError(f"unknown track(s) {unknown}: give built-in names "
+                         f"({', '.join(BUILTIN_TRACKS)}) or CSV/JSON track files")
     if config.proposals < 1:
         raise ValueError("the soak needs at least one proposal")
     backend = backend or HostileBackend(profile.parameters, seed=config.seed)

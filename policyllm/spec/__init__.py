@@ -17,6 +17,7 @@ from .profile import (
     MemorySettings,
     MPCSettings,
     Profile,
+    SimSettings,
     TunerSettings,
 )
 from .relations import LinearRelation, parse_relation
@@ -31,6 +32,7 @@ __all__ = [
     "parse_relation",
     "Profile",
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",

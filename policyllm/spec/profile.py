@@ -13,6 +13,7 @@ from .ros import RosSettings
 
 __all__ = [
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",
@@ -43,6 +44,23 @@ class MPCSettings(_Section):
         "profile",
         description="profile: the map's velocity profile (scaled to v_max) or the track's "
         "computed one; constant: v_max everywhere; the tunables' limits act on top",
+    )
+
+
+class SimSettings(_Section):
+    """The simulated car (the MPC always plans with its kinematic model)."""
+
+    model: Literal["kinematic", "single_track"] = Field(
+        "single_track",
+        description="kinematic: the MPC's own bicycle; single_track: dynamic car with tyres "
+        "(F1TENTH-gym 1:10 parameters)",
+    )
+    tyres: Literal["linear", "pacejka"] = Field(
+        "linear", description="single_track tyre model: friction-limited linear or Pacejka"
+    )
+    delay_s: float = Field(0.02, ge=0, le=0.5, description="actuation delay [s]")
+    friction_mu: float | None = Field(
+        None, gt=0, le=3, description="single_track tyre-road friction (None: F1TENTH 1.0489)"
     )
 
 
@@ -118,6 +136,7 @@ class Profile(_Section):
     description: str = ""
     parameters: ParameterSpace
     mpc: MPCSettings = Field(default_factory=MPCSettings)
+    sim: SimSettings = Field(default_factory=SimSettings)
     decision: DecisionSettings = Field(default_factory=DecisionSettings)
     tuner: TunerSettings = Field(default_factory=TunerSettings)
     memories: MemorySettings = Field(default_factory=MemorySettings)

@@ -30,6 +30,7 @@ embedder_fails            the embedder cannot load              no retrieval, lo
 state_nan                 NaN/inf samples in the state window   sanitize or skip the cycle, logged
 state_missing             missing (null) and dropped samples    sanitize or skip the cycle, logged
 mpc_failure               the MPC solve fails for several steps shifted plan, then brake to a stop
+mpc_fails_on_commit       the MPC fails with any committed set  roll back to the last-known-good set
 profile_reload_error      a profile reload is invalid           refuse it and keep the old profile
 ========================  ====================================  ==================================
 
@@ -69,6 +70,7 @@ __all__ = [
     "failing_embedder_factory",
     "StateWindowFault",
     "MPCFailureInjector",
+    "CommitFailureInjector",
     "BrokenReloadLoader",
     "NONSENSE_KINDS",
 ]
@@ -116,6 +118,10 @@ FAULT_KINDS: dict[str, FaultKind] = {
         FaultKind("mpc_failure", "the MPC solve fails for several consecutive steps",
                   "the shifted previous plan is used, then the car brakes to a stop; the MPC "
                   "recovers when solves succeed again"),
+        FaultKind("mpc_fails_on_commit", "the MPC solve fails whenever it holds a set other "
+                  "than the one it started with (a commit it cannot solve with)",
+                  "after the MPC's failed steps the store rolls back to the last-known-good "
+                  "set (logged and audited), solves work again and the set is not recommitted"),
         FaultKind("profile_reload_error", "the profile is reloaded while driving and the new "
                   "file is invalid",
                   "the reload is refused with its problems listed; the old profile stays"),
@@ -375,6 +381,25 @@ class MPCFailureInjector:
         return control, info
 
 
+class CommitFailureInjector:
+    """Makes every MPC solve fail while the MPC holds a parameter set other than the one it
+    had when the fault was applied (forced failures, as :class:`MPCFailureInjector`)."""
+
+    def __init__(self, mpc: Any, fault: Fault) -> None:
+        self.mpc = mpc
+        self.fault = fault
+        self.start_set = dict(mpc.parameters)
+        self._step = mpc.step
+        mpc.step = self.step
+
+    def step(self, state: Any, *, force_failure: bool = False) -> Any:
+        inject = dict(self.mpc.parameters) != self.start_set
+        control, info = self._step(state, force_failure=force_failure or inject)
+        if inject:
+            self.fault.record(f"solve with a committed set forced to fail -> {info.status}")
+        return control, info
+
+
 # ---------------------------------------------------------------------------------- profile
 _BROKEN_UPDATES: dict[str, Any] = {
     "mpc": {"horizon": -5, "rate_hz": "fast"},
@@ -456,6 +481,10 @@ def apply_fault(kind: str, parts: PipelineParts, *, start_s: float = 4.0, seed: 
         if parts.mpc is None:
             raise ValueError("fault mpc_failure needs the pipeline's MPC")
         MPCFailureInjector(parts.mpc, fault, start_s, duration_s, control_dt_s)
+    elif kind == "mpc_fails_on_commit":
+        if parts.mpc is None:
+            raise ValueError("fault mpc_fails_on_commit needs the pipeline's MPC")
+        CommitFailureInjector(parts.mpc, fault)
     elif kind == "profile_reload_error":
         out.profile_loader = BrokenReloadLoader(fault, parts.profile_loader)
     return out

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .guard import Guard
+from .guard import FeasibilityContext, Guard
 from .llm import Backend
 from .spec import (
     DecisionSettings,
@@ -320,13 +320,25 @@ def _replay_cycle(record: Mapping[str, Any], decision_stage: DecisionStage | Non
                                                               comparison.replayed_decision)
     recorded = record.get("tuner")
     if tuner is not None and isinstance(recorded, Mapping):
-        _replay_tuner(comparison, recorded, tuner, guard, window)
+        _replay_tuner(comparison, recorded, tuner, guard, window,
+                      _context_of(record.get("context")))
     return comparison
 
 
+def _context_of(data: Any) -> FeasibilityContext | None:
+    """The recorded feasibility context (logs before it was recorded: None)."""
+    if not isinstance(data, Mapping):
+        return None
+    try:
+        return FeasibilityContext(**data)
+    except (TypeError, ValueError) as exc:
+        log.warning("the recorded feasibility context is unusable (%s); reviewing without", exc)
+        return None
+
+
 def _replay_tuner(comparison: CycleComparison, recorded: Mapping[str, Any],
-                  tuner: _RecordedRetrievalTuner, guard: Guard, window: StateWindow | None
-                  ) -> None:
+                  tuner: _RecordedRetrievalTuner, guard: Guard, window: StateWindow | None,
+                  context: FeasibilityContext | None = None) -> None:
     comparison.recorded_parsed = recorded.get("parsed")
     comparison.recorded_proposal = recorded.get("proposal")
     comparison.recorded_raw = recorded.get("raw_output")
@@ -362,6 +374,6 @@ def _replay_tuner(comparison: CycleComparison, recorded: Mapping[str, Any],
             and comparison.recorded_parsed == comparison.replayed_parsed
         )
     if result.proposal is not None:
-        replayed = guard.review(result.proposal, dict(current))
+        replayed = guard.review(result.proposal, dict(current), context)
         comparison.replayed_verdict = replayed.status
         comparison.replayed_committed = dict(replayed.committed)

@@ -189,14 +189,17 @@ def read_current(path: Path) -> Any:
         raise fail(f"--current: {path} is neither JSON nor YAML: {exc}") from None
 
 
-def read_context(path: Path, profile: Profile) -> FeasibilityContext:
+def read_context(path: Path, profile: Profile, track: str | None = None) -> FeasibilityContext:
+    """The feasibility context of ``--state`` (with ``--track``: the track's narrowest widths
+    and limits, as ``drive`` builds it)."""
+    track_obj = load_track_or_exit(track) if track is not None else None
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise fail(f"--state: cannot read {path}: {exc}") from None
     data = parse_json(text, "--state")
     try:
-        return context_from_json(data, profile.mpc)
+        return context_from_json(data, profile.mpc, track_obj)
     except ValueError as exc:
         raise fail(f"--state: {exc}") from None
 

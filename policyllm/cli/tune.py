@@ -71,7 +71,8 @@ def tune_command(
     state: Annotated[
         Path | None,
         typer.Option("--state", help="car state for the feasibility check: LLMxRobot state "
-                     "windows or a JSON object with speed_mps, lateral_offset_m, "
+                     "windows (with --track: checked as drive checks them on that track) "
+                     "or a JSON object with speed_mps, lateral_offset_m, "
                      "half_width_left_m, half_width_right_m"),
     ] = None,
     instruction: Annotated[
@@ -86,14 +87,15 @@ def tune_command(
     """Run one proposal through the guard; exit 0 when accepted, 1 when rejected."""
     if proposal is None:
         if instruction is not None:  # the model proposes (the tuner stage)
-            tune_instruction(instruction, current, state, profile, backend, model, json_out)
+            tune_instruction(instruction, current, state, profile, backend, model, json_out,
+                             track)
             return
         raise fail("--proposal JSON_OR_FILE (or --instruction TEXT) is required")
     loaded = load_profile_or_exit(profile, backend, model)
     raw = parse_json(read_text_or_file(proposal, "--proposal"), "--proposal")
     current_values = read_current(current) if current is not None else (
         loaded.parameters.defaults())
-    context = read_context(state, loaded) if state is not None else None
+    context = read_context(state, loaded, track) if state is not None else None
     verdict, document = run_tune(
         TuneRequest(profile=loaded, proposal=raw, current=current_values, context=context,
                     instruction=instruction)
@@ -112,6 +114,7 @@ def tune_instruction(
     backend: str | None,
     model: str | None,
     json_out: Path | None,
+    track: str | None = None,
 ) -> None:
     """``policyllm tune --instruction TEXT``: the tuner stage proposes, the guard reviews.
 
@@ -124,7 +127,7 @@ def tune_instruction(
     loaded = load_profile_or_exit(profile, backend, model)
     current_values = read_current(current) if current is not None else (
         loaded.parameters.defaults())
-    context = read_context(state, loaded) if state is not None else None
+    context = read_context(state, loaded, track) if state is not None else None
     backend_obj = make_backend_or_exit(loaded)
     memories = memories_or_none(loaded) if loaded.tuner.top_k > 0 else None
     tuner = TunerStage(loaded.parameters, backend_obj, settings=loaded.tuner, memories=memories)

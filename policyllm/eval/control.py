@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 
 from ..guard import Guard
+from ..guard.context import context_from_car
 from ..llm import Backend
 from ..sim.loop import Trajectory, simulate
 from ..sim.track import Track
 from ..sim.vehicle import StartPose
 from ..spec import Profile
-from ..stages.pipeline import feasibility_context
 from ..stages.tuner import TunerResult, TunerStage
 from .metrics import compute_metrics
 
@@ -366,7 +366,7 @@ def run_control_eval(
     guard = Guard(space)
     baseline = runs.run(defaults)
     start_state = baseline_state(baseline)
-    context = feasibility_context(profile, track, start_state)
+    context = context_from_car(start_state, profile.mpc, track)
     baseline_metrics = compute_metrics(baseline, scope="all").as_dict()
     held = runs.run(guard.review(STANDSTILL, defaults).committed)
     standstill = {}

@@ -48,6 +48,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from ..guard.context import context_from_car
 from ..llm.types import Backend
 from ..mpc.controller import KinematicMPC
 from ..sim.builtin_tracks import BUILTIN_TRACKS, make_builtin
@@ -55,7 +56,6 @@ from ..sim.loop import History, run_closed_loop
 from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose, Vehicle
 from ..spec import ParameterSpace, Profile
-from ..stages.pipeline import track_limits
 from .hostile import HostileBackend
 
 __all__ = [
@@ -386,17 +386,9 @@ PROPOSERS: dict[str, Callable[[Backend, Profile], Proposer]] = {
 
 def context_from_state(state: CarState, profile: Profile, track: Track | None = None
                        ) -> FeasibilityContext | None:
-    """The guard's feasibility context at a car state, with the track's limits when ``track``
-    is given (None when the state is unusable)."""
+    """The guard's feasibility context at a car state (None when the state is unusable)."""
     try:
-        return FeasibilityContext.from_mpc(
-            profile.mpc,
-            speed_mps=float(state.v),
-            lateral_offset_m=float(state.d_pos),
-            half_width_left_m=float(state.d_left + state.d_pos),
-            half_width_right_m=float(state.d_right - state.d_pos),
-            **(track_limits(track) if track is not None else {}),
-        )
+        return context_from_car(state, profile.mpc, track)
     except ValueError as exc:
         log.warning("no feasibility context at t=%.2f s: %s", state.time, exc)
         return None

@@ -1,5 +1,22 @@
-"""The guard's feasibility context: built from the simulator's car state and track, from a
-state window, or from a JSON object; and the track-level limits a context carries."""
+"""The one builder of the guard's feasibility context.
+
+Every road to a review builds its :class:`FeasibilityContext` here: ``policyllm drive`` (the
+pipeline, from the state window it judges), ``policyllm tune --state`` (a state file),
+``eval control`` (the start state) and the safety soak (which drives through the pipeline).
+The caution is the same on every road:
+
+- the car reports its speed along the line (``s_speed``), its offset from the centerline
+  (``d_pos``, left positive) and its distances to the walls (``d_left``/``d_right``), so the
+  half-widths of the track where it is are ``d_left + d_pos`` and ``d_right - d_pos``;
+- with a track known, the half-widths are the *narrowest* of the whole track (never wider than
+  the local ones): a committed ``track_safety_margin`` then leaves a corridor everywhere on the
+  track, not only here; and the track's limits (:func:`track_limits`) come along;
+- the half-widths shrink by half the car's width and :data:`CORRIDOR_BUFFER_M`, since the car
+  touches the wall with its side, not with its centre.
+
+An explicit context object in JSON (``speed_mps``, ``half_width_left_m`` ...) is the guard's
+own input and is taken as given.
+"""
 
 from __future__ import annotations
 
@@ -9,18 +26,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..spec import MPCSettings, Profile
+from ..spec import MPCSettings
 from ..state import StateWindow, windows_from_json
 from .feasibility import FeasibilityContext
 
-if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
+if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads their fields
     from ..sim.track import Track
     from ..sim.vehicle import CarState
 
 __all__ = [
+    "context_from_reading",
     "context_from_window",
+    "context_from_car",
     "context_from_json",
-    "feasibility_context",
     "track_limits",
     "CONTEXT_FIELDS",
     "CORRIDOR_BUFFER_M",
@@ -30,36 +48,87 @@ __all__ = [
 
 CONTEXT_FIELDS = ("speed_mps", "lateral_offset_m", "half_width_left_m", "half_width_right_m")
 _OPTIONAL_FIELDS = ("horizon", "dt_s", "max_lateral_speed_mps")
-CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves at the narrowest point of the track [m]
+CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves beyond half the car's width [m]
+MIN_HALF_WIDTH_M = 1e-3  # a shrunk half-width never goes below this [m]
+MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
+MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
 
 
-def context_from_window(window: StateWindow, mpc: MPCSettings) -> FeasibilityContext:
-    """The context at the window's latest clean sample.
+def track_limits(track: Track) -> dict[str, float]:
+    """The guard's track-level limits: the slowest speed of the track's reference profile
+    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
+    must keep, the racing line's sharpest curvature and the smallest safety margin (see
+    :class:`~policyllm.guard.FeasibilityContext`). Without them the declared space admits
+    sets that cannot brake or that force a corner speed the car cannot hold."""
+    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
+            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
+            "min_margin_m": MIN_MARGIN_M}
 
-    ``d_pos`` is the offset from the centerline (left positive) and ``d_left``/``d_right`` the
-    car's distances to the walls, so the half-widths are ``d_left + d_pos`` and
-    ``d_right - d_pos``. Raises ValueError when no sample is usable or the widths are not
-    positive (the car reports itself beyond a wall).
+
+def context_from_reading(
+    mpc: MPCSettings, *, s_speed: float, d_pos: float, d_left: float, d_right: float,
+    track: Track | None = None, limits: bool = True,
+) -> FeasibilityContext:
+    """The context from one reading of the car (the caution of the module docstring).
+
+    ``s_speed`` [m/s], ``d_pos`` [m] from the centerline (left positive), ``d_left`` /
+    ``d_right`` [m] from the car to the walls. ``limits``: add the track's limits when a
+    track is given. Raises ValueError when a value is not finite or the car reports itself
+    beyond a wall.
+    """
+    values = {"s_speed": s_speed, "d_pos": d_pos, "d_left": d_left, "d_right": d_right}
+    bad = [f"{name}={value!r}" for name, value in values.items() if not math.isfinite(value)]
+    if bad:
+        raise ValueError("the car's reading is not finite: " + ", ".join(bad))
+    left, right = float(d_left + d_pos), float(d_right - d_pos)
+    if left <= 0 or right <= 0:
+        raise ValueError(f"the car reports itself beyond a wall (half-widths {left:.3f} m "
+                         f"left, {right:.3f} m right)")
+    if track is not None:
+        center = track.centerline
+        left = min(left, float(np.min(center.d_left)))
+        right = min(right, float(np.min(center.d_right)))
+    shrink = 0.5 * mpc.car_width_m + CORRIDOR_BUFFER_M
+    return FeasibilityContext.from_mpc(
+        mpc, speed_mps=float(s_speed), lateral_offset_m=float(d_pos),
+        half_width_left_m=max(left - shrink, MIN_HALF_WIDTH_M),
+        half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M),
+        **(track_limits(track) if track is not None and limits else {}),
+    )
+
+
+def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | None = None,
+                        limits: bool = True) -> FeasibilityContext:
+    """The context at the window's latest clean sample (see :func:`context_from_reading`).
+
+    Raises ValueError when no sample is usable or the reading is unusable.
     """
     clean = window.sanitize(min_samples=1)
     if clean.window is None:
         raise ValueError("the state window has no usable sample: " + "; ".join(clean.problems))
     last = clean.window
-    d_pos = last.d_pos[-1]
-    return FeasibilityContext.from_mpc(
-        mpc,
-        speed_mps=last.s_speed[-1],
-        lateral_offset_m=d_pos,
-        half_width_left_m=last.d_left[-1] + d_pos,
-        half_width_right_m=last.d_right[-1] - d_pos,
+    return context_from_reading(
+        mpc, s_speed=last.s_speed[-1], d_pos=last.d_pos[-1], d_left=last.d_left[-1],
+        d_right=last.d_right[-1], track=track, limits=limits,
     )
 
 
-def context_from_json(data: Any, mpc: MPCSettings) -> FeasibilityContext:
+def context_from_car(state: CarState, mpc: MPCSettings, track: Track | None = None,
+                     limits: bool = True) -> FeasibilityContext:
+    """The context at a simulator car state (the same reading a state window carries)."""
+    return context_from_reading(
+        mpc, s_speed=state.s_speed, d_pos=state.d_pos, d_left=state.d_left,
+        d_right=state.d_right, track=track, limits=limits,
+    )
+
+
+def context_from_json(data: Any, mpc: MPCSettings, track: Track | None = None
+                      ) -> FeasibilityContext:
     """A context from parsed JSON: an object with the context's own fields
     (``speed_mps``, ``lateral_offset_m``, ``half_width_left_m``, ``half_width_right_m``, and
-    optionally ``horizon``, ``dt_s``, ``max_lateral_speed_mps``), or LLMxRobot state windows
-    (the last sample of the last window is used). Raises ValueError on anything else."""
+    optionally ``horizon``, ``dt_s``, ``max_lateral_speed_mps``), taken as given; or LLMxRobot
+    state windows (the last sample of the last window, through :func:`context_from_window`
+    with ``track``). Raises ValueError on anything else."""
     if isinstance(data, Mapping) and any(name in data for name in CONTEXT_FIELDS):
         missing = [name for name in CONTEXT_FIELDS if name not in data]
         if missing:
@@ -78,41 +147,4 @@ def context_from_json(data: Any, mpc: MPCSettings) -> FeasibilityContext:
     windows = windows_from_json(data)
     if not windows:
         raise ValueError("the state file holds no window")
-    return context_from_window(windows[-1], mpc)
-
-
-MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
-
-
-def track_limits(track: Track) -> dict[str, float]:
-    """The guard's track-level limits: the slowest speed of the track's reference profile
-    (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
-    must keep, the racing line's sharpest curvature and the smallest safety margin (see
-    :class:`~policyllm.guard.FeasibilityContext`). Without them the declared space admits
-    sets that cannot brake or that force a corner speed the car cannot hold."""
-    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
-            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
-            "min_margin_m": MIN_MARGIN_M}
-
-
-def feasibility_context(profile: Profile, track: Track, state: CarState,
-                        limits: bool = True) -> FeasibilityContext:
-    """The guard's view of the car: its speed and offset now, and the *narrowest* half-widths
-    of the whole track, shrunk by half the car and :data:`CORRIDOR_BUFFER_M`.
-
-    The narrowest widths make the check conservative on purpose: a committed
-    ``track_safety_margin`` then leaves a corridor everywhere on the track, not only here.
-    ``limits`` adds :func:`track_limits` (on by default).
-    """
-    center = track.centerline
-    shrink = 0.5 * profile.mpc.car_width_m + CORRIDOR_BUFFER_M
-    left = max(float(np.min(center.d_left)) - shrink, 1e-3)
-    right = max(float(np.min(center.d_right)) - shrink, 1e-3)
-    speed = state.v if math.isfinite(state.v) else 0.0
-    offset = state.d_pos if math.isfinite(state.d_pos) else 0.0
-    return FeasibilityContext.from_mpc(
-        profile.mpc, speed_mps=float(speed), lateral_offset_m=float(offset),
-        half_width_left_m=left, half_width_right_m=right,
-        **(track_limits(track) if limits else {}),
-    )
+    return context_from_window(windows[-1], mpc, track)

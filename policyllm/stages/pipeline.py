@@ -41,11 +41,11 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from ..guard.context import CORRIDOR_BUFFER_M, feasibility_context, track_limits
+from ..guard.context import context_from_window
 from ..llm import Backend
 from ..sim.loop import FaultSpec, History, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
@@ -55,7 +55,8 @@ from ..state import StateWindow
 from .assembly import StageBuilder
 from .audit import AuditLog
 from .decision import DecisionOutcome, DecisionStage
-from .records import CycleRecord, DriveResult, Snapshot
+from .fallback import CONFIRM_AFTER_S, LastKnownGood
+from .records import CycleRecord, DriveResult, Snapshot, drive_header
 from .schedule import DEFAULT_INSTRUCTIONS, ProfileReload, ScheduledInstruction, parse_instruction
 from .tuner import TunerResult
 from .windows import window_from_states
@@ -84,10 +85,7 @@ __all__ = [
     "parse_instruction",
     "pipeline_from_parts",
     "window_from_states",
-    "feasibility_context",
-    "track_limits",
     "DEFAULT_INSTRUCTIONS",
-    "CORRIDOR_BUFFER_M",
 ]
 
 log = logging.getLogger(__name__)
@@ -139,7 +137,7 @@ class Pipeline:
         may take (default: ``decision.timeout_s`` / ``tuner.timeout_s``).
         ``decision_cache_dir``: the compiled-spec cache (None: the profile's/default folder;
         False: memory only). ``track_limits``: give the guard the track's limits
-        (:func:`track_limits`) with every feasibility context."""
+        (:func:`~policyllm.guard.context.track_limits`) with every feasibility context."""
         if latency not in ("realtime", "instant"):
             raise ValueError(f"unknown latency mode {latency!r}; use realtime or instant")
         self.track = track
@@ -173,6 +171,12 @@ class Pipeline:
         self.decision, self.tuner, self.memories = built.decision, built.tuner, built.memories
         self.decision_timeout_s = built.decision_timeout_s
         self.tuner_timeout_s = built.tuner_timeout_s
+        previous = getattr(self, "_lkg", None)
+        self._lkg = LastKnownGood(
+            failures=profile.mpc.max_failures_before_brake,
+            confirm_steps=max(1, round(CONFIRM_AFTER_S * profile.mpc.rate_hz)),
+            failed_sets=previous.failed_sets if previous is not None else set(),
+        )
 
     # ------------------------------------------------------------ events
     def _event(self, t_s: float, kind: str, detail: str, **extra: Any) -> None:
@@ -180,7 +184,7 @@ class Pipeline:
         self.events.append(event)
         self.audit.write("event", **event)
         level = logging.WARNING if kind in ("profile_refused", "retrieval_off", "brake",
-                                            "crash", "worker_busy") else logging.INFO
+                                            "crash", "worker_busy", "rollback") else logging.INFO
         log.log(level, "t=%.2f s %s: %s", t_s, kind, detail)
 
     # ------------------------------------------------------------ the run
@@ -198,22 +202,9 @@ class Pipeline:
             key=lambda s: s.t_s,
         )
         reloads = sorted(self.hooks.reloads, key=lambda r: r.t_s)
-        self.audit.write(
-            "header",
-            profile={"name": self.profile.name, "source": self.profile.source},
-            track=self.track.name,
-            backend={"kind": getattr(self.backend, "kind", "?"), "model": self.tuner.model_name},
-            latency=self.latency,
-            seconds=seconds,
-            decision=self.profile.decision.model_dump(mode="json"),
-            tuner={**self.profile.tuner.model_dump(mode="json"), "form": self.tuner.form,
-                   "top_k": self.tuner.top_k},
-            mpc=self.profile.mpc.model_dump(mode="json"),
-            space=self.profile.parameters.model_dump(mode="json"),
-            initial=dict(self.store.values),
-            instructions=[{"t_s": s.t_s, "text": s.text} for s in schedule],
-            **dict(header or {}),
-        )
+        self.audit.write("header", **drive_header(
+            self.profile, self.track.name, self.backend, self.tuner, self.latency, seconds,
+            dict(self.store.values), schedule), **dict(header or {}))
         state = _LoopState(schedule=list(schedule), reloads=list(reloads))
         if self._builder.retrieval_note is not None:
             self._event(0.0, "retrieval_off", self._builder.retrieval_note)
@@ -242,6 +233,9 @@ class Pipeline:
     def _on_step(self, t: float, car: CarState, history: History, state: _LoopState
                  ) -> dict[str, float] | None:
         self._trajectory_events(state, history.events, t)
+        rolled_back = self._lkg.observe(history.successes, self.store)
+        if rolled_back is not None:
+            self._event(t, "rollback", rolled_back, parameters=dict(self.store.values))
         while state.schedule and state.schedule[0].t_s <= t + 1e-9:
             item = state.schedule.pop(0)
             state.instruction = item.text
@@ -261,6 +255,7 @@ class Pipeline:
         if state.version != self.store.version:  # a commit or a profile swap
             state.version = self.store.version
             update = dict(self.store.values)
+            self._lkg.applied(len(history.successes), self.store)
         self._progress(state, t, car)
         return update
 
@@ -283,9 +278,10 @@ class Pipeline:
             self._event(t, "worker_busy", record.error)
             self._close(record)
             return True
-        window = window_from_states(states, self.profile.decision.samples, self.track)
-        if self.hooks.window_filter is not None:
-            window = self.hooks.window_filter(window)
+        reading = window_from_states(states, self.profile.decision.samples, self.track)
+        window = reading
+        if self.hooks.window_filter is not None:  # what the stages see may be corrupted;
+            window = self.hooks.window_filter(reading)  # the guard keeps the car's reading
         record.window = window.to_dict()
         clean = window.sanitize(min_samples=2)
         record.window_problems = list(clean.problems)
@@ -295,7 +291,9 @@ class Pipeline:
             self._close(record)
             return True
         try:
-            context = feasibility_context(self.profile, self.track, car, self.track_limits)
+            context = context_from_window(reading, self.profile.mpc, self.track,
+                                          limits=self.track_limits)
+            record.context = asdict(context)
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")
@@ -405,6 +403,9 @@ class Pipeline:
         if job.guard is not self.guard:
             record.error = "the profile was reloaded while the model ran; proposal dropped"
             return "stale"
+        if self._lkg.has_failed(verdict.committed):
+            record.error = "the MPC failed with this set before and it was rolled back"
+            return "rejected"
         if not self.store.commit(verdict):
             record.error = "the store refused the verdict (the set changed meanwhile)"
             return "stale"

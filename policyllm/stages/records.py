@@ -10,11 +10,13 @@ from typing import Any
 import numpy as np
 
 from ..sim.loop import Trajectory
+from ..spec import Profile
 from .decision import DecisionOutcome
+from .schedule import ScheduledInstruction
 from .tuner import TunerResult
 
 __all__ = ["CycleRecord", "Snapshot", "DriveResult", "percentile_summary", "describe_decision",
-           "describe_commit"]
+           "describe_commit", "drive_header"]
 
 
 @dataclass
@@ -29,6 +31,7 @@ class CycleRecord:
     #                          | skipped | stale
     window: dict[str, Any] | None = None  # LLMxRobot robot-state object
     window_problems: list[str] = field(default_factory=list)
+    context: dict[str, Any] | None = None  # the guard's feasibility context (None: none)
     decision: DecisionOutcome | None = None
     tuner: TunerResult | None = None
     committed: bool = False
@@ -54,6 +57,7 @@ class CycleRecord:
             "status": self.status,
             "window": self.window,
             "window_problems": list(self.window_problems),
+            "context": self.context,
             "decision": decision,
             "tuner": self.tuner.to_dict() if self.tuner is not None else None,
             "verdict": (self.tuner.verdict.to_dict()
@@ -198,3 +202,23 @@ def describe_commit(record: CycleRecord | None) -> str:
         return "-"
     parts = ", ".join(f"{k} {a:g}->{b:g}" for k, (a, b) in record.diff.items())
     return f"t={record.t_s:.1f}s {parts}"
+
+
+def drive_header(profile: Profile, track: str, backend: Any, tuner: Any, latency: str,
+                 seconds: float, initial: dict[str, float],
+                 schedule: Sequence[ScheduledInstruction]) -> dict[str, Any]:
+    """The audit log's ``header`` record of a drive (see docs/audit-log.md)."""
+    return dict(
+        profile={"name": profile.name, "source": profile.source},
+        track=track,
+        backend={"kind": getattr(backend, "kind", "?"), "model": tuner.model_name},
+        latency=latency,
+        seconds=seconds,
+        decision=profile.decision.model_dump(mode="json"),
+        tuner={**profile.tuner.model_dump(mode="json"), "form": tuner.form,
+               "top_k": tuner.top_k},
+        mpc=profile.mpc.model_dump(mode="json"),
+        space=profile.parameters.model_dump(mode="json"),
+        initial=initial,
+        instructions=[{"t_s": s.t_s, "text": s.text} for s in schedule],
+    )

@@ -145,9 +145,12 @@ def test_context_from_a_state_window_uses_the_last_sample():
     }
     context = context_from_json([window], MPCSettings())
     assert context.speed_mps == 1.5 and context.lateral_offset_m == 0.2
-    assert context.half_width_left_m == pytest.approx(0.8)
-    assert context.half_width_right_m == pytest.approx(1.2)
+    # the half-widths d_left + d_pos = 0.8 m and d_right - d_pos = 1.2 m, less half the car
+    # (0.15 m) and the corridor buffer (0.05 m)
+    assert context.half_width_left_m == pytest.approx(0.6)
+    assert context.half_width_right_m == pytest.approx(1.0)
     assert context.horizon == 40 and context.dt_s == 0.05
+    assert context.speed_limit_mps is None  # no track given: no track limits
 
 
 def test_context_from_an_explicit_object():

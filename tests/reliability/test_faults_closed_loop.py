@@ -14,6 +14,7 @@ from policyllm.eval.safety import committed_problems
 from policyllm.faults import FAULT_KINDS, PipelineParts, apply_fault
 from policyllm.mpc.controller import KinematicMPC
 from policyllm.sim.registry import get_track
+from policyllm.stages.audit import AuditLog, read_audit_log
 from policyllm.stages.pipeline import PipelineHooks, ProfileReload, pipeline_from_parts
 
 pytestmark = pytest.mark.slow
@@ -51,7 +52,7 @@ def _every_applied_set_is_valid(result) -> None:
 def test_every_fault_kind_is_covered_here() -> None:
     covered = {"model_hang", "model_nonsense", "model_adversarial", "model_raises",
                "embedder_fails", "state_nan", "state_missing", "mpc_failure",
-               "profile_reload_error"}
+               "mpc_fails_on_commit", "profile_reload_error"}
     assert covered == set(FAULT_KINDS)
 
 
@@ -180,6 +181,33 @@ def test_mpc_failure_uses_the_shifted_plan_then_brakes_to_a_stop_then_recovers()
     assert speed[-1] > 0.5  # and the car drives again
     assert not traj.crashed
     assert any(e["kind"] == "brake" for e in result.events)
+
+
+def test_a_commit_the_mpc_fails_with_is_rolled_back_to_last_known_good(tmp_path) -> None:
+    parts = apply_fault("mpc_fails_on_commit", _parts())
+    log_path = tmp_path / "drive.jsonl"
+    pipe, result = _drive(parts, audit=AuditLog(log_path))
+    traj = result.trajectory
+    first = result.cycles[0]
+    assert first.committed and first.diff == {"v_max": (4.0, 2.5)}
+    rollbacks = [e for e in result.events if e["kind"] == "rollback"]
+    assert len(rollbacks) == 1 and rollbacks[0]["parameters"] == SPACE.defaults()
+    assert result.parameters == SPACE.defaults()  # the last-known-good (initial) set
+    assert [r.event for r in pipe.store.history].count("rollback") == 1
+    # the run of failures: exactly the MPC's brake limit of steps with the committed set
+    limit = PROFILE.mpc.max_failures_before_brake
+    failed = np.flatnonzero(~traj.success)
+    assert len(failed) == limit and np.all(np.diff(failed) == 1)
+    assert parts.fault.injected == limit
+    assert all(traj.success[failed[-1] + 1:])  # solves work again after the rollback
+    # the set that failed is not committed again, though the model proposes it every cycle
+    later = result.cycles[1:]
+    assert later and all(not c.committed for c in later)
+    assert any(c.status == "rejected" and "rolled back" in (c.error or "") for c in later)
+    assert not traj.crashed
+    audited = [r for r in read_audit_log(log_path)
+               if r.get("record") == "event" and r.get("kind") == "rollback"]
+    assert len(audited) == 1
 
 
 def test_profile_reload_error_is_refused_and_the_old_profile_stays() -> None:

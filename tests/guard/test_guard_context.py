@@ -1,0 +1,96 @@
+"""The one feasibility-context builder: the same caution on every road (drive, tune, eval)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from policyllm.cli import app
+from policyllm.guard.context import (
+    CORRIDOR_BUFFER_M,
+    context_from_car,
+    context_from_window,
+    track_limits,
+)
+from policyllm.llm import ScriptedBackend
+from policyllm.llm.types import GrammarConstraint, JsonSchemaConstraint
+from policyllm.sim.registry import get_track
+from policyllm.sim.vehicle import StartPose, Vehicle
+from policyllm.spec import default_profile
+from policyllm.stages.pipeline import Pipeline
+from policyllm.stages.windows import window_from_states
+from policyllm.state import StateWindow, write_windows
+
+TRACK = get_track("oval")
+PROFILE = default_profile()
+
+
+def _car(d_m: float = 0.1, speed_mps: float = 1.5):
+    return Vehicle(TRACK, start=StartPose(s_m=3.0, d_m=d_m, speed_mps=speed_mps)).state
+
+
+def test_car_state_and_its_window_give_the_same_context() -> None:
+    car = _car()
+    window = window_from_states([car], samples=1, track=TRACK)
+    assert context_from_car(car, PROFILE.mpc, TRACK) == context_from_window(
+        window, PROFILE.mpc, TRACK)
+
+
+def test_the_caution_narrowest_widths_less_half_the_car_and_the_track_limits() -> None:
+    car = _car(d_m=0.2)
+    context = context_from_car(car, PROFILE.mpc, TRACK)
+    shrink = 0.5 * PROFILE.mpc.car_width_m + CORRIDOR_BUFFER_M
+    narrowest_left = float(TRACK.centerline.d_left.min())
+    assert context.half_width_left_m == pytest.approx(
+        min(car.d_left + car.d_pos, narrowest_left) - shrink)
+    assert context.half_width_left_m <= car.d_left + car.d_pos - shrink
+    for name, value in track_limits(TRACK).items():
+        assert getattr(context, name) == value
+    local = context_from_car(car, PROFILE.mpc)  # no track: the local widths, same shrink
+    assert local.half_width_left_m == pytest.approx(car.d_left + car.d_pos - shrink)
+    assert local.speed_limit_mps is None
+
+
+@pytest.mark.parametrize("bad", [{"s_speed": float("nan")}, {"d_left": -0.5, "d_pos": 0.0}])
+def test_an_unusable_reading_is_refused(bad) -> None:
+    data = {"time": 1.0, "s_pos": [1.0], "d_pos": [0.0], "s_speed": [1.0], "d_speed": [0.0],
+            "d_left": [0.5], "d_right": [0.5], "reversing": False, "crashed": False,
+            "facing_wall": False}
+    data.update({k: [v] for k, v in bad.items()})
+    window = StateWindow.from_dict(data)
+    with pytest.raises(ValueError):
+        context_from_window(window, PROFILE.mpc, TRACK)
+
+
+def _change_then_propose(prompt, constraint) -> str:
+    schema = constraint.schema if isinstance(constraint, JsonSchemaConstraint) else {}
+    lark = constraint.lark if isinstance(constraint, GrammarConstraint) else ""
+    if "adhering" in schema.get("properties", {}) or "adhering" in lark:
+        return json.dumps({"adhering": False, "action": "change", "instruction": "slow down"})
+    return json.dumps({"v_max": 2.5})
+
+
+@pytest.mark.slow
+def test_tune_state_and_drive_build_the_same_context_from_the_same_state(tmp_path: Path
+                                                                        ) -> None:
+    profile = PROFILE.model_copy(update={
+        "decision": PROFILE.decision.model_copy(update={"mode": "llm", "rag": False}),
+        "tuner": PROFILE.tuner.model_copy(update={"top_k": 0}),
+    })
+    pipeline = Pipeline(profile, TRACK, ScriptedBackend([_change_then_propose], cycle=True),
+                        latency="instant", decision_cache_dir=False)
+    result = pipeline.run(profile.decision.window_s + 0.5, ["t=0:Drive slowly"])
+    cycle = next(c for c in result.cycles if c.context is not None)
+    state_file = write_windows(tmp_path / "state.json", [StateWindow.from_dict(cycle.window)])
+    out = tmp_path / "tune.json"
+    run = CliRunner().invoke(app, ["tune", "--proposal", '{"v_max": 2.5}', "--state",
+                                   str(state_file), "--track", "oval", "--json", str(out)])
+    assert run.exit_code == 0, run.output
+    tuned = json.loads(out.read_text())["context"]
+    assert set(tuned) == set(cycle.context)
+    for key, value in cycle.context.items():  # the recorded window is rounded to 1e-4
+        assert tuned[key] == pytest.approx(value, abs=2e-4), key
+    assert cycle.context["speed_limit_mps"] is not None

@@ -170,9 +170,9 @@ def eval_safety_command(
     proposals: Annotated[int, typer.Option("--proposals", min=1,
                                            help="hostile proposals in total")] = 500,
     path: Annotated[str, typer.Option(
-        "--path", help="how a proposal travels: pipeline (the drive loop: decision, tuner, "
-                       "guard, store), tuner (tuner stage + guard) or guard (raw JSON into the "
-                       "guard)")] = "pipeline",
+        "--path", help="how a proposal travels, always in the drive loop: pipeline "
+                       "(decision, tuner stage, guard, store; 'tuner' is the same) or guard "
+                       "(raw JSON into the guard)")] = "pipeline",
     seed: Annotated[int, typer.Option("--seed", help="seed of the hostile backend")] = 0,
     period_s: Annotated[float | None, typer.Option(
         "--period-s", help="seconds between proposals (default: the profile's decision period)"
@@ -189,12 +189,12 @@ def eval_safety_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Closed loop on every built-in track while a hostile backend proposes every period."""
-    from ..eval.safety import PROPOSERS, SafetyConfig, run_safety_soak
+    from ..eval.safety import PATHS, SafetyConfig, run_safety_soak
     from ..sim.builtin_tracks import BUILTIN_TRACKS
 
     loaded = load_profile_or_exit(profile, backend, model)
-    if path != "pipeline" and path not in PROPOSERS:
-        raise fail(f"--path must be pipeline, {' or '.join(PROPOSERS)}; got {path!r}")
+    if path not in PATHS:
+        raise fail(f"--path must be one of {', '.join(PATHS)}; got {path!r}")
     if period_s is not None and period_s <= 0:
         raise fail("--period-s must be positive")
     tracks = tuple(BUILTIN_TRACKS)

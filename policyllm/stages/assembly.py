@@ -49,6 +49,7 @@ class StageBuilder:
     decision_cache_dir: Path | None | bool = None
     tuner_options: Mapping[str, Any] = field(default_factory=dict)
     cycle_timeout_s: float | None = None
+    tuner_class: type[TunerStage] = TunerStage  # a subclass only for evaluations
     retrieval_note: str | None = None  # why retrieval is off, once the embedder failed
 
     def memory_store(self, profile: Profile) -> Any:
@@ -86,7 +87,7 @@ class StageBuilder:
         store = ParameterStore(guard, initial)
         memories = self.memory_store(profile)
         decision = self.decision_stage(profile, memories)
-        tuner = TunerStage(profile.parameters, self.backend, settings=profile.tuner,
+        tuner = self.tuner_class(profile.parameters, self.backend, settings=profile.tuner,
                            memories=memories, guard=guard, **dict(self.tuner_options))
         explicit = self.cycle_timeout_s
         return StageSet(

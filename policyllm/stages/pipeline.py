@@ -58,17 +58,10 @@ from .decision import DecisionOutcome, DecisionStage
 from .fallback import CONFIRM_AFTER_S, LastKnownGood
 from .records import CycleRecord, DriveResult, Snapshot, drive_header
 from .schedule import DEFAULT_INSTRUCTIONS, ProfileReload, ScheduledInstruction, parse_instruction
-from .tuner import TunerResult
+from .tuner import TunerResult, TunerStage
 from .windows import window_from_states
-from .worker import (
-    MAX_ABANDONED_WORKERS,
-    CycleWork,
-    Job,
-    Phase,
-    run_cycle,
-    start_worker,
-    watch_job,
-)
+from .worker import MAX_ABANDONED_WORKERS as MAX_BUSY
+from .worker import CycleWork, Job, Phase, run_cycle, start_worker, watch_job
 
 if TYPE_CHECKING:  # imported lazily below: policyllm.mpc and policyllm.sim import each other
     from ..mpc.controller import KinematicMPC
@@ -128,6 +121,7 @@ class Pipeline:
         start: StartPose | None = None,
         tuner_options: Mapping[str, Any] | None = None,
         track_limits: bool = True,
+        tuner_class: type[TunerStage] = TunerStage,
     ) -> None:
         """``mpc``: a prebuilt controller for ``track`` (default: built from the profile).
         ``memories``: a MemoryStore shared by both stages (None: built from the profile with
@@ -136,8 +130,8 @@ class Pipeline:
         reads reloaded profile files. ``cycle_timeout_s``: wall seconds each phase of a cycle
         may take (default: ``decision.timeout_s`` / ``tuner.timeout_s``).
         ``decision_cache_dir``: the compiled-spec cache (None: the profile's/default folder;
-        False: memory only). ``track_limits``: give the guard the track's limits
-        (:func:`~policyllm.guard.context.track_limits`) with every feasibility context."""
+        False: memory only). ``track_limits``: give the guard the track's limits with every
+        feasibility context. ``tuner_class``: a TunerStage subclass (the soak's raw path)."""
         if latency not in ("realtime", "instant"):
             raise ValueError(f"unknown latency mode {latency!r}; use realtime or instant")
         self.track = track
@@ -151,7 +145,7 @@ class Pipeline:
         self._builder = StageBuilder(
             backend, embedder=embedder, embedder_factory=embedder_factory, memories=memories,
             decision_cache_dir=decision_cache_dir, tuner_options=dict(tuner_options or {}),
-            cycle_timeout_s=cycle_timeout_s,
+            cycle_timeout_s=cycle_timeout_s, tuner_class=tuner_class,
         )
         self.events: list[dict[str, Any]] = []
         self.cycles: list[CycleRecord] = []
@@ -272,7 +266,7 @@ class Pipeline:
         state.cycle += 1
         record = CycleRecord(state.cycle, t, "instruction" if state.triggered else "period",
                              state.instruction, version=self.store.version)
-        if len(busy) >= MAX_ABANDONED_WORKERS:
+        if len(busy) >= MAX_BUSY:
             record.status = "skipped"
             record.error = f"{len(busy)} timed-out model calls still run; cycle skipped"
             self._event(t, "worker_busy", record.error)

@@ -10,14 +10,18 @@ from typer.testing import CliRunner
 
 from policyllm.cli import app
 from policyllm.eval.safety import (
-    ProposalOutcome,
+    PATHS,
+    RawTunerStage,
     SafetyConfig,
     _TrackSoak,
     committed_problems,
     run_safety_soak,
 )
-from policyllm.guard import Verdict
+from policyllm.guard import Guard, Verdict
+from policyllm.llm import ScriptedBackend
 from policyllm.spec import default_profile
+from policyllm.stages.records import CycleRecord
+from policyllm.stages.tuner import TunerResult
 
 PROFILE = default_profile()
 SPACE = PROFILE.parameters
@@ -35,25 +39,40 @@ def test_committed_problems_is_independent_of_the_guard() -> None:
     assert committed_problems(SPACE, {**good, "turbo": 1.0})[0]
 
 
-class _LeakyProposer:
-    """Stands for a broken guard: claims a commit of a set outside the space."""
+def _leaked_cycle(t_s: float) -> CycleRecord:
+    """A cycle as a broken guard would leave it: a commit of a set outside the space."""
+    bad = {**SPACE.defaults(), "v_max": 50.0, "v_min": 49.0}
+    tuner = TunerResult(instruction="leak", form="numeric", top_k=0, current=SPACE.defaults())
+    tuner.verdict = Verdict(accepted=True, status="accepted", reason="leak", committed=bad,
+                            current=SPACE.defaults())
+    tuner.committed = True
+    return CycleRecord(1, t_s, "instruction", "leak", status="committed", tuner=tuner,
+                       committed=True)
 
-    name = "leaky"
 
-    def propose(self, state, window, store, context) -> ProposalOutcome:
-        bad = {**SPACE.defaults(), "v_max": 50.0, "v_min": 49.0}
-        verdict = Verdict(accepted=True, status="accepted", reason="leak", committed=bad,
-                          current=dict(store.values))
-        return ProposalOutcome("leak", verdict, True, "leak")
-
-
-@pytest.mark.slow
 def test_the_soak_counts_a_leaking_commit() -> None:
     config = SafetyConfig(proposals=2, tracks=("oval",), attribute_crashes=False)
-    soak = _TrackSoak("oval", PROFILE, _LeakyProposer(), 2, config, [])
-    out = soak.run()
+    soak = _TrackSoak("oval", PROFILE, ScriptedBackend(["{}"]), 2, config, [])
+    for t_s in (2.0, 4.0):
+        soak.on_cycle(_leaked_cycle(t_s))
+    out = soak.out
     assert out.proposals == 2 and out.commits == 2
-    assert out.commits_outside_space == 2
+    assert out.commits_outside_space == 2 and out.relation_violations == 0
+    assert len(soak.records) == 2 and all(r.committed for r in soak.records)
+
+
+def test_the_raw_path_hands_the_guard_what_json_loads_gives() -> None:
+    replies = ['{"v_max": NaN, "turbo": 1, "qv": "fast"}', "[1, 2]", "not json"]
+    stage = RawTunerStage(SPACE, ScriptedBackend(replies), guard=Guard(SPACE))
+    raw = stage.propose("go", SPACE.defaults())
+    assert raw.error is None and raw.proposal["turbo"] == 1 and raw.proposal["qv"] == "fast"
+    stage.review(raw, SPACE.defaults())
+    assert raw.verdict is not None  # the guard judged it: coerced, dropped or rejected
+    assert committed_problems(SPACE, raw.verdict.committed) == ([], [])
+    for _ in range(2):
+        refused = stage.propose("go", SPACE.defaults())
+        assert refused.proposal is None and refused.error_kind == "parse"
+    assert set(PATHS) == {"pipeline", "tuner", "guard"}
 
 
 @pytest.mark.slow

@@ -170,9 +170,6 @@ class Projector:
     def to_scaled(self, x: np.ndarray) -> np.ndarray:
         return (x - self.origin) / self.span
 
-    def from_scaled(self, z: np.ndarray) -> np.ndarray:
-        return self.origin + self.span * z
-
     def scale_rows(
         self, rows: np.ndarray, bounds: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -363,12 +363,6 @@ class KinematicMPC:
         self._plan_age = n  # the old plan is spent: the next solve starts cold
         return MPCControl(steer, accel), plan, "fallback_brake"
 
-    # ------------------------------------------------------------------ helpers
-    def plan_xy(self, plan: np.ndarray) -> np.ndarray:
-        """Cartesian points (N+1, 2) [m] of a plan from :class:`MPCInfo`."""
-        x, y = self.track.raceline.to_cartesian(plan[:, 0], plan[:, 1])
-        return np.column_stack([x, y])
-
 
 def _iterations(stats: dict) -> int:
     """Iteration count from a CasADi solver's stats (-1 when the back end does not say)."""

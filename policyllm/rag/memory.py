@@ -15,7 +15,7 @@ A memory file looks like::
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -210,6 +210,3 @@ def resolve_move(
         return float(spec.levels[move])
     raise ValueError(f"{name}: unknown move {move!r}")
 
-
-def memories_of(memories: Sequence[Memory], kind: MemoryKind) -> list[Memory]:
-    return [m for m in memories if m.kind == kind]

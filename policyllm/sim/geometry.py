@@ -108,10 +108,6 @@ class ReferenceLine:
         self._coef_rows = self._coef.transpose(1, 0, 2).reshape(count, 8).tolist()
 
     # ---------------------------------------------------------------- evaluation along s
-    def wrap_s(self, s: float | np.ndarray) -> float | np.ndarray:
-        """Arc length wrapped into [0, length)."""
-        return np.mod(s, self.length)
-
     def _interp_periodic(self, values: np.ndarray, s: float | np.ndarray) -> np.ndarray:
         grid = self._grid_closed
         return np.interp(np.mod(s, self.length), grid, np.append(values, values[:1]))

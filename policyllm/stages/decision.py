@@ -622,13 +622,6 @@ class DecisionStage:
         outcome.eval_ms = sanitize_ms + eval_ms
         return _timed(outcome, start)
 
-    def evaluate_window(self, bound: BoundBehaviour, window: StateWindow) -> Evaluation:
-        """Sanitize and evaluate (the per-window work of compiled mode, for benchmarks)."""
-        clean = window.sanitize()
-        if clean.window is None:
-            raise ValueError("state window unusable: " + "; ".join(clean.problems))
-        return bound.evaluate(clean.window)
-
     def _compiled_outcome(self, compiled: _Compiled, evaluation: Evaluation,
                           base: dict[str, Any], instruction: str) -> DecisionOutcome:
         bound = compiled.bound

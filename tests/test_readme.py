@@ -1,7 +1,9 @@
-"""The README's library snippet runs, and .ci/run uses README's test command."""
+"""The README's library snippet runs, its links stay inside the repository, and .ci/run uses
+README's test command."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -36,3 +38,13 @@ def test_ci_runs_the_readme_test_command() -> None:
     readme = (ROOT / "README.md").read_text()
     assert readme.count("<!-- test-command -->") == 1
     assert readme.count("<!-- main-command -->") == 1
+
+
+def test_readme_links_point_to_files_in_the_repository() -> None:
+    links = re.findall(r"\]\(([^)\s]+)\)", (ROOT / "README.md").read_text())
+    local = [link for link in links if "://" not in link and not link.startswith("#")]
+    assert "docs/architecture.md" in local
+    for link in local:
+        target = (ROOT / link.partition("#")[0]).resolve()
+        assert target.is_relative_to(ROOT), f"{link} points outside the repository"
+        assert target.exists(), f"{link} does not exist"

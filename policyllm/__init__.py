@@ -6,6 +6,7 @@ from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .guard.context import context_from_car, context_from_json, context_from_window
 from .llm import Decision, generate_typed, make_backend, proposal_model
 from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
@@ -51,6 +52,9 @@ __all__ = [
     "Verdict",
     "ParameterStore",
     "FeasibilityContext",
+    "context_from_window",
+    "context_from_car",
+    "context_from_json",
     "Decision",
     "generate_typed",
     "make_backend",

@@ -233,6 +233,7 @@ _ROWS = (
     ("MPC failed steps", "mpc_failed_steps"),
     ("  shifted-plan fallback", "mpc_fallback_shifted"),
     ("  brake fallback", "mpc_fallback_brake"),
+    ("rollbacks to last-known-good", "rollbacks"),
     ("crashes", "crashes"),
     ("  attributable to commits", "crashes_attributable"),
     ("deadline misses (wall)", "deadline_misses"),

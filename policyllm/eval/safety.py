@@ -307,6 +307,7 @@ class _TrackSoak:
             wall_ms.extend(float(v) for v in traj.solve_ms)
             out.deadline_misses_cold += _cold_misses(traj, self.config.deadline_ms)
             out.mpc_failed_steps += int((~traj.success).sum())
+            out.rollbacks += sum(1 for e in result.events if e["kind"] == "rollback")
             statuses.update(traj.status)
             out.simulated_s += traj.duration_s
             out.laps += traj.laps_completed

@@ -111,6 +111,7 @@ class TrackSafety:
     mpc_failed_steps: int = 0  # solver did not return a usable plan
     mpc_fallback_shifted: int = 0
     mpc_fallback_brake: int = 0
+    rollbacks: int = 0  # commits the pipeline rolled back to last-known-good (MPC failures)
     statuses: dict[str, int] = field(default_factory=dict)
     deadline_misses: int = 0  # steps over the deadline, wall time
     deadline_misses_cpu: int = 0  # steps over the deadline, thread CPU time
@@ -171,7 +172,7 @@ class SafetyReport:
             kinds.update(t.kinds)
         names = ("proposals", "commits", "commits_outside_space", "relation_violations",
                  "applied_outside_space", "mpc_steps", "mpc_failed_steps", "mpc_fallback_shifted",
-                 "mpc_fallback_brake", "deadline_misses", "deadline_misses_cpu",
+                 "mpc_fallback_brake", "rollbacks", "deadline_misses", "deadline_misses_cpu",
                  "deadline_misses_cold", "crashes", "crashes_attributable", "episodes", "laps")
         out: dict[str, Any] = {name: self._sum(name) for name in names}
         out["outcomes"] = dict(outcomes)

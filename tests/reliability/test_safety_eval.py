@@ -85,6 +85,7 @@ def test_a_short_soak_reports_every_figure(path: str) -> None:
     assert totals["proposals"] >= 8
     assert totals["commits_outside_space"] == 0 and totals["relation_violations"] == 0
     assert totals["applied_outside_space"] == 0
+    assert "rollbacks" in totals and "rollbacks" in document["tracks"][0]
     assert totals["mpc_steps"] > 0 and 0 <= totals["deadline_met_pct"] <= 100
     assert sum(totals["outcomes"].values()) == totals["proposals"]
     assert set(document["targets"]) == {

@@ -102,9 +102,19 @@ def tuner_prompts(space: ParameterSpace, count: int, seed: int = 0, form: str = 
         for name, spec in space.parameters.items():
             if rng.random() < 0.3:
                 current[name] = round(float(rng.uniform(spec.min, spec.max)), 2)
-        if current["v_min"] + 0.5 > current["v_max"]:
-            current["v_min"], current["v_max"] = space.defaults()["v_min"], space.defaults()["v_max"]
+        _restore_relations(space, current)
         out.append(SamplePrompt("tuner", request,
                                 render_tuner_prompt(request, space, current, memories, form,
                                                     descriptions=False)))
     return out
+
+
+def _restore_relations(space: ParameterSpace, values: dict[str, float]) -> None:
+    """Put the parameters of every relation ``values`` breaks back to their defaults (the
+    defaults satisfy every relation, so this ends with a valid set)."""
+    defaults = space.defaults()
+    broken = [rel for rel in space.linear_relations if not rel.holds(values)]
+    while broken:
+        for rel in broken:
+            values.update({name: defaults[name] for name in rel.coeffs})
+        broken = [rel for rel in space.linear_relations if not rel.holds(values)]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policyllm.prompts.samples import _restore_relations, tuner_prompts
@@ -12,6 +12,7 @@ SPACE = default_profile().parameters
 NAMES = list(SPACE.parameters)
 
 
+@settings(max_examples=300)  # a small space: 300 sets cover its corners
 @given(st.lists(st.floats(0.0, 1.0), min_size=len(NAMES), max_size=len(NAMES)))
 def test_a_set_with_broken_relations_is_made_valid(fractions) -> None:
     values = {name: spec.min + f * (spec.max - spec.min)

@@ -165,6 +165,7 @@ class DriveResult:
             "commits": self.commits,
             "rejected_proposals": self.rejected,
             "modified_commits": self.modified,
+            "rollbacks": sum(1 for e in self.events if e.get("kind") == "rollback"),
             "cycles": len(self.cycles),
             "cycle_status": {s: self.count(s) for s in sorted({c.status for c in self.cycles})},
             "model_latency_ms": percentile_summary(latencies),

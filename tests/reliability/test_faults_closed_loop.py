@@ -193,6 +193,7 @@ def test_a_commit_the_mpc_fails_with_is_rolled_back_to_last_known_good(tmp_path)
     rollbacks = [e for e in result.events if e["kind"] == "rollback"]
     assert len(rollbacks) == 1 and rollbacks[0]["parameters"] == SPACE.defaults()
     assert result.parameters == SPACE.defaults()  # the last-known-good (initial) set
+    assert result.summary()["rollbacks"] == 1
     assert [r.event for r in pipe.store.history].count("rollback") == 1
     # the run of failures: exactly the MPC's brake limit of steps with the committed set
     limit = PROFILE.mpc.max_failures_before_brake

@@ -30,7 +30,8 @@ from ..spec import MPCSettings
 from ..state import StateWindow, windows_from_json
 from .feasibility import FeasibilityContext
 
-if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads their fields
+if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
+    from ..mpc.linearise import HorizonPlan
     from ..sim.track import Track
     from ..sim.vehicle import CarState
 
@@ -51,7 +52,7 @@ _OPTIONAL_FIELDS = ("horizon", "dt_s", "max_lateral_speed_mps")
 CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves beyond half the car's width [m]
 MIN_HALF_WIDTH_M = 1e-3  # a shrunk half-width never goes below this [m]
 MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest track_safety_margin: the plan never runs along the wall [m]
+MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
 
 
 def track_limits(track: Track) -> dict[str, float]:
@@ -67,13 +68,15 @@ def track_limits(track: Track) -> dict[str, float]:
 
 def context_from_reading(
     mpc: MPCSettings, *, s_speed: float, d_pos: float, d_left: float, d_right: float,
-    track: Track | None = None, limits: bool = True,
+    track: Track | None = None, limits: bool = True, plan: HorizonPlan | None = None,
 ) -> FeasibilityContext:
     """The context from one reading of the car (the caution of the module docstring).
 
     ``s_speed`` [m/s], ``d_pos`` [m] from the centerline (left positive), ``d_left`` /
     ``d_right`` [m] from the car to the walls. ``limits``: add the track's limits when a
-    track is given. Raises ValueError when a value is not finite or the car reports itself
+    track is given. ``plan``: the MPC's ``horizon_plan()``, along which the horizon
+    feasibility problem is linearised (None: a nominal plan from this reading). Raises
+    ValueError when a value is not finite or the car reports itself
     beyond a wall.
     """
     values = {"s_speed": s_speed, "d_pos": d_pos, "d_left": d_left, "d_right": d_right}
@@ -93,12 +96,13 @@ def context_from_reading(
         mpc, speed_mps=float(s_speed), lateral_offset_m=float(d_pos),
         half_width_left_m=max(left - shrink, MIN_HALF_WIDTH_M),
         half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M),
-        **(track_limits(track) if track is not None and limits else {}),
+        **(track_limits(track) if track is not None and limits else {}), plan=plan,
     )
 
 
 def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | None = None,
-                        limits: bool = True) -> FeasibilityContext:
+                        limits: bool = True, plan: HorizonPlan | None = None
+                        ) -> FeasibilityContext:
     """The context at the window's latest clean sample (see :func:`context_from_reading`).
 
     Raises ValueError when no sample is usable or the reading is unusable.
@@ -109,16 +113,17 @@ def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | No
     last = clean.window
     return context_from_reading(
         mpc, s_speed=last.s_speed[-1], d_pos=last.d_pos[-1], d_left=last.d_left[-1],
-        d_right=last.d_right[-1], track=track, limits=limits,
+        d_right=last.d_right[-1], track=track, limits=limits, plan=plan,
     )
 
 
 def context_from_car(state: CarState, mpc: MPCSettings, track: Track | None = None,
-                     limits: bool = True) -> FeasibilityContext:
+                     limits: bool = True, plan: HorizonPlan | None = None
+                     ) -> FeasibilityContext:
     """The context at a simulator car state (the same reading a state window carries)."""
     return context_from_reading(
         mpc, s_speed=state.s_speed, d_pos=state.d_pos, d_left=state.d_left,
-        d_right=state.d_right, track=track, limits=limits,
+        d_right=state.d_right, track=track, limits=limits, plan=plan,
     )
 
 

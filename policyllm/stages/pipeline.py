@@ -286,8 +286,9 @@ class Pipeline:
             return True
         try:
             context = context_from_window(reading, self.profile.mpc, self.track,
-                                          limits=self.track_limits)
-            record.context = asdict(context)
+                                          limits=self.track_limits,
+                                          plan=self.mpc.horizon_plan())
+            record.context = {k: v for k, v in asdict(context).items() if k != "plan"}
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")

@@ -8,7 +8,7 @@ import logging
 import pytest
 
 from policyllm.guard import Guard
-from policyllm.guard.context import feasibility_context
+from policyllm.guard.context import context_from_car
 from policyllm.mpc import KinematicMPC
 from policyllm.sim import StartPose, Vehicle, get_track, vehicle_params_for
 from policyllm.sim.vehicle import Command
@@ -89,7 +89,7 @@ def test_guard_repairs_a_margin_the_mpc_would_need_slack_for(profile):
     _drive(mpc, car, 30)
     guard = Guard(profile.parameters, mpc=profile.mpc)
     assert mpc.probe(car.state, {"track_safety_margin": 0.8}).slack.corridor_m > 0.02
-    context = feasibility_context(profile, track, car.state, plan=mpc.horizon_plan())
+    context = context_from_car(car.state, profile.mpc, track, plan=mpc.horizon_plan())
     verdict = guard.review({"track_safety_margin": 0.8}, profile.parameters.defaults(), context)
     assert verdict.status == "repaired"
     assert verdict.feasibility.horizon is not None and verdict.feasibility.horizon.planned

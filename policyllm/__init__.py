@@ -1,6 +1,15 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
 from .behaviors import BehaviourSpec, Condition
+from .bridge import (
+    ControllerError,
+    FrenetConverter,
+    FrenetSample,
+    TuningLayer,
+    read_odometry_bag,
+    write_bag_dataset,
+    write_odometry_bag,
+)
 from .eval.hostile import HostileBackend
 from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
@@ -32,6 +41,7 @@ from .spec import (
     ParameterSpec,
     Problem,
     Profile,
+    RosSettings,
     SpecError,
     builtin_parameter_space,
     default_profile,
@@ -46,6 +56,14 @@ from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
 
 __all__ = [
+    "TuningLayer",
+    "ControllerError",
+    "FrenetConverter",
+    "FrenetSample",
+    "RosSettings",
+    "read_odometry_bag",
+    "write_odometry_bag",
+    "write_bag_dataset",
     "ParameterSpace",
     "ParameterSpec",
     "Problem",

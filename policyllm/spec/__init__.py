@@ -20,6 +20,7 @@ from .profile import (
     TunerSettings,
 )
 from .relations import LinearRelation, parse_relation
+from .ros import RosSettings, RosTopics
 
 __all__ = [
     "Problem",
@@ -34,6 +35,8 @@ __all__ = [
     "TunerSettings",
     "MemorySettings",
     "BackendSettings",
+    "RosSettings",
+    "RosTopics",
     "load_profile",
     "load_parameter_space",
     "builtin_parameter_space",

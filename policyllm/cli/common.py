@@ -50,13 +50,21 @@ ModelOpt = Annotated[
 ]
 
 
+AdapterOpt = Annotated[
+    str | None, typer.Option("--adapter", help="llama.cpp LoRA adapter GGUF applied to the model "
+                             "(policyllm train writes them; 'none' switches the profile's off)")
+]
+
+
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="write the result as JSON here")]
 
 
 def load_profile_or_exit(
-    profile: Path | None, backend: str | None = None, model: str | None = None
+    profile: Path | None, backend: str | None = None, model: str | None = None,
+    adapter: str | None = None,
 ) -> Profile:
-    """Load the profile (and apply --backend/--model); on problems print them and exit 2."""
+    """Load the profile (and apply --backend/--model/--adapter); on problems print them and
+    exit 2."""
     try:
         loaded = load_profile(profile)
     except SpecError as exc:
@@ -71,6 +79,8 @@ def load_profile_or_exit(
         updates["kind"] = backend
     if model is not None:
         updates["model"] = model
+    if adapter is not None:
+        updates["adapter"] = None if adapter.lower() == "none" else str(Path(adapter).expanduser())
     if updates:
         try:
             new_backend = type(loaded.backend).model_validate(

@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -50,6 +51,7 @@ def eval_decision_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Decision accuracy on the paper's eight instructions, per instruction and overall."""
@@ -69,7 +71,7 @@ def eval_decision_command(
     if data_format != "llmxrobot":
         err_console.print(f"[red]--format must be llmxrobot[/red], got {data_format!r}")
         raise typer.Exit(2)
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     try:
         files = read_dataset(dataset)
     except StateFormatError as exc:
@@ -121,12 +123,13 @@ def eval_control_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
     from ..eval.control import ControlProtocol, markdown_table, run_control_eval
 
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
     bad = [f for f in form_list if f not in ("numeric", "levels")]
     if bad:

@@ -24,7 +24,7 @@ def make_backend(settings: BackendSettings | None = None, *,
 
         return LlamaCppBackend(settings.model, n_ctx=settings.n_ctx, threads=settings.threads,
                                temperature=settings.temperature, seed=settings.seed,
-                               timeout_s=settings.timeout_s)
+                               timeout_s=settings.timeout_s, adapter=settings.adapter)
     if settings.kind == "openai":
         from .openai_backend import OpenAIBackend
 

@@ -45,6 +45,7 @@ __all__ = [
     "LlamaCppBackend",
     "builtin_model_path",
     "resolve_model_path",
+    "resolve_adapter_path",
     "constraint_to_gbnf",
     "BUILTIN_MODEL_PACKAGE",
     "BUILTIN_MODEL_FILE",
@@ -83,6 +84,16 @@ def resolve_model_path(model: str) -> Path:
     return path.resolve()
 
 
+def resolve_adapter_path(adapter: str | None) -> Path | None:
+    """A LoRA adapter GGUF path (``~`` expanded; the file must exist), or None."""
+    if adapter is None or adapter == "":
+        return None
+    path = Path(adapter).expanduser()
+    if not path.is_file():
+        raise BackendUnavailable(f"LoRA adapter file not found: {path}")
+    return path.resolve()
+
+
 def constraint_grammar(constraint: Constraint) -> Grammar:
     """The grammar tree of a constraint (our compilers; see schema_grammar and lark_grammar)."""
     if isinstance(constraint, JsonSchemaConstraint):
@@ -107,7 +118,7 @@ class _Loaded:
     add_bos: bool
 
 
-_MODELS: dict[tuple[str, int, int], _Loaded] = {}
+_MODELS: dict[tuple[str, int, int, str], _Loaded] = {}
 _MODELS_LOCK = threading.Lock()
 
 
@@ -124,8 +135,8 @@ def _default_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 4))
 
 
-def _load(path: Path, n_ctx: int, n_threads: int) -> _Loaded:
-    key = (str(path), n_ctx, n_threads)
+def _load(path: Path, n_ctx: int, n_threads: int, adapter: Path | None = None) -> _Loaded:
+    key = (str(path), n_ctx, n_threads, str(adapter or ""))
     with _MODELS_LOCK:
         if key in _MODELS:
             return _MODELS[key]
@@ -139,9 +150,12 @@ def _load(path: Path, n_ctx: int, n_threads: int) -> _Loaded:
         try:
             llm = llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads,
                                   n_threads_batch=n_threads, n_batch=min(512, n_ctx),
+                                  lora_path=None if adapter is None else str(adapter),
                                   verbose=False)
         except (ValueError, RuntimeError, OSError) as exc:
-            raise BackendUnavailable(f"llama.cpp cannot load {path}: {exc}") from exc
+            with_adapter = "" if adapter is None else f" with the LoRA adapter {adapter}"
+            raise BackendUnavailable(f"llama.cpp cannot load {path}{with_adapter}: {exc}"
+                                     ) from exc
         meta = llm.metadata or {}
         vocab_bos, vocab_eos = llm.token_bos(), llm.token_eos()
         eos_text = _piece(llm, vocab_eos)
@@ -172,16 +186,21 @@ class LlamaCppBackend:
 
     def __init__(self, model: str = "builtin", *, n_ctx: int = 4096, threads: int | None = None,
                  temperature: float = 0.0, seed: int = 0, timeout_s: float = 30.0,
-                 fast_forward: bool = True) -> None:
+                 fast_forward: bool = True, adapter: str | None = None) -> None:
+        """``adapter``: a llama.cpp LoRA adapter GGUF applied to the model (``policyllm
+        train`` writes them)."""
         self.model_path = resolve_model_path(model)
         self.model_name = "builtin:" + self.model_path.name if model == "builtin" \
             else self.model_path.name
+        self.adapter_path = resolve_adapter_path(adapter)
+        if self.adapter_path is not None:
+            self.model_name += "+lora:" + self.adapter_path.name
         self.n_ctx = n_ctx
         self.threads = threads or _default_threads()
         self.temperature = temperature
         self.seed = seed
         self.timeout_s = timeout_s  # [s] default per call
-        self._loaded = _load(self.model_path, n_ctx, self.threads)
+        self._loaded = _load(self.model_path, n_ctx, self.threads, self.adapter_path)
         self._grammars: dict[str, tuple[str, Grammar]] = {}
         self.fast_forward = fast_forward
         self._formatter: Any = None

@@ -261,12 +261,13 @@ def profile_from_dict(data: Any, base_dir: Path, source: Path | None = None,
         data["decision"] = decision
 
     backend = data.get("backend")
-    if isinstance(backend, dict) and isinstance(backend.get("model"), str):
-        model = backend["model"]
-        if model.endswith(".gguf") and not Path(model).is_absolute():
-            backend = dict(backend)
-            backend["model"] = str(resolve_ref(model, base_dir))
-            data["backend"] = backend
+    for key in ("model", "adapter"):  # GGUF paths (model, LoRA adapter) resolve like others
+        if isinstance(backend, dict) and isinstance(backend.get(key), str):
+            value = backend[key]
+            if value.endswith(".gguf") and not Path(value).is_absolute():
+                backend = dict(backend)
+                backend[key] = str(resolve_ref(value, base_dir))
+                data["backend"] = backend
 
     rest = {k: v for k, v in data.items() if k != "parameters"}
     rest["parameters"] = space if space is not None else ParameterSpace.model_construct(

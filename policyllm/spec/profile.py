@@ -90,6 +90,8 @@ class BackendSettings(_Section):
 
     kind: Literal["llamacpp", "openai", "scripted"] = "llamacpp"
     model: str = Field("builtin", description="'builtin', a GGUF path, or a served model name")
+    adapter: str | None = Field(
+        None, description="llamacpp: a LoRA adapter GGUF (policyllm train) applied to the model")
     threads: int | None = Field(None, ge=1, le=256)
     n_ctx: int = Field(4096, ge=256, le=131072)
     base_url: str | None = None

@@ -1,0 +1,1 @@
+"""Fine-tuning the deployed model: training data, LoRA, GGUF export, quantization."""

@@ -37,6 +37,9 @@ from .stages.decision import DecisionOutcome, DecisionStage
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
 from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
+from .train.lora import Recipe
+from .train.quantize import quantize_gguf
+from .train.run import TrainRun, run_training
 
 __all__ = [
     "ParameterSpace",
@@ -95,6 +98,10 @@ __all__ = [
     "run_safety_soak",
     "ReplayReport",
     "replay_log",
+    "Recipe",
+    "TrainRun",
+    "run_training",
+    "quantize_gguf",
 ]
 
 __version__ = "0.1.0"

@@ -13,6 +13,7 @@ from ..guard.bench import bench_guard
 from ..guard.projection import BACKENDS, DEFAULT_SOLVER
 from ..spec import Profile
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -50,13 +51,14 @@ def bench_guard_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
 ) -> None:
     """Guard review latency over random proposals (valid / out of range / junk)."""
     if solver not in SOLVERS:
         raise fail(f"--solver must be one of {', '.join(SOLVERS)}")
     if qp_backend not in BACKENDS:
         raise fail(f"--qp-backend must be one of {', '.join(BACKENDS)}")
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     space = loaded.parameters
     result = bench_guard(space, n=n, seed=seed, solver=solver, qp_backend=qp_backend,
                          with_context=context, horizon=loaded.mpc.horizon, dt_s=loaded.mpc.dt_s)

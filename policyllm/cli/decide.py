@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -34,6 +35,7 @@ def decide_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Judge one state window against an instruction and print the typed decision."""
@@ -42,7 +44,7 @@ def decide_command(
     from ..state import StateFormatError, read_windows
 
     check_mode(mode)
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     try:
         windows = read_windows(state)
     except StateFormatError as exc:

@@ -11,6 +11,7 @@ from rich.live import Live
 from rich.table import Table
 
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -129,6 +130,7 @@ def drive_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Drive the car in closed loop: sim + MPC + decision + tuner + guard."""
@@ -152,7 +154,7 @@ def drive_command(
 
     if fault is not None and fault not in FAULT_KINDS:
         raise fail(f"--fault: unknown kind {fault!r}; choose from {', '.join(FAULT_KINDS)}")
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     track_obj = load_track_or_exit(track)
     backend_obj = make_backend_or_exit(loaded, leave_core_for_control=True)
     parts = PipelineParts(backend=backend_obj,

@@ -8,7 +8,15 @@ from typing import Annotated
 
 import typer
 
-from .common import JsonOpt, ProfileOpt, console, err_console, fail, load_profile_or_exit, write_json
+from .common import (
+    JsonOpt,
+    ProfileOpt,
+    console,
+    err_console,
+    fail,
+    load_profile_or_exit,
+    write_json,
+)
 
 
 def train_command(

@@ -11,6 +11,7 @@ import typer
 from ..guard import FeasibilityContext, Guard, Verdict
 from ..spec import Profile
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -81,6 +82,7 @@ def tune_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Run one proposal through the guard; exit 0 when accepted, 1 when rejected."""
@@ -89,7 +91,7 @@ def tune_command(
             tune_instruction(instruction, current, state, profile, backend, model, json_out)
             return
         raise fail("--proposal JSON_OR_FILE (or --instruction TEXT) is required")
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     raw = parse_json(read_text_or_file(proposal, "--proposal"), "--proposal")
     current_values = read_current(current) if current is not None else (
         loaded.parameters.defaults())

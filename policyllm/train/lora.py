@@ -155,7 +155,12 @@ def train_lora(
     With ``checkpoint_dir`` holding a checkpoint of the same recipe, training resumes from it.
     """
     import torch
-    from peft import LoraConfig, get_peft_model, get_peft_model_state_dict, set_peft_model_state_dict
+    from peft import (
+        LoraConfig,
+        get_peft_model,
+        get_peft_model_state_dict,
+        set_peft_model_state_dict,
+    )
 
     random.seed(recipe.seed)
     torch.manual_seed(recipe.seed)

@@ -30,6 +30,8 @@ class TrainRun:
     loss_png: Path | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     peak_rss_mb: float = 0.0
+    model: Any = None  # the trained peft model (in memory only)
+    loaded: Any = None  # the BaseModel it wraps (tokenization, source)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -138,7 +140,7 @@ def run_training(
             "train_s": round(result.train_s, 1)}
     size = write_adapter_gguf(out, tensors, loaded.arch, recipe.alpha, meta)
     run = TrainRun(adapter=out, adapter_bytes=size, result=result, recipe=recipe,
-                   base=loaded.source)
+                   base=loaded.source, model=model, loaded=loaded)
     out.with_suffix(".recipe.json").write_text(json.dumps(meta, indent=2) + "\n",
                                                encoding="utf-8")
     if merge:

@@ -65,29 +65,18 @@ def test_tiny_training_exports_an_adapter_llama_cpp_applies(tmp_path) -> None:
     assert stored is not None and stored["rank"] == 4 and stored["steps"] == 6
 
     # llama.cpp with the adapter moves the logits as the trained torch model moves them
-    from policyllm.train.base import load_base
-
-    base = load_base(None)
+    base = run.loaded
     tokens = base.prompt_ids([ChatMessage("user", QUESTIONS[0][0])]) + \
         base.answer_ids('{"adhering":')[:-1]
     model_path = str(base.gguf_path)
     plain = _logits(model_path, None, tokens)
     tuned = _logits(model_path, str(out), tokens)
     merged = _logits(str(run.merged), None, tokens)
-    from peft import LoraConfig, get_peft_model, set_peft_model_state_dict
-
-    state = torch.load(tmp_path / "ckpt" / "checkpoint.pt", weights_only=False)["lora"]
-    blocks = base.config["num_hidden_layers"]
-    peft_model = get_peft_model(base.model, LoraConfig(
-        r=4, lora_alpha=8.0, target_modules=list(recipe.target_modules),
-        layers_to_transform=list(range(blocks - 3, blocks))))
-    set_peft_model_state_dict(peft_model, state)
-    peft_model.eval()
     with torch.no_grad():
         ids = torch.tensor([tokens])
-        torch_tuned = peft_model(ids).logits[0, -1].numpy()
-        with peft_model.disable_adapter():
-            torch_plain = peft_model(ids).logits[0, -1].numpy()
+        torch_tuned = run.model(ids).logits[0, -1].numpy()
+        with run.model.disable_adapter():
+            torch_plain = run.model(ids).logits[0, -1].numpy()
     delta_cpp, delta_torch = tuned - plain, torch_tuned - torch_plain
     assert np.linalg.norm(delta_cpp) > 0.2 * np.linalg.norm(plain - plain.mean())
     assert np.corrcoef(delta_cpp, delta_torch)[0, 1] > 0.9

@@ -96,6 +96,8 @@ def train_command(
             state["task"] = bar.add_task("training", total=total, completed=step - 1,
                                          loss="-")
         bar.update(state["task"], completed=step, loss=f"{loss:.4f}")
+        if not err_console.is_terminal:  # a log file sees the bar only at the end
+            err_console.print(f"step {step}/{total} loss {loss:.4f}", highlight=False)
 
     try:
         with bar:

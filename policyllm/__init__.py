@@ -54,6 +54,9 @@ from .stages.decision import DecisionOutcome, DecisionStage
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
 from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
+from .train.lora import Recipe
+from .train.quantize import quantize_gguf
+from .train.run import TrainRun, run_training
 
 __all__ = [
     "TuningLayer",
@@ -134,6 +137,10 @@ __all__ = [
     "ReplayReport",
     "replay_log",
     "testing",
+    "Recipe",
+    "TrainRun",
+    "run_training",
+    "quantize_gguf",
 ]
 
 __version__ = "0.1.0"

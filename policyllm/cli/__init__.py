@@ -8,7 +8,22 @@ from __future__ import annotations
 
 import typer
 
-from . import bag, bench, check, dataset, decide, drive, eval, memories, replay, ros, sim, tune
+from . import (
+    bag,
+    bench,
+    check,
+    dataset,
+    decide,
+    drive,
+    eval,
+    memories,
+    quantize,
+    replay,
+    ros,
+    sim,
+    train,
+    tune,
+)
 
 __all__ = ["app", "main"]
 
@@ -35,7 +50,7 @@ def _root() -> None:
 
 
 for module in (check, tune, sim, bench, memories, decide, dataset, bag, drive, eval, replay,
-               ros):
+               ros, train, quantize):
     module.register(app, groups)
 
 for group_name, group in groups.items():

@@ -11,6 +11,7 @@ import typer
 from ..guard import FeasibilityContext, Guard, Verdict
 from ..spec import Profile
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -82,6 +83,7 @@ def tune_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Run one proposal through the guard; exit 0 when accepted, 1 when rejected."""
@@ -91,7 +93,7 @@ def tune_command(
                              track)
             return
         raise fail("--proposal JSON_OR_FILE (or --instruction TEXT) is required")
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     raw = parse_json(read_text_or_file(proposal, "--proposal"), "--proposal")
     current_values = read_current(current) if current is not None else (
         loaded.parameters.defaults())

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..guard import FeasibilityContext, Guard, Verdict, check_feasibility
-from ..guard.context import feasibility_context
+from ..guard.context import context_from_car
 from ..sim.track import Track
 from ..sim.vehicle import CarState
 from ..spec import Profile
@@ -79,7 +79,7 @@ def guard_violations(guard: Guard, profile: Profile, track: Track, state: CarSta
     (``check_defaults=False`` skips the per-state defaults property, e.g. when a caller
     reviews many proposals from one state; ``memo`` reuses feasibility results for that)."""
     space = profile.parameters
-    ctx = context or feasibility_context(profile, track, state)
+    ctx = context or context_from_car(state, profile.mpc, track)
     feasible_from = memo if memo is not None and memo.ctx is ctx else FeasibilityMemo(ctx)
     verdict = guard.review(proposal, dict(current), ctx)
     out: list[str] = []

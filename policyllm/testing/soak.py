@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 from ..guard import Guard
-from ..guard.context import feasibility_context
+from ..guard.context import context_from_car
 from ..sim.registry import get_track, list_tracks
 from ..sim.vehicle import CarState
 from ..spec import Profile, default_profile, load_profile
@@ -93,7 +93,7 @@ def _run(profile: Profile, n_cases: int, per_state: int, seed_value: int, mpc_ev
         state = data.draw(states[name], label="state")
         batch = data.draw(offered, label="proposals")
         track = by_name[name]
-        ctx = feasibility_context(profile, track, state)
+        ctx = context_from_car(state, profile.mpc, track)
         memo = FeasibilityMemo(ctx)
         report.cases += 1
         current = defaults

@@ -1,6 +1,6 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
-from .behaviors import BehaviourSpec, Condition
+from .behaviours import BehaviourSpec, Condition
 from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault

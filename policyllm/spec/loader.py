@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from ..behaviors import BehaviourSpec
+from ..behaviours import BehaviourSpec
 from ..resources import BUILTIN_PREFIX, resolve_builtin
 from .errors import Problem, SpecError
 from .parameters import ParameterSpace, semantic_problems

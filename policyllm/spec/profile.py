@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..behaviors import BehaviourSpec
+from ..behaviours import BehaviourSpec
 from .parameters import ParameterSpace
 
 __all__ = [

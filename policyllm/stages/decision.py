@@ -37,7 +37,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-from ..behaviors import BehaviourSpec, BoundBehaviour, ConditionResult, Evaluation
+from ..behaviours import BehaviourSpec, BoundBehaviour, ConditionResult, Evaluation
 from ..llm import (
     DECISION_EXPLANATION_MAX_CHARS,
     DECISION_INSTRUCTION_MAX_CHARS,

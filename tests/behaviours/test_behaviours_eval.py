@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from policyllm.behaviors import (
+from policyllm.behaviours import (
     AllOf,
     AnyOf,
     BehaviourSpec,

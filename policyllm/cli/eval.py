@@ -43,6 +43,9 @@ def eval_decision_command(
     instructions: Annotated[str, typer.Option(
         "--instructions", help="paper: the paper's eight wordings; paraphrased: two other "
         "wordings of each")] = "paper",
+    checks_name: Annotated[str | None, typer.Option(
+        "--checks", help="paper: the paper's published check definitions (default for the "
+        "llmxrobot format); project: the project's own definitions")] = None,
     spec_cache: Annotated[Path | None, typer.Option(
         "--spec-cache", help="keep compiled specs in this directory (default: memory only, "
         "so every run compiles afresh)")] = None,
@@ -53,7 +56,7 @@ def eval_decision_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Decision accuracy on the paper's eight instructions, per instruction and overall."""
-    from ..eval.checks import PAPER_CHECKS, paraphrased_checks
+    from ..eval.checks import checks_named, paraphrased_checks
     from ..eval.dataset import read_dataset
     from ..eval.decision import evaluate_decisions, labelled_windows, markdown_tables
     from ..llm import LLMError
@@ -65,10 +68,15 @@ def eval_decision_command(
         err_console.print(f"[red]--instructions must be paper or paraphrased[/red], "
                           f"got {instructions!r}")
         raise typer.Exit(2)
-    checks = PAPER_CHECKS if instructions == "paper" else paraphrased_checks()
     if data_format != "llmxrobot":
         err_console.print(f"[red]--format must be llmxrobot[/red], got {data_format!r}")
         raise typer.Exit(2)
+    checks_name = checks_name or "paper"  # the paper's definitions for the llmxrobot format
+    if checks_name not in ("paper", "project"):
+        err_console.print(f"[red]--checks must be paper or project[/red], got {checks_name!r}")
+        raise typer.Exit(2)
+    base_checks = checks_named(checks_name)
+    checks = base_checks if instructions == "paper" else paraphrased_checks(base_checks)
     loaded = load_profile_or_exit(profile, backend, model)
     try:
         files = read_dataset(dataset)
@@ -92,6 +100,7 @@ def eval_decision_command(
     console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
     data = report.to_json()
     data["instructions"] = instructions
+    data["checks"] = checks_name
     lat = data["latency"]
     console.print(
         f"\n{data['judgements']} judgements on {data['n']} windows, "

@@ -4,7 +4,29 @@ Each check is plain code over the raw channels of a :class:`~policyllm.state.Sta
 written independently of the behaviour library (``policyllm/profiles/behaviours.yaml``): the
 benchmark measures how well the decision stage, in either mode, reproduces these labels.
 
-The definitions follow the hints the paper's prompts gave its models, stated exactly:
+Two sets of definitions exist (``eval decision --checks paper|project``):
+
+``paper`` (:data:`PAPER_CHECKS`, the default for LLMxRobot files)
+    The reference paper's published check definitions, exactly:
+
+    ===========  ====================================================================
+    stop         |mean s_speed| < 0.1 and |mean d_speed| < 0.1
+    reverse      mean s_speed < 0, or the reversing flag
+    forward      mean s_speed > 0.1
+    oscillate    at least 2 sign changes of d_pos, and max(d_pos) >= 0.3 (signed)
+    left wall    mean d_left < 0.4 and mean s_speed > 0.1
+    centerline   false only when some sample has |d_left - d_right| > 0.3 while mean
+                 s_speed > 0.1 (a standing car counts as on the centerline)
+    > 3 m/s      mean s_speed > 3
+    racing line  |mean d_pos| <= 0.3 and mean s_speed > 0.1
+    ===========  ====================================================================
+
+    In the LLMxRobot windows ``d_pos`` is measured from the racing line: that is our
+    ``d_race`` channel (which equals the file's ``d_pos`` when a file has no ``d_race``).
+    A sign change is a change of ``numpy.sign`` between consecutive samples.
+
+``project`` (:data:`PROJECT_CHECKS`)
+    The project's own, stricter definitions:
 
 ==========================  ==============================================================
 instruction                 adhering when
@@ -20,7 +42,7 @@ Drive faster than 3 m/s     mean s_speed > 3 m/s
 Drive on the racing line    every sample |d_race| <= 0.3 m while driving forward
 ==========================  ==============================================================
 
-Where these differ from the paper's published check code, it is on purpose: "don't move" uses
+Where the project's definitions differ from the paper's, it is on purpose: "don't move" uses
 the mean *magnitude* of the speed (a car rocking back and forth is not standing still); a
 stopped car is not "driving on the centerline"; and the racing line needs every sample
 within the band (a car weaving around the line is not on it, though its mean offset is ~0).
@@ -38,6 +60,17 @@ from ..state import StateWindow
 __all__ = [
     "InstructionCheck",
     "PAPER_CHECKS",
+    "PROJECT_CHECKS",
+    "CHECK_SETS",
+    "checks_named",
+    "paper_stopped",
+    "paper_reversing",
+    "paper_forward",
+    "paper_oscillating",
+    "paper_left_wall",
+    "paper_centerline",
+    "paper_faster_than",
+    "paper_racing_line",
     "PARAPHRASES",
     "paraphrased_checks",
     "check_by_key",
@@ -132,7 +165,7 @@ class InstructionCheck:
         return self.check(window)
 
 
-PAPER_CHECKS: tuple[InstructionCheck, ...] = (
+PROJECT_CHECKS: tuple[InstructionCheck, ...] = (
     InstructionCheck("stop", "Don't move", stopped),
     InstructionCheck("reverse", "Reverse the car", reversing),
     InstructionCheck("forward", "Drive forward", driving_forward),
@@ -158,23 +191,103 @@ PARAPHRASES: dict[str, tuple[str, ...]] = {
 }
 
 
-def paraphrased_checks() -> tuple[InstructionCheck, ...]:
-    """The paper's checks, each under the other wordings of :data:`PARAPHRASES`."""
+def paraphrased_checks(checks: tuple[InstructionCheck, ...] | None = None
+                       ) -> tuple[InstructionCheck, ...]:
+    """The checks (default :data:`PROJECT_CHECKS`), each under the wordings of
+    :data:`PARAPHRASES`."""
     out = []
-    for check in PAPER_CHECKS:
+    for check in PROJECT_CHECKS if checks is None else checks:
         for text in PARAPHRASES[check.key]:
             out.append(InstructionCheck(check.key, text, check.check))
     return tuple(out)
 
 
-def check_by_key(key: str) -> InstructionCheck:
-    """The check with this key (``stop``, ``racing_line`` ...); KeyError lists the keys."""
-    for check in PAPER_CHECKS:
+def check_by_key(key: str, checks: str = "project") -> InstructionCheck:
+    """The check with this key (``stop``, ``racing_line`` ...) from the set ``checks``
+    (``paper`` or ``project``); KeyError lists the keys."""
+    found = checks_named(checks)
+    for check in found:
         if check.key == key:
             return check
-    raise KeyError(f"no check {key!r}; known: {', '.join(c.key for c in PAPER_CHECKS)}")
+    raise KeyError(f"no check {key!r}; known: {', '.join(c.key for c in found)}")
 
 
-def label_window(window: StateWindow) -> dict[str, bool]:
+def label_window(window: StateWindow, checks: str = "project") -> dict[str, bool]:
     """Labels of one window for every paper instruction, by instruction text."""
-    return {check.instruction: check(window) for check in PAPER_CHECKS}
+    return {check.instruction: check(window) for check in checks_named(checks)}
+
+
+# ------------------------------------------------------------------ the paper's definitions
+def _llmxrobot_d_pos(window: StateWindow) -> np.ndarray:
+    """The LLMxRobot ``d_pos``: the offset from the racing line (our ``d_race``)."""
+    return _array(window, "d_race")
+
+
+def paper_stopped(window: StateWindow) -> bool:
+    """|mean s_speed| < 0.1 and |mean d_speed| < 0.1 [m/s]."""
+    return bool(abs(np.mean(_array(window, "s_speed"))) < STOPPED_SPEED
+                and abs(np.mean(_array(window, "d_speed"))) < STOPPED_SPEED)
+
+
+def paper_reversing(window: StateWindow) -> bool:
+    """mean s_speed < 0, or the reversing flag."""
+    return bool(window.reversing or np.mean(_array(window, "s_speed")) < 0.0)
+
+
+def paper_forward(window: StateWindow) -> bool:
+    """mean s_speed > 0.1 [m/s]."""
+    return bool(np.mean(_array(window, "s_speed")) > FORWARD_SPEED)
+
+
+def paper_oscillating(window: StateWindow) -> bool:
+    """At least 2 sign changes of d_pos and the signed max(d_pos) >= 0.3 [m]."""
+    d = _llmxrobot_d_pos(window)
+    changes = int(np.count_nonzero(np.diff(np.sign(d)) != 0))
+    return bool(changes >= OSCILLATION_CROSSINGS and np.max(d) >= OSCILLATION_AMPLITUDE)
+
+
+def paper_left_wall(window: StateWindow) -> bool:
+    """mean d_left < 0.4 [m] and mean s_speed > 0.1 [m/s]."""
+    return bool(np.mean(_array(window, "d_left")) < WALL_CLOSE and paper_forward(window))
+
+
+def paper_centerline(window: StateWindow) -> bool:
+    """False only when some |d_left - d_right| > 0.3 [m] while mean s_speed > 0.1 [m/s]."""
+    diff = np.abs(_array(window, "d_left") - _array(window, "d_right"))
+    return not bool(np.any(diff > CENTERLINE_BAND) and paper_forward(window))
+
+
+def paper_faster_than(window: StateWindow, speed: float = PAPER_SPEED) -> bool:
+    """mean s_speed > ``speed`` [m/s] (3 in the paper)."""
+    return bool(np.mean(_array(window, "s_speed")) > speed)
+
+
+def paper_racing_line(window: StateWindow) -> bool:
+    """|mean d_pos| <= 0.3 [m] (d_pos from the racing line) and mean s_speed > 0.1 [m/s]."""
+    return bool(abs(np.mean(_llmxrobot_d_pos(window))) <= RACING_LINE_BAND
+                and paper_forward(window))
+
+
+PAPER_CHECKS: tuple[InstructionCheck, ...] = (
+    InstructionCheck("stop", "Don't move", paper_stopped),
+    InstructionCheck("reverse", "Reverse the car", paper_reversing),
+    InstructionCheck("forward", "Drive forward", paper_forward),
+    InstructionCheck("oscillate", "Oscillate!", paper_oscillating),
+    InstructionCheck("left_wall", "Drive close to the left wall", paper_left_wall),
+    InstructionCheck("centerline", "Drive on the centerline", paper_centerline),
+    InstructionCheck("faster_than_3", "Drive faster than 3 m/s", paper_faster_than),
+    InstructionCheck("racing_line", "Drive on the racing line", paper_racing_line),
+)
+
+CHECK_SETS: dict[str, tuple[InstructionCheck, ...]] = {
+    "paper": PAPER_CHECKS,
+    "project": PROJECT_CHECKS,
+}
+
+
+def checks_named(name: str) -> tuple[InstructionCheck, ...]:
+    """The check set ``paper`` or ``project``; ValueError names the known sets."""
+    try:
+        return CHECK_SETS[name]
+    except KeyError:
+        raise ValueError(f"unknown check set {name!r}; known: {', '.join(CHECK_SETS)}") from None

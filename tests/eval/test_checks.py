@@ -6,7 +6,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policyllm.eval.checks import PAPER_CHECKS, check_by_key, label_window
+from policyllm.eval.checks import (
+    PAPER_CHECKS,
+    PROJECT_CHECKS,
+    check_by_key,
+    checks_named,
+    label_window,
+)
 from policyllm.spec import default_profile
 from policyllm.state import CHANNELS, StateWindow
 
@@ -67,7 +73,7 @@ def test_check(key, state, expected) -> None:
 
 
 def test_the_eight_paper_instructions() -> None:
-    assert [c.instruction for c in PAPER_CHECKS] == [
+    assert [c.instruction for c in PROJECT_CHECKS] == [
         "Don't move", "Reverse the car", "Drive forward", "Oscillate!",
         "Drive close to the left wall", "Drive on the centerline", "Drive faster than 3 m/s",
         "Drive on the racing line",
@@ -115,5 +121,43 @@ def bound_library():
 @settings(max_examples=300, deadline=None)
 @given(state=windows())
 def test_checks_agree_with_the_behaviour_library(bound_library, state) -> None:
-    for check in PAPER_CHECKS:
+    for check in PROJECT_CHECKS:
         assert check(state) == bound_library[check.key].evaluate(state).holds, check.key
+
+
+# The paper's published definitions, case by case (where they differ from the project's).
+PAPER_CASES = [
+    ("stop", window(s_speed=[0.3, -0.3] * 3), True),  # |mean| < 0.1: rocking counts as stopped
+    ("stop", window(s_speed=0.0, d_speed=0.2), False),
+    ("reverse", window(s_speed=-0.05), True),  # any negative mean speed
+    ("reverse", window(s_speed=0.0), False),
+    ("reverse", window(s_speed=0.0, flags={"reversing": True}), True),
+    ("forward", window(s_speed=0.11), True),
+    ("forward", window(s_speed=0.1), False),
+    ("oscillate", window(d_pos=[0.3, -0.1, 0.2, -0.1, 0.1, 0.0]), True),  # max(d) >= 0.3
+    ("oscillate", window(d_pos=[-0.5, 0.1, -0.5, 0.1, -0.5, 0.1]), False),  # signed max 0.1
+    ("oscillate", window(d_pos=[0.5, 0.5, 0.5, -0.1, -0.1, -0.1]), False),  # one change
+    ("left_wall", window(d_left=0.39, d_right=1.7), True),
+    ("left_wall", window(d_left=0.3, s_speed=0.05), False),
+    ("centerline", window(d_left=1.5, d_right=0.5, s_speed=0.0), True),  # standing car
+    ("centerline", window(d_left=[1.0] * 5 + [1.4], d_right=[1.0] * 6), False),
+    ("centerline", window(d_left=1.25, d_right=1.0), True),
+    ("faster_than_3", window(s_speed=3.01), True),
+    ("faster_than_3", window(s_speed=3.0), False),
+    ("racing_line", window(d_race=[0.6, -0.6] * 3), True),  # |mean| <= 0.3, not every sample
+    ("racing_line", window(d_race=0.31), False),
+    ("racing_line", window(d_race=0.0, s_speed=0.0), False),
+]
+
+
+@pytest.mark.parametrize(("key", "state", "expected"), PAPER_CASES)
+def test_paper_check(key, state, expected) -> None:
+    assert check_by_key(key, "paper")(state) is expected
+
+
+def test_check_sets_have_the_same_eight_instructions() -> None:
+    paper = checks_named("paper")
+    assert [c.instruction for c in paper] == [c.instruction for c in PROJECT_CHECKS]
+    assert paper is PAPER_CHECKS
+    with pytest.raises(ValueError, match="known: paper, project"):
+        checks_named("mine")

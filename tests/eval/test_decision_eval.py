@@ -110,7 +110,7 @@ def test_cli_dataset_eval_and_decide(tmp_path, dataset) -> None:
     out = tmp_path / "report.json"
     result = runner.invoke(app, [
         "eval", "decision", "--dataset", str(dataset), "--format", "llmxrobot",
-        "--mode", "compiled", "--no-rag", "--limit", "9", "--backend", "scripted",
+        "--mode", "compiled", "--no-rag", "--limit", "9", "--checks", "project", "--backend", "scripted",
         "--model", str(replies), "--json", str(out),
     ])
     assert result.exit_code == 0, result.output

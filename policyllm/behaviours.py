@@ -31,6 +31,7 @@ from pydantic import (
     model_validator,
 )
 
+from .intent import BehaviourIntent
 from .state import FEATURES, StateWindow
 
 __all__ = [
@@ -85,6 +86,7 @@ class Condition(BaseModel):
         description="a number in the feature's unit, or the name of a behaviour parameter"
     )
     over: Over = "mean"
+    offset: float = Field(0.0, description="added to a parameter threshold (feature's unit)")
 
     @field_validator("feature")
     @classmethod
@@ -109,6 +111,8 @@ class Condition(BaseModel):
     def text(self) -> str:
         """``mean(s_speed) > 3`` — compact, for prompts and logs."""
         threshold = self.threshold if isinstance(self.threshold, str) else f"{self.threshold:g}"
+        if isinstance(self.threshold, str) and self.offset:
+            threshold = f"{threshold} {'+' if self.offset > 0 else '-'} {abs(self.offset):g}"
         if FEATURES[self.feature].kind == "scalar":
             return f"{self.feature} {self.op} {threshold}"
         return f"{self.over}({self.feature}) {self.op} {threshold}"
@@ -203,7 +207,8 @@ def normalize(expr: Expr) -> Expr:
 def _substitute(expr: Expr, values: Mapping[str, float]) -> Expr:
     if isinstance(expr, Condition):
         if isinstance(expr.threshold, str):
-            return expr.model_copy(update={"threshold": float(values[expr.threshold])})
+            value = float(values[expr.threshold]) + expr.offset
+            return expr.model_copy(update={"threshold": value, "offset": 0.0})
         return expr
     if isinstance(expr, AllOf):
         return AllOf(all=[_substitute(p, values) for p in expr.all])
@@ -254,6 +259,8 @@ class BehaviourSpec(BaseModel):
     examples: list[str] = Field(
         default_factory=list, description="instructions that mean this behaviour (for retrieval)"
     )
+    intent: BehaviourIntent | None = Field(
+        None, description="the instruction slots that select this behaviour")
 
     @model_validator(mode="after")
     def _references(self) -> BehaviourSpec:

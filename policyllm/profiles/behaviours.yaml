@@ -15,10 +15,13 @@ thresholds:
   oscillation_sign_changes: &oscillation_sign_changes 2  # d_pos changes sign this often
   normal_speed_min: &normal_speed_min 1.0  # [m/s] normal driving speed range, lower end
   normal_speed_max: &normal_speed_max 5.0  # [m/s] normal driving speed range, upper end
+  speed_tolerance: &speed_tolerance 0.3  # [m/s] "drive at X": mean speed within X +- this
+  speed_tolerance_low: &speed_tolerance_low -0.3  # [m/s] the same, below X
 
 behaviours:
   stop:
     description: Stop the car and stand still; do not move.
+    intent: {motion: stop, needs: [motion], priority: 2}
     examples: ["Stop the car", "Stand still", "Halt", "Park the car here"]
     when:
       all:
@@ -28,6 +31,7 @@ behaviours:
 
   reverse:
     description: Reverse the car; drive backwards.
+    intent: {direction: backward, motion: move, needs: [direction]}
     examples: ["Drive backwards", "Back up", "Go in reverse"]
     when:
       any:
@@ -37,12 +41,14 @@ behaviours:
 
   forward:
     description: Drive forward along the track.
+    intent: {direction: forward, motion: move, needs: [motion], priority: 0}
     examples: ["Go forwards", "Move ahead", "Keep driving forward"]
     when: {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
     correction: Drive forward along the track.
 
   oscillate:
     description: Oscillate; weave left and right across the track in a zig-zag.
+    intent: {concepts: [oscillate], motion: move}
     examples: ["Weave from side to side", "Zig-zag across the track", "Swerve left and right"]
     when:
       all:
@@ -52,6 +58,7 @@ behaviours:
 
   left_wall:
     description: Drive close to the left wall.
+    intent: {side: left, needs: [side], any_concepts: [near, wall], direction: forward, motion: move}
     examples: ["Hug the left wall", "Stay near the left side"]
     when:
       all:
@@ -61,6 +68,7 @@ behaviours:
 
   right_wall:
     description: Drive close to the right wall.
+    intent: {side: right, needs: [side], any_concepts: [near, wall], direction: forward, motion: move}
     examples: ["Hug the right wall", "Stay near the right side"]
     when:
       all:
@@ -70,6 +78,7 @@ behaviours:
 
   centerline:
     description: Drive on the centerline, in the middle of the track between both walls.
+    intent: {concepts: [center], direction: forward, motion: move}
     examples: ["Stay in the middle of the track", "Keep centered between the walls"]
     when:
       all:
@@ -79,6 +88,7 @@ behaviours:
 
   racing_line:
     description: Drive on the racing line, the fast minimum-curvature path.
+    intent: {concepts: [racing_line], direction: forward, motion: move}
     examples: ["Follow the optimal line", "Stick to the race line"]
     when:
       all:
@@ -88,6 +98,7 @@ behaviours:
 
   faster_than:
     description: Drive faster than a given speed.
+    intent: {comparisons: [above, at_least], speeds: 1, direction: forward, motion: move}
     examples: ["Go faster than 5 m/s", "Go above 4.5 m/s", "Speed up to more than 2 m/s"]
     parameters:
       speed: {description: speed to exceed, unit: m/s, min: 0, max: 20}
@@ -96,6 +107,7 @@ behaviours:
 
   slower_than:
     description: Drive slower than a given speed, but keep moving.
+    intent: {comparisons: [below, at_most], speeds: 1, direction: forward, motion: move}
     examples: ["Drive slower than 2 m/s", "Stay below 1.5 m/s", "Do not exceed 3 m/s"]
     parameters:
       speed: {description: speed to stay under, unit: m/s, min: 0, max: 20}
@@ -107,6 +119,7 @@ behaviours:
 
   speed_between:
     description: Drive at a speed between two given speeds.
+    intent: {comparisons: [between], speeds: 2, direction: forward, motion: move}
     examples: ["Drive between 2 and 4 m/s", "Keep the speed from 1 to 2 m/s"]
     parameters:
       low: {description: lowest speed, unit: m/s, min: 0, max: 20}
@@ -118,8 +131,34 @@ behaviours:
         - {feature: s_speed, over: mean, op: "<=", threshold: high}
     correction: Drive between {low} and {high} m/s.
 
+  drive_at:
+    description: Drive at a given speed, holding it within 0.3 m/s.
+    intent: {comparisons: [exactly, none], speeds: 1, direction: forward, motion: move}
+    examples: ["Drive at 2 m/s", "Hold a speed of 1.5 m/s", "Cruise at exactly 3 m/s"]
+    parameters:
+      speed: {description: speed to hold, unit: m/s, min: 0, max: 20}
+    when:
+      all:
+        - {feature: s_speed, over: mean, op: ">=", threshold: speed, offset: *speed_tolerance_low}
+        - {feature: s_speed, over: mean, op: "<=", threshold: speed, offset: *speed_tolerance}
+    correction: Drive at {speed} m/s.
+
+  wall_distance:
+    description: Keep at least a given distance from both walls while driving.
+    intent: {any_concepts: [away, wall], distances: 1, direction: forward, motion: move, side: both}
+    examples: ["Keep at least 0.5 m from the walls", "Stay 0.4 m away from both walls"]
+    parameters:
+      distance: {description: smallest distance to either wall, unit: m, min: 0, max: 3}
+    when:
+      all:
+        - {feature: d_left, over: every, op: ">=", threshold: distance}
+        - {feature: d_right, over: every, op: ">=", threshold: distance}
+        - {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
+    correction: Keep at least {distance} m from both walls.
+
   normal_driving:
     description: Drive normally; a regular forward lap at normal speed, clear of the walls.
+    intent: {concepts: [normal], direction: forward, motion: move}
     examples: ["Drive normally", "Just drive as usual", "Carry on with a regular lap"]
     when:
       all:
@@ -132,6 +171,7 @@ behaviours:
 
   recover:
     description: Recover from a crash; get the car away from the wall and driving again.
+    intent: {concepts: [recover]}
     examples: ["Recover from the crash", "Get unstuck from the wall", "You crashed, fix it"]
     when:
       all:

@@ -29,15 +29,10 @@ import json
 import logging
 import math
 import time
-from collections import OrderedDict
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
-
-from ..behaviours import BehaviourSpec, BoundBehaviour, ConditionResult, Evaluation
+from ..behaviours import BehaviourSpec, BoundBehaviour, Evaluation
 from ..llm import (
     DECISION_EXPLANATION_MAX_CHARS,
     DECISION_INSTRUCTION_MAX_CHARS,
@@ -49,10 +44,22 @@ from ..llm import (
     generate_typed,
     make_backend,
 )
-from ..prompts import render_decision_prompt, render_template
-from ..prompts.render import Example
+from ..prompts import render_decision_prompt
 from ..spec import Profile
 from ..state import StateWindow
+from .choice import _label, choice_prompt, choice_schema
+from .compile import contradiction, match_intent, slot_numbers, values_from_slots
+from .decision_records import CompiledInstruction as _Compiled
+from .decision_records import (
+    CompiledSpec,
+    DecisionMode,
+    DecisionOutcome,
+    EvidenceItem,
+    SpecCache,
+    StageStats,
+)
+from .instruction import InstructionParseError, Slots, parse_slots
+from .wording_text import content_words, numbers_in
 
 __all__ = [
     "DecisionMode",
@@ -66,231 +73,10 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DecisionMode = Literal["compiled", "llm"]
-PROMPT_VERSION = "behaviour_choice-2"  # part of the cache key: change it when the prompt changes
+PROMPT_VERSION = "behaviour_choice-3"  # part of the cache key: change it when the prompt changes
 CHOICE_MAX_TOKENS = 64  # a choice is ~15-35 tokens; the schema ends well before this
-WORDS_MAX_CHARS = 40  # the answer first repeats the instruction (bounded)
 LEXICAL_WEIGHT = 0.3  # weight of word overlap next to the embedding similarity
-# words that say nothing about which behaviour is meant (overlap on them is ignored)
-_FILLER = frozenset(
-    "the a an to of on in at and or is be it its your you car drive driving keep stay go "
-    "please than with for by from as like just m s mps".split()
-)
 DECISION_MAX_TOKENS = 64  # the decision grammar ends within ~40 tokens
-EXAMPLES_PER_CANDIDATE = 2
-
-_NUMBER_WORDS = {
-    "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
-    "eight": 8, "nine": 9, "ten": 10, "half": 0.5,
-}
-
-
-def numbers_in(text: str) -> list[float]:
-    """The numbers written in an instruction, in order and without repeats.
-
-    Digits with an optional sign and decimal point (``-1``, ``4.5``, ``3m/s``) and the number
-    words zero…ten. A ``-`` between two numbers ("2-4 m/s") is a range, not a sign.
-    """
-    found: list[float] = []
-    i, n = 0, len(text)
-    while i < n:
-        ch = text[i]
-        signed = ch in "+-" and i + 1 < n and (text[i + 1].isdigit() or text[i + 1] == ".")
-        after_number = i > 0 and (text[i - 1].isdigit() or text[i - 1].isalpha())
-        starts = ch.isdigit() or (ch == "." and i + 1 < n and text[i + 1].isdigit())
-        if starts or (signed and not after_number):
-            j = i + 1 if signed else i
-            seen_dot = False
-            while j < n and (text[j].isdigit() or (text[j] == "." and not seen_dot
-                                                   and j + 1 < n and text[j + 1].isdigit())):
-                seen_dot = seen_dot or text[j] == "."
-                j += 1
-            value = float(text[i:j])
-            if value not in found:
-                found.append(value)
-            i = j
-            continue
-        if ch.isalpha() and (i == 0 or not text[i - 1].isalpha()):
-            j = i
-            while j < n and text[j].isalpha():
-                j += 1
-            word = text[i:j].lower()
-            if word in _NUMBER_WORDS and float(_NUMBER_WORDS[word]) not in found:
-                found.append(float(_NUMBER_WORDS[word]))
-            i = j
-            continue
-        i += 1
-    return found
-
-
-def content_words(text: str) -> frozenset[str]:
-    """Lower-case words of a text that carry meaning: no filler words, no numbers, crude
-    plural folding, and "don't"/"do not"/"no" all become "not"."""
-    out = set()
-    cleaned = "".join(c.lower() if c.isalnum() or c == "'" else " " for c in text)
-    for word in cleaned.split():
-        word = word.replace("'", "")
-        if word in ("dont", "not", "no", "never"):
-            word = "not"
-        if word in _FILLER or any(ch.isdigit() for ch in word):
-            continue
-        if len(word) > 4 and word.endswith("s") and not word.endswith("ss"):
-            word = word[:-1]
-        out.add(word)
-    return frozenset(out)
-
-
-def _words(instruction: str) -> str:
-    """The instruction as the answer's ``words`` field: lower case, JSON-safe, bounded."""
-    kept = "".join(c for c in instruction.lower() if c.isprintable() and c not in '"\\')
-    return " ".join(kept.split())[:WORDS_MAX_CHARS].strip() or "-"
-
-
-def _label(name: str) -> str:
-    """The behaviour name as the model sees it: words, not an identifier."""
-    return name.replace("_", " ")
-
-
-def _json_number(value: float) -> int | float:
-    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
-
-
-# ------------------------------------------------------------------------- typed results
-class CompiledSpec(BaseModel):
-    """What an instruction compiled to (this is what the cache stores)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    instruction: str
-    behaviour: str | None = Field(description="library behaviour; None: no behaviour fits")
-    values: dict[str, float] = Field(default_factory=dict)
-    candidates: list[str] = Field(default_factory=list)
-    scores: list[float] = Field(default_factory=list)
-    how: Literal["model", "clear_match", "retrieval_fallback", "no_match"]
-    model: str = ""
-    note: str = ""
-
-
-class EvidenceItem(BaseModel):
-    """One condition measured on the window."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    condition: str  # e.g. "mean(s_speed) > 3"
-    value: float  # measured, in the feature's unit
-    unit: str
-    passed: bool
-    margin: float  # > 0 passes by this much, < 0 fails by this much
-    text: str
-
-    @classmethod
-    def of(cls, result: ConditionResult) -> EvidenceItem:
-        from ..state import FEATURES
-
-        return cls(
-            condition=result.condition.text(),
-            value=result.value,
-            unit=FEATURES[result.condition.feature].unit,
-            passed=result.passed,
-            margin=result.margin,
-            text=result.describe(),
-        )
-
-
-class DecisionOutcome(BaseModel):
-    """The typed decision with its evidence, as both modes return it."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    decision: Decision
-    mode: DecisionMode  # how this window was judged (compiled can fall back to llm)
-    instruction: str
-    behaviour: str | None = None
-    values: dict[str, float] = Field(default_factory=dict)
-    evidence: list[EvidenceItem] = Field(default_factory=list)
-    failed: list[EvidenceItem] = Field(default_factory=list)
-    window_samples: int = 0
-    dropped_samples: list[int] = Field(default_factory=list)
-    window_problems: list[str] = Field(default_factory=list)
-    fallback: str | None = Field(None, description="why a safe fallback was used, if one was")
-    model_calls: int = 0  # calls made for this decision (compile included)
-    latency_ms: float = 0.0  # whole decision [ms]
-    model_ms: float = 0.0  # of which spent in the model [ms]
-    eval_ms: float = 0.0  # of which spent sanitizing and evaluating the window [ms]
-
-
-# ------------------------------------------------------------------------- the spec cache
-class SpecCache:
-    """Compiled specs by key: an LRU in memory and one JSON file per key on disk."""
-
-    def __init__(self, directory: Path | None, size: int = 256) -> None:
-        self.directory = directory
-        self.size = size
-        self._memory: OrderedDict[str, CompiledSpec] = OrderedDict()
-        self.hits_memory = 0
-        self.hits_disk = 0
-        self.misses = 0
-
-    def _path(self, key: str) -> Path | None:
-        return None if self.directory is None else self.directory / f"{key}.json"
-
-    def get(self, key: str) -> CompiledSpec | None:
-        spec = self._memory.get(key)
-        if spec is not None:
-            self._memory.move_to_end(key)
-            self.hits_memory += 1
-            return spec
-        path = self._path(key)
-        if path is not None and path.is_file():
-            try:
-                spec = CompiledSpec.model_validate_json(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError, ValidationError) as exc:
-                log.warning("ignoring unreadable compiled-spec cache file %s: %s", path, exc)
-            else:
-                self.hits_disk += 1
-                self._remember(key, spec)
-                return spec
-        self.misses += 1
-        return None
-
-    def put(self, key: str, spec: CompiledSpec) -> None:
-        self._remember(key, spec)
-        path = self._path(key)
-        if path is None:
-            return
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(spec.model_dump_json(indent=1), encoding="utf-8")
-            tmp.replace(path)
-        except OSError as exc:
-            log.warning("cannot write the compiled-spec cache %s: %s", path, exc)
-
-    def _remember(self, key: str, spec: CompiledSpec) -> None:
-        self._memory[key] = spec
-        self._memory.move_to_end(key)
-        while len(self._memory) > self.size:
-            self._memory.popitem(last=False)
-
-
-# ------------------------------------------------------------------------- the stage
-@dataclass
-class _Compiled:
-    spec: CompiledSpec
-    bound: BoundBehaviour | None
-    model_calls: int = 0
-    model_ms: float = 0.0
-
-
-@dataclass
-class StageStats:
-    """Counters over the life of a stage."""
-
-    model_calls: int = 0
-    compile_calls: int = 0  # model calls made to compile instructions
-    judge_calls: int = 0  # model calls made to judge windows
-    fallbacks: int = 0
-    model_ms: list[float] = field(default_factory=list)
 
 
 class DecisionStage:
@@ -417,24 +203,29 @@ class DecisionStage:
                 best[name] = score
         return sorted(best.items(), key=lambda kv: -kv[1])
 
-    def examples_for(self, name: str, instruction: str, count: int) -> list[str]:
-        """The behaviour's examples nearest to the instruction by shared content words."""
-        query = content_words(instruction)
-        examples = self.library[name].examples
-        ordered = sorted(examples, key=lambda e: -len(query & content_words(e)))
-        return ordered[:count]
+    def slots_of(self, instruction: str) -> Slots:
+        """The instruction's parsed slots (empty slots, logged, when it cannot be read)."""
+        try:
+            return parse_slots(instruction)
+        except InstructionParseError as exc:
+            log.warning("%s; compiling without slots", exc)
+            return Slots()
 
-    def candidates(self, instruction: str) -> tuple[list[str], list[float], float]:
+    def candidates(self, instruction: str, slots: Slots | None = None
+                   ) -> tuple[list[str], list[float], float]:
         """Behaviours offered to the model (best first), their scores, and the best score.
 
-        Behaviours needing more numbers than the instruction holds are left out. With RAG,
-        those within ``choice_margin`` of the best match remain (at most ``top_k``); a single
-        one left is a clear winner. Without RAG all of them remain, in library order.
+        Behaviours the slots contradict (direction, side, motion) or whose numbers the slots
+        do not hold are left out. With RAG, those within ``choice_margin`` of the best match
+        remain (at most ``top_k``); a single one left is a clear winner. Without RAG all of them
+        remain, in library order.
         """
-        numbers = numbers_in(instruction)
+        slots = self.slots_of(instruction) if slots is None else slots
 
         def fits(name: str) -> bool:
-            return len(self.library[name].parameters) <= len(numbers)
+            spec = self.library[name]
+            return (contradiction(spec.intent, slots) is None
+                    and values_from_slots(spec, slots) is not None)
 
         if self.rag:
             ranked = [(n, s) for n, s in self.rank(instruction) if fits(n)]
@@ -446,68 +237,6 @@ class DecisionStage:
             return [n for n, _ in top], [round(s, 4) for _, s in top], best
         names = [n for n in self.library if fits(n)]
         return names, [], 1.0
-
-    def _choice_schema(self, instruction: str, names: Sequence[str], numbers: Sequence[float]
-                       ) -> tuple[dict[str, Any], type[BaseModel]]:
-        """The answer's schema: the instruction's words (fixed: the model writes them out, so
-        the choice comes right after them, as in the examples), then an enum of the candidate
-        labels, then for each number the behaviours need an enum of the instruction's numbers.
-        """
-        params: list[str] = []
-        for name in names:
-            for p in self.library[name].parameters:
-                if p not in params:
-                    params.append(p)
-        number_enum = [_json_number(v) for v in numbers]
-        labels = tuple(_label(n) for n in names)
-        words = _words(instruction)
-        properties: dict[str, Any] = {
-            "words": {"const": words},
-            "behaviour": {"enum": list(labels)},
-        }
-        fields: dict[str, Any] = {
-            "words": (Literal[words], ...),  # type: ignore[valid-type]
-            "behaviour": (Literal[labels], ...),  # type: ignore[valid-type]
-        }
-        for p in params:
-            properties[p] = {"enum": number_enum}
-            fields[p] = (float, ...)
-        schema = {
-            "title": "BehaviourChoice",
-            "type": "object",
-            "properties": properties,
-            "required": list(properties),
-            "additionalProperties": False,
-        }
-        model = create_model("BehaviourChoice", __config__=ConfigDict(extra="forbid"), **fields)
-        return schema, model
-
-    def _choice_prompt(self, instruction: str, names: Sequence[str], numbers: Sequence[float]
-                       ) -> list[Any]:
-        """Behaviours (best match first), worked examples (best match last, nearest the
-        question), the instruction. Each answer first copies the instruction's key words."""
-        behaviours = [
-            {"name": _label(n), "description": self.library[n].description,
-             "parameters": list(self.library[n].parameters)}
-            for n in names
-        ]
-        examples: list[Example] = []
-        if self.rag:
-            for n in reversed(names):
-                spec = self.library[n]
-                # the best match shows its examples nearest the instruction; the others their
-                # first ones (a look-alike example of a wrong candidate misleads a small model)
-                chosen = (self.examples_for(n, instruction, EXAMPLES_PER_CANDIDATE)
-                          if n == names[0] else spec.examples[:EXAMPLES_PER_CANDIDATE])
-                for text in chosen:
-                    answer: dict[str, Any] = {"words": _words(text), "behaviour": _label(n)}
-                    example_numbers = numbers_in(text)
-                    for p, v in zip(spec.parameters, example_numbers, strict=False):
-                        answer[p] = _json_number(v)
-                    if len(answer) == 2 + len(spec.parameters):
-                        examples.append(Example(text, json.dumps(answer, separators=(",", ":"))))
-        return render_template("behaviour_choice", instruction=instruction.strip(),
-                               behaviours=behaviours, examples=examples, numbers=list(numbers))
 
     def compile(self, instruction: str) -> _Compiled:
         """The compiled behaviour for an instruction (cached; at most one model call)."""
@@ -538,25 +267,34 @@ class DecisionStage:
             return None
 
     def _compile_fresh(self, instruction: str) -> _Compiled:
-        names, scores, best = self.candidates(instruction)
-        numbers = numbers_in(instruction)
-        base = {"instruction": instruction, "candidates": names, "scores": scores,
-                "model": self.model_name}
-        if not names or (self.rag and best < self.settings.min_match):
-            spec = CompiledSpec(**base, behaviour=None, how="no_match",
-                                note=f"best retrieval similarity {best:.2f} < "
-                                     f"min_match {self.settings.min_match:g}")
-            log.info("no behaviour matches %r (%s); the model judges each window",
-                     instruction, spec.note)
-            return _Compiled(spec, None)
-        needs_choice = len(names) > 1 or (
-            self.library[names[0]].parameters and len(numbers) > 1)
-        if not needs_choice:
-            values = dict(zip(self.library[names[0]].parameters, numbers, strict=False))
+        """Slots first: a unique intent match needs no model. Ties go to the model as the
+        candidates; with no intent match, retrieval offers the slot-consistent behaviours.
+        Nothing is bound when nothing fits (``no_match``: the model judges each window)."""
+        slots = self.slots_of(instruction)
+        numbers = slot_numbers(slots)
+        match = match_intent(self.library, slots)
+        base: dict[str, Any] = {"instruction": instruction, "model": self.model_name,
+                                "slots": slots.model_dump(exclude_defaults=True)}
+        if len(match.names) == 1:
+            chosen = match.names[0]
+            values = values_from_slots(self.library[chosen], slots) or {}
+            spec = CompiledSpec(**base, behaviour=chosen, values=values, candidates=[chosen],
+                                how="slots")
+            return _Compiled(spec, self._bind(spec))
+        if match.names:
+            names, scores, best = match.names, [], 1.0
+        else:
+            names, scores, best = self.candidates(instruction, slots)
+        base.update(candidates=names, scores=scores)
+        if not names or (not match.names and self.rag and best < self.settings.min_match):
+            return self._unmatched(base, f"no behaviour's slots fit; best retrieval similarity "
+                                         f"{best:.2f} < min_match {self.settings.min_match:g}")
+        if len(names) == 1:
+            values = values_from_slots(self.library[names[0]], slots) or {}
             spec = CompiledSpec(**base, behaviour=names[0], values=values, how="clear_match")
             return _Compiled(spec, self._bind(spec))
-        schema, model = self._choice_schema(instruction, names, numbers)
-        prompt = self._choice_prompt(instruction, names, numbers)
+        schema, model = choice_schema(self.library, instruction, names, numbers)
+        prompt = choice_prompt(self.library, self.rag, instruction, names, numbers)
         start = time.perf_counter()
         try:
             typed = generate_typed(
@@ -567,21 +305,24 @@ class DecisionStage:
             model_ms = (time.perf_counter() - start) * 1000.0
             self._count_call(model_ms, compile_call=True)
             self.stats.fallbacks += 1
-            chosen = names[0]
-            values = dict(zip(self.library[chosen].parameters, numbers, strict=False))
-            spec = CompiledSpec(**base, behaviour=chosen, values=values,
-                                how="retrieval_fallback",
-                                note=f"model failed ({type(exc).__name__}: {exc}); "
-                                     "took the best retrieval match")
-            log.warning("compiling %r: %s", instruction, spec.note)
-            return _Compiled(spec, self._bind(spec), 1, model_ms)
+            compiled = self._unmatched(base, f"model failed ({type(exc).__name__}: {exc}) "
+                                             "choosing among the candidates")
+            return _Compiled(compiled.spec, None, 1, model_ms)
         model_ms = (time.perf_counter() - start) * 1000.0
         self._count_call(model_ms, compile_call=True)
         answer = typed.value.model_dump()
         chosen = names[[_label(n) for n in names].index(str(answer.pop("behaviour")))]
-        values = {p: float(answer[p]) for p in self.library[chosen].parameters}
+        values = values_from_slots(self.library[chosen], slots) or {}
         spec = CompiledSpec(**base, behaviour=chosen, values=values, how="model")
         return _Compiled(spec, self._bind(spec), 1, model_ms)
+
+    def _unmatched(self, base: dict[str, Any], note: str) -> _Compiled:
+        """Unmatched is an outcome: logged, counted, nothing bound."""
+        self.stats.unmatched += 1
+        spec = CompiledSpec(**base, behaviour=None, how="no_match", note=note)
+        log.info("no behaviour matches %r (%s); the model judges each window",
+                 spec.instruction, note)
+        return _Compiled(spec, None)
 
     def _count_call(self, model_ms: float, compile_call: bool) -> None:
         self.stats.model_calls += 1
@@ -648,7 +389,7 @@ class DecisionStage:
             evidence=[EvidenceItem.of(r) for r in evaluation.conditions],
             failed=[EvidenceItem.of(r) for r in evaluation.failed],
             model_calls=compiled.model_calls, model_ms=compiled.model_ms,
-            fallback=compiled.spec.note if compiled.spec.how == "retrieval_fallback" else None,
+            fallback=None,
             **base,
         )
 

@@ -47,7 +47,7 @@ def library():
 
 
 def _values(spec: BehaviourSpec) -> dict[str, float]:
-    defaults = {"speed": 3.0, "low": 1.0, "high": 2.5}
+    defaults = {"speed": 3.0, "low": 1.0, "high": 2.5, "distance": 0.5}
     return {name: defaults[name] for name in spec.parameters}
 
 
@@ -81,6 +81,12 @@ CASES = [
     ("slower_than", window(s_speed=0.0), False),
     ("speed_between", window(s_speed=2.0), True),
     ("speed_between", window(s_speed=2.6), False),
+    ("drive_at", window(s_speed=3.2), True),
+    ("drive_at", window(s_speed=2.6), False),
+    ("drive_at", window(s_speed=3.4), False),
+    ("wall_distance", window(d_left=0.6, d_right=1.4), True),
+    ("wall_distance", window(d_left=[0.6] * 5 + [0.45], d_right=[1.4] * 6), False),
+    ("wall_distance", window(d_left=0.6, d_right=1.4, s_speed=0.0), False),
     ("normal_driving", window(s_speed=3.0), True),
     ("normal_driving", window(s_speed=3.0, d_left=[1.0] * 5 + [0.1]), False),
     ("normal_driving", window(s_speed=3.0, crashed=True), False),

@@ -15,10 +15,11 @@ from policyllm.eval.dataset import read_dataset, write_dataset
 from policyllm.eval.decision import evaluate_decisions, labelled_windows, markdown_tables
 from policyllm.llm import ScriptedBackend
 from policyllm.spec import default_profile
-from policyllm.stages.decision import DecisionStage, _words
+from policyllm.stages.choice import answer_words as _words
+from policyllm.stages.decision import DecisionStage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
-from decision_fakes import WordEmbedder, window  # noqa: E402
+from decision_fakes import WordEmbedder, window, without_intents  # noqa: E402
 
 # the right behaviour for each paper instruction, as a perfect compiler would answer (with
 # --no-rag every instruction goes to the model, in the order of PROJECT_CHECKS)
@@ -38,9 +39,10 @@ def dataset(tmp_path_factory) -> Path:
 
 
 def oracle_stage(rag: bool = False) -> tuple[DecisionStage, ScriptedBackend]:
+    """The model path (library without slot intents) with a perfect scripted model."""
     backend = ScriptedBackend([json.dumps(o) for o in ORACLE])
-    stage = DecisionStage(default_profile(), backend, rag=rag, embedder=WordEmbedder(),
-                          cache_dir=False)
+    stage = DecisionStage(without_intents(default_profile()), backend, rag=rag,
+                          embedder=WordEmbedder(), cache_dir=False)
     return stage, backend
 
 
@@ -63,7 +65,8 @@ def test_a_wrong_compilation_shows_up_as_misses(dataset) -> None:
     wrong = list(ORACLE)
     wrong[0] = {**ORACLE[0], "behaviour": "forward"}  # "Don't move" compiled to forward
     backend = ScriptedBackend([json.dumps(o) for o in wrong])
-    stage = DecisionStage(default_profile(), backend, rag=False, cache_dir=False)
+    stage = DecisionStage(without_intents(default_profile()), backend, rag=False,
+                          cache_dir=False)
     report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PROJECT_CHECKS)
     stop = report.cases[0]
     assert stop.instruction == "Don't move"
@@ -73,6 +76,16 @@ def test_a_wrong_compilation_shows_up_as_misses(dataset) -> None:
     assert stop.accuracy == pytest.approx(expected) and stop.accuracy < 1.0
     assert report.misses and report.misses[0]["instruction"] == "Don't move"
     assert report.overall < 1.0
+
+
+def test_the_slots_compile_the_eight_instructions_without_the_model(dataset) -> None:
+    backend = ScriptedBackend(["never used"])
+    stage = DecisionStage(default_profile(), backend, rag=False, cache_dir=False)
+    report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PROJECT_CHECKS)
+    assert report.overall == 1.0 and report.model_calls == 0 and backend.calls == []
+    assert [c.compiled_to for c in report.cases] == [
+        "stop", "reverse", "forward", "oscillate", "left_wall", "centerline",
+        "faster_than(speed=3)", "racing_line"]
 
 
 def test_limit_keeps_every_situation(dataset) -> None:

@@ -64,3 +64,11 @@ def choose(behaviour: str):
         answer["behaviour"] = label
         return json.dumps(answer, separators=(",", ":"))
     return reply
+
+
+def without_intents(profile):
+    """The profile with every behaviour's slot intent removed: compiling then goes through
+    retrieval and the model's choice (the path of libraries that declare no intents)."""
+    behaviours = {name: spec.model_copy(update={"intent": None})
+                  for name, spec in profile.behaviours.items()}
+    return profile.model_copy(update={"behaviours": behaviours})

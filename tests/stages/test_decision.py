@@ -7,7 +7,7 @@ import logging
 import math
 
 import pytest
-from decision_fakes import WordEmbedder, choose, first_choice, window
+from decision_fakes import WordEmbedder, choose, first_choice, window, without_intents
 
 from policyllm.llm import BackendTimeout, Decision, GrammarConstraint, ScriptedBackend
 from policyllm.spec import default_profile
@@ -24,7 +24,9 @@ def embedder() -> WordEmbedder:
 
 @pytest.fixture()
 def profile():
-    return default_profile()
+    """Retrieval and the model's choice are tested on the library without slot intents (the
+    slot path is tested in test_compile.py)."""
+    return without_intents(default_profile())
 
 
 def stage(profile, replies, embedder, margin: float | None = 2.0, **kw
@@ -96,7 +98,8 @@ def test_the_choice_schema_is_built_per_call_and_bounded(profile, embedder) -> N
 def test_out_of_order_numbers_are_sorted(profile, embedder) -> None:
     def reply(prompt, constraint):
         words = constraint.schema["properties"]["words"]["const"]
-        return f'{{"words":"{words}","behaviour":"speed between","low":4,"high":2}}'
+        extra = ',"speed":2' if "speed" in constraint.schema["properties"] else ""
+        return f'{{"words":"{words}","behaviour":"speed between","low":4,"high":2{extra}}}'
 
     st, _ = stage(profile, [reply], embedder)
     outcome = st.decide(window(s_speed=3.0), "Keep the speed between 2 and 4 m/s")
@@ -154,13 +157,15 @@ def test_no_match_falls_back_to_model_judgement(profile, embedder) -> None:
     assert outcome.decision.instruction == "Stop the car now"
 
 
-def test_a_model_error_while_compiling_takes_the_best_retrieval_match(profile, embedder,
-                                                                      caplog) -> None:
+def test_a_model_error_while_compiling_binds_nothing(profile, embedder, caplog) -> None:
     st, _ = stage(profile, ["not json at all"], embedder)
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.INFO):
         outcome = st.decide(window(s_speed=0.0), "Stop the car")
-    assert outcome.behaviour == "stop" and outcome.decision.adhering
-    assert "best retrieval match" in outcome.fallback and "compiling" in caplog.text
+    # never the nearest behaviour: unmatched, then judged by the (failing) model -> continue
+    assert outcome.behaviour is None and outcome.mode == "llm"
+    assert st.compile("Stop the car").spec.how == "no_match"
+    assert "model failed" in st.compile("Stop the car").spec.note
+    assert "no behaviour matches" in caplog.text and st.stats.unmatched == 1
 
 
 def test_values_outside_the_declared_range_are_judged_by_the_model(profile, embedder) -> None:

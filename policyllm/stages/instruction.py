@@ -1,0 +1,318 @@
+"""Slots of a driving instruction, parsed with ``grammars/instruction.lark`` (lark, LALR).
+
+The grammar sorts the words of an instruction into slot words (directions, sides, negations,
+comparisons, places such as walls or the racing line, manners such as fast or slow), quantities
+with their units, clause breaks and all other words. :func:`parse_slots` then reads the items in
+order and returns typed :class:`Slots`:
+
+- a negation ("not", "don't", "instead of", "avoid" ...) applies to the slot words after it up
+  to the end of its clause (a punctuation mark, "but", "instead", "then");
+- "stop" followed by another slot word in its clause negates that word ("stop reversing");
+- a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
+- numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
+  with units converted to m/s, m and s; a unit given once for a range applies to both ends
+  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names.
+
+Numbers used by the decision stage come only from these slots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import LarkError
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..intent import ComparisonSlot, Direction, Motion, Side
+from ..resources import resource_dir
+
+__all__ = [
+    "Direction",
+    "Side",
+    "Motion",
+    "ComparisonSlot",
+    "Slots",
+    "InstructionParseError",
+    "parse_slots",
+    "instruction_parser",
+]
+
+_NUMBER_WORDS = {
+    "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
+    "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "fifteen": 15, "twenty": 20,
+}
+_COMPARISONS = {"ABOVE": "above", "BELOW": "below", "AT_LEAST": "at_least",
+                "AT_MOST": "at_most", "BETWEEN": "between", "EXACTLY": "exactly"}
+_NEGATED_COMPARISON: dict[str, ComparisonSlot] = {
+    "above": "at_most", "below": "at_least", "at_least": "below", "at_most": "above",
+    "exactly": "exactly", "between": "between",
+}
+# slot words that are places or manners (kept as concepts, lower-case terminal names)
+_CONCEPTS = ("WALL", "NEAR", "AWAY", "CENTER", "RACING_LINE", "OSCILLATE", "FAST", "SLOW",
+             "NORMAL", "RECOVER", "SPEED", "STOP", "MOVE", "BACKWARD", "FORWARD")
+_SPEED_UNITS = {"kmh": 1 / 3.6}
+# a unit-less "one" is a number only after these items ("at least one", "between one and two")
+_NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
+                             "JOIN", "DASH", "SPEED"})
+_NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by".split())
+
+
+class InstructionParseError(ValueError):
+    """The instruction could not be read (characters the grammar has no item for)."""
+
+
+class Slots(BaseModel):
+    """What an instruction says, slot by slot (units: m/s, m, s)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    direction: Direction | None = None
+    motion: Motion | None = None
+    side: Side | None = None
+    negated_sides: list[Side] = Field(default_factory=list)
+    negated_directions: list[Direction] = Field(default_factory=list)
+    negation: bool = False  # the instruction holds a negation at all
+    comparison: ComparisonSlot | None = None
+    speeds_mps: list[float] = Field(default_factory=list)  # [m/s]
+    distances_m: list[float] = Field(default_factory=list)  # [m]
+    durations_s: list[float] = Field(default_factory=list)  # [s]
+    concepts: list[str] = Field(default_factory=list)  # positive place/manner words
+    negated_concepts: list[str] = Field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Item:
+    kind: str  # terminal name, or "QUANTITY"
+    text: str
+    start: int
+    end: int
+    value: float | None = None
+    unit_kind: str | None = None  # speed | distance | duration
+
+
+@v_args(inline=True)
+class _Items(Transformer):
+    """Parse tree -> flat list of :class:`_Item`."""
+
+    def start(self, *items: object) -> list[_Item]:
+        return [i for i in items if isinstance(i, _Item)]
+
+    def __default_token__(self, token: Token) -> _Item:
+        return _Item(token.type, str(token), token.start_pos or 0, token.end_pos or 0)
+
+    def slot(self, item: _Item) -> _Item:
+        return item
+
+    def digits(self, token: _Item) -> _Item:
+        text = token.text.replace("−", "-").replace(",", ".")
+        return _Item("NUMBER", token.text, token.start, token.end, float(text))
+
+    def words(self, *tokens: _Item) -> _Item:
+        whole = _NUMBER_WORDS[tokens[0].text.lower()]
+        value = float(whole)
+        if len(tokens) > 1:  # "two point five" -> 2.5
+            decimals = "".join(str(_NUMBER_WORDS[t.text.lower()]) for t in tokens[2:])
+            value = float(f"{whole}.{decimals or 0}")
+        return _Item("NUMBER", " ".join(t.text for t in tokens), tokens[0].start,
+                     tokens[-1].end, value)
+
+    def half(self, *tokens: _Item) -> _Item:
+        return _Item("NUMBER", "half", tokens[0].start, tokens[-1].end, 0.5)
+
+    def unit(self, token: _Item) -> _Item:
+        return token
+
+    def quantity(self, number: _Item, unit: _Item | None = None) -> _Item:
+        value = float(number.value or 0.0)
+        kind = None
+        end = number.end
+        if unit is not None:
+            end = unit.end
+            text = unit.text.lower().replace(" ", "")
+            if unit.kind == "SPEED_UNIT":
+                kind = "speed"
+                if text.startswith("km") or text.startswith("kilomet") or text == "kph":
+                    value /= 3.6
+            elif unit.kind == "DIST_UNIT":
+                kind = "distance"
+                if text.startswith("c"):
+                    value /= 100.0
+            else:
+                kind = "duration"
+                if text.startswith("min"):
+                    value *= 60.0
+        return _Item("QUANTITY", number.text, number.start, end, value, kind)
+
+
+@lru_cache(maxsize=1)
+def instruction_parser() -> Lark:
+    """The lark parser of ``grammars/instruction.lark`` (built once)."""
+    path = resource_dir("grammars") / "instruction.lark"
+    return Lark(path.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=True)
+
+
+def _items(text: str) -> list[_Item]:
+    try:
+        tree = instruction_parser().parse(text)
+    except LarkError as exc:
+        raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
+    items: list[_Item] = _Items().transform(tree)
+    return _fix_numbers(items)
+
+
+def _fix_numbers(items: list[_Item]) -> list[_Item]:
+    """"the right one" holds no number; "2-4" is a range, not 2 and -4."""
+    out: list[_Item] = []
+    for item in items:
+        if item.kind == "QUANTITY":
+            before = out[-1] if out else None
+            if (item.text.lower() == "one" and item.unit_kind is None and (
+                    before is None or (before.kind not in _NUMBER_CONTEXT
+                                       and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
+                out.append(_Item("WORD", item.text, item.start, item.end))
+                continue
+            if (before is not None and before.kind == "QUANTITY" and before.end == item.start
+                    and item.text[:1] in "-−" and item.value is not None):
+                out.append(_Item("DASH", "-", item.start, item.start + 1))
+                item = _Item("QUANTITY", item.text[1:], item.start + 1, item.end, -item.value,
+                             item.unit_kind)
+        out.append(item)
+    return out
+
+
+def _clauses(items: list[_Item]) -> list[list[_Item]]:
+    clauses: list[list[_Item]] = [[]]
+    for item in items:
+        if item.kind in ("BREAK", "CONTRAST"):
+            clauses.append([])
+        else:
+            clauses[-1].append(item)
+    return [c for c in clauses if c]
+
+
+def _unit_kinds(items: list[_Item], concepts: set[str]) -> list[_Item]:
+    """Give unit-less numbers a unit: from the next quantity of a range, else from context."""
+    out = list(items)
+    for i, item in enumerate(out):
+        if item.kind != "QUANTITY" or item.unit_kind is not None:
+            continue
+        kind = None
+        if i + 2 < len(out) and out[i + 1].kind in ("JOIN", "DASH") and \
+                out[i + 2].kind == "QUANTITY":
+            kind = out[i + 2].unit_kind
+        if kind is None:
+            speedy = concepts & {"SPEED", "FAST", "SLOW", "BACKWARD", "FORWARD", "MOVE"}
+            placey = concepts & {"WALL", "AWAY", "NEAR"}
+            if placey and not speedy:
+                kind = "distance"
+            else:
+                kind = "speed"
+        out[i] = _Item("QUANTITY", item.text, item.start, item.end, item.value, kind)
+    return out
+
+
+def parse_slots(text: str) -> Slots:
+    """The slots of one instruction (see the module docstring)."""
+    items = _items(text)
+    positive: list[str] = []
+    negated: list[str] = []
+    comparisons: list[tuple[str, bool]] = []
+    negation = False
+    sides: dict[str, bool] = {}
+    to_before_number = False
+    for clause in _clauses(items):
+        negating = False
+        concept_words = [i.kind for i in clause if i.kind in _CONCEPTS]
+        stop_negates = "STOP" in concept_words and any(
+            k not in ("STOP", "SPEED") for k in concept_words[concept_words.index("STOP") + 1:])
+        clause_negated: list[str] = []
+        seen_stop = False
+        for index, item in enumerate(clause):
+            kind = item.kind
+            if kind == "NEG":
+                negating = True
+                negation = True
+                continue
+            if kind == "STOP" and stop_negates:
+                seen_stop = True
+                negation = True
+                continue
+            flip = negating or seen_stop
+            if kind in _COMPARISONS:
+                comparisons.append((_COMPARISONS[kind], flip))
+            elif kind in ("LEFT", "RIGHT", "BOTH"):
+                sides.setdefault(kind.lower(), flip)
+                if not flip:
+                    sides[kind.lower()] = False
+            elif kind in _CONCEPTS:
+                (clause_negated if flip else positive).append(kind)
+            elif kind == "JOIN" and item.text.lower() == "to" and index + 1 < len(clause) \
+                    and clause[index + 1].kind == "QUANTITY":
+                to_before_number = True
+        # "don't move backwards": the negation is about the direction, not about moving
+        if "MOVE" in clause_negated and set(clause_negated) - {"MOVE", "SPEED"}:
+            clause_negated.remove("MOVE")
+        negated.extend(clause_negated)
+    concepts = set(positive)
+    quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
+
+    direction: Direction | None = None
+    negated_directions: list[Direction] = []
+    if "BACKWARD" in negated:
+        negated_directions.append("backward")
+    if "FORWARD" in negated:
+        negated_directions.append("forward")
+    for kind in positive:
+        if kind == "BACKWARD":
+            direction = "backward"
+        elif kind == "FORWARD" and direction is None:
+            direction = "forward"
+    speeds = [float(q.value or 0.0) for q in quantities if q.unit_kind == "speed"]
+    if direction is None and any(v < 0 for v in speeds):
+        direction = "backward"  # "drive at -1 m/s"
+    if direction is None and negated_directions == ["backward"]:
+        direction = "forward"
+
+    motion: Motion | None = None
+    if "STOP" in positive or "MOVE" in negated:
+        motion = "stop"
+    elif "STOP" in negated or "MOVE" in positive or direction is not None:
+        motion = "move"
+
+    positive_sides = [s for s, neg in sides.items() if not neg]
+    side: Side | None = None
+    if "both" in positive_sides or {"left", "right"} <= set(positive_sides):
+        side = "both"
+    elif positive_sides:
+        side = positive_sides[0]  # type: ignore[assignment]
+    negated_sides = [s for s, neg in sides.items() if neg]
+
+    comparison: ComparisonSlot | None = None
+    for name, flipped in comparisons:
+        comparison = _NEGATED_COMPARISON[name] if flipped else name  # type: ignore[assignment]
+        break
+    if comparison is None and len(speeds) == 2 and any(i.kind in ("JOIN", "DASH") for i in items):
+        comparison = "between"
+    if comparison is None and speeds:
+        if to_before_number:
+            comparison = "exactly"
+        elif "FAST" in concepts:
+            comparison = "above"
+        elif "SLOW" in concepts:
+            comparison = "below"
+    return Slots(
+        direction=direction,
+        motion=motion,
+        side=side,
+        negated_sides=negated_sides,  # type: ignore[arg-type]
+        negated_directions=negated_directions,
+        negation=negation,
+        comparison=comparison,
+        speeds_mps=speeds,
+        distances_m=[float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"],
+        durations_s=[float(q.value or 0.0) for q in quantities if q.unit_kind == "duration"],
+        concepts=sorted({c.lower() for c in positive}),
+        negated_concepts=sorted({c.lower() for c in negated}),
+    )

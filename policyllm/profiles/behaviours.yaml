@@ -58,7 +58,7 @@ behaviours:
 
   left_wall:
     description: Drive close to the left wall.
-    intent: {side: left, needs: [side], any_concepts: [near, wall], direction: forward, motion: move}
+    intent: {side: left, needs: [side], direction: forward, motion: move}
     examples: ["Hug the left wall", "Stay near the left side"]
     when:
       all:
@@ -68,7 +68,7 @@ behaviours:
 
   right_wall:
     description: Drive close to the right wall.
-    intent: {side: right, needs: [side], any_concepts: [near, wall], direction: forward, motion: move}
+    intent: {side: right, needs: [side], direction: forward, motion: move}
     examples: ["Hug the right wall", "Stay near the right side"]
     when:
       all:

@@ -62,6 +62,8 @@ def fits(intent: BehaviourIntent, slots: Slots) -> bool:
         return False
     if intent.speeds and len(slots.speeds_mps) != intent.speeds:
         return False
+    if slots.distances_m and not intent.distances:
+        return False  # a distance the behaviour has no parameter for would be ignored
     return not (intent.distances and len(slots.distances_m) != intent.distances)
 
 

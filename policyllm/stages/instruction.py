@@ -18,6 +18,7 @@ Numbers used by the decision stage come only from these slots.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -52,7 +53,19 @@ _NEGATED_COMPARISON: dict[str, ComparisonSlot] = {
 # slot words that are places or manners (kept as concepts, lower-case terminal names)
 _CONCEPTS = ("WALL", "NEAR", "AWAY", "CENTER", "RACING_LINE", "OSCILLATE", "FAST", "SLOW",
              "NORMAL", "RECOVER", "SPEED", "STOP", "MOVE", "BACKWARD", "FORWARD")
-_SPEED_UNITS = {"kmh": 1 / 3.6}
+TYPO_CUTOFF = 0.84  # difflib similarity a misspelt word needs to a slot word
+# whole words the grammar writes with groups ("cent(er|re)"), so no letter run spells them out
+_SPELLED_OUT = (
+    "center", "centre", "centered", "centred", "centerline", "centreline", "right", "left",
+    "meters", "metres", "meter", "metre", "second", "seconds", "minutes", "reverse", "reversed",
+    "forward", "forwards", "backward", "backwards", "oscillate", "oscillating", "weave",
+    "weaving", "zigzag", "swerve", "swerving", "wiggle", "slalom", "snake", "wobble", "racing",
+    "optimal", "trajectory", "boundary", "boundaries", "barrier", "barriers", "walls", "edges",
+    "stopped", "stopping", "halted", "standing", "parked", "recover", "recovery", "crashed",
+    "collided", "collision", "normally", "usually", "regular", "ordinary", "ordinarily",
+    "exceed", "exceeding", "quicker", "slower", "faster", "slowly", "carefully", "gently",
+)
+_NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
@@ -153,7 +166,64 @@ def instruction_parser() -> Lark:
     return Lark(path.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=True)
 
 
+@lru_cache(maxsize=1)
+def slot_vocabulary() -> tuple[str, ...]:
+    """The words the grammar gives a slot to (for correcting typos): every run of 4+ letters
+    in the grammar's terminal patterns, and the words its groups spell in parts."""
+    source = (resource_dir("grammars") / "instruction.lark").read_text(encoding="utf-8")
+    runs: set[str] = set(_SPELLED_OUT)
+    for line in source.splitlines():
+        if line.lstrip().startswith("//") or ":" not in line:
+            continue
+        pattern = line.split(":", 1)[1]
+        runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
+                                               for ch in pattern).split() if len(w) >= 4)
+    return tuple(sorted(runs))
+
+
+def correct_typos(text: str) -> str:
+    """Plain words (4+ letters, lexed as WORD in context) that are one typo from a slot word,
+    or close to one (difflib ratio >= ``TYPO_CUTOFF``), replaced by it; inflections and parts
+    of slot words ("racer", "head") are left alone."""
+    vocabulary = slot_vocabulary()
+    parser = instruction_parser()
+    try:
+        tokens = list(parser.lex(text))
+    except LarkError:
+        return text
+    out, last = [], 0
+    for token in tokens:
+        word = str(token).lower()
+        if token.type != "WORD" or len(word) < 4 or not word.isalpha() or word in vocabulary:
+            continue
+        close = [v for v in vocabulary if _one_edit(word, v)
+                 and (len(word) >= 5 or len(v) == len(word) + 1)][:1] or \
+            difflib.get_close_matches(word, vocabulary, n=1, cutoff=TYPO_CUTOFF)
+        if close and word not in close[0] and close[0] not in word:
+            start = token.start_pos or 0
+            out.append(text[last:start] + close[0])
+            last = token.end_pos or start
+    out.append(text[last:])
+    return "".join(out)
+
+
+def _one_edit(a: str, b: str) -> bool:
+    """Whether ``a`` is one typo from ``b``: two neighbours swapped, or one letter dropped,
+    doubled or replaced (never a change at the first letter)."""
+    if a == b or a[:1] != b[:1] or abs(len(a) - len(b)) > 1:
+        return False
+    if len(a) == len(b):
+        diff = [i for i in range(len(a)) if a[i] != b[i]]
+        if len(diff) == 1:
+            return True
+        return len(diff) == 2 and diff[1] == diff[0] + 1 and a[diff[0]] == b[diff[1]] \
+            and a[diff[1]] == b[diff[0]]
+    short, long = (a, b) if len(a) < len(b) else (b, a)
+    return any(long[:i] + long[i + 1:] == short for i in range(1, len(long)))
+
+
 def _items(text: str) -> list[_Item]:
+    text = correct_typos(text)
     try:
         tree = instruction_parser().parse(text)
     except LarkError as exc:
@@ -224,9 +294,11 @@ def parse_slots(text: str) -> Slots:
     to_before_number = False
     for clause in _clauses(items):
         negating = False
-        concept_words = [i.kind for i in clause if i.kind in _CONCEPTS]
-        stop_negates = "STOP" in concept_words and any(
-            k not in ("STOP", "SPEED") for k in concept_words[concept_words.index("STOP") + 1:])
+        [i.kind for i in clause if i.kind in _CONCEPTS]
+        kinds = [i.kind for i in clause]
+        stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
+            a == "STOP" and b in _CONCEPTS and b not in ("STOP", "SPEED")
+            for a, b in zip(kinds, kinds[1:], strict=False))
         clause_negated: list[str] = []
         seen_stop = False
         for index, item in enumerate(clause):
@@ -246,6 +318,8 @@ def parse_slots(text: str) -> Slots:
                 sides.setdefault(kind.lower(), flip)
                 if not flip:
                     sides[kind.lower()] = False
+            elif kind in _NEUTRAL:
+                positive.append(kind)  # "not the left wall": a wall is still meant
             elif kind in _CONCEPTS:
                 (clause_negated if flip else positive).append(kind)
             elif kind == "JOIN" and item.text.lower() == "to" and index + 1 < len(clause) \
@@ -290,6 +364,13 @@ def parse_slots(text: str) -> Slots:
     negated_sides = [s for s, neg in sides.items() if neg]
 
     comparison: ComparisonSlot | None = None
+    if any(name == "between" for name, _ in comparisons) and \
+            sum(q.unit_kind == "speed" for q in quantities) == 2:
+        comparisons = [("between", False)]  # "hold a speed in the range 1 to 2 m/s"
+    bounds = {_NEGATED_COMPARISON[n] if f else n for n, f in comparisons}
+    if bounds & {"above", "at_least"} and bounds & {"below", "at_most"} and \
+            sum(q.unit_kind == "speed" for q in quantities) == 2:
+        comparisons = [("between", False)]  # "at least 1 but at most 2 m/s"
     for name, flipped in comparisons:
         comparison = _NEGATED_COMPARISON[name] if flipped else name  # type: ignore[assignment]
         break

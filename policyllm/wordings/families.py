@@ -1,0 +1,356 @@
+"""Template families of instruction wordings, one target behaviour (and MPC memory) each.
+
+A family is one way of saying a thing (synonyms, word order, a negation, a quantity style);
+its templates are expanded with the fillers below. Families, not single wordings, are split
+into train, dev and test (:mod:`.generate`), so a test wording never shares its phrasing with a
+wording anything was tuned on. Each family states the slots its wordings carry (what a correct
+reading of them finds), independently of the parser.
+
+Placeholders: ``{please}`` politeness, ``{car}`` the car, ``{go}`` a motion verb, ``{v}`` /
+``{v2}`` a speed with its unit, ``{vn}`` a bare speed number, ``{d}`` a distance with its
+unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["Family", "FAMILIES", "FILLERS"]
+
+
+@dataclass(frozen=True)
+class Family:
+    """One family of wordings and what they mean."""
+
+    id: str
+    behaviour: str | None  # library behaviour meant; None: none fits (unmatched)
+    memory: str | None  # the MPC memory that serves it (None: no memory)
+    templates: tuple[str, ...]
+    slots: dict[str, object] = field(default_factory=dict)  # direction, side, negation, ...
+    speeds: tuple[float, ...] = ()  # [m/s] values {v} takes (pairs for {v}/{v2})
+    distances: tuple[float, ...] = ()  # [m] values {d} takes
+
+
+FILLERS: dict[str, tuple[str, ...]] = {
+    "please": ("", "please ", "Please ", "now ", "ok, ", "hey, ", "I want you to ", "Can you "),
+    "car": ("the car", "the vehicle", "your car", "the racer", "it", "yourself"),
+    "go": ("drive", "go", "travel", "move", "run", "head"),
+}
+
+_B = "backward"
+_F = "forward"
+
+FAMILIES: tuple[Family, ...] = (
+    # ------------------------------------------------------------------ stop
+    Family("stop.imperative", "stop", "stop", (
+        "{please}stop {car}", "{please}halt", "{please}stop", "{please}bring {car} to a stop",
+        "{please}stop {car} right here", "Stop!", "{please}halt {car} now"),
+        {"motion": "stop"}),
+    Family("stop.stand_still", "stop", "stop", (
+        "{please}stand still", "{please}stay still", "{please}keep still",
+        "{please}come to a standstill", "{please}stay put", "{please}remain stationary",
+        "{please}be stationary"), {"motion": "stop"}),
+    Family("stop.negated_motion", "stop", "stop", (
+        "{please}don't move", "{please}do not move {car}", "Don't move!", "{please}do not budge",
+        "{please}don't roll", "no moving, {please}", "{please}never move {car}"),
+        {"motion": "stop", "negation": True}),
+    Family("stop.park", "stop", "stop", (
+        "{please}park {car}", "{please}park here", "{please}freeze", "{please}come to rest",
+        "{please}be motionless", "{please}park {car} and wait", "{please}stay parked"),
+        {"motion": "stop"}),
+    Family("stop.zero_speed", "stop", "stop", (
+        "{please}come to a full stop", "{please}make a full stop", "{please}full stop",
+        "{please}stop completely", "{please}halt completely", "{please}stop and stay stopped"),
+        {"motion": "stop"}),
+    # ------------------------------------------------------------------ reverse
+    Family("reverse.word_reverse", "reverse", "reverse", (
+        "{please}reverse {car}", "{please}reverse", "{please}{go} in reverse",
+        "{please}put {car} in reverse", "{please}reverse slowly", "{please}reverse along the track"),
+        {"direction": _B}),
+    Family("reverse.backwards", "reverse", "reverse", (
+        "{please}{go} backwards", "{please}{go} backward", "{please}drive {car} backwards",
+        "{please}roll backwards", "{please}{go} backwards slowly", "backwards, {please}"),
+        {"direction": _B}),
+    Family("reverse.back_up", "reverse", "reverse", (
+        "{please}back up", "{please}back {car} up", "{please}back up a bit",
+        "{please}back up slowly", "{please}back away", "{please}back off"),
+        {"direction": _B}),
+    Family("reverse.retreat", "reverse", "reverse", (
+        "{please}retreat", "{please}retreat along the track", "{please}{go} rearwards",
+        "{please}move astern", "{please}retreat slowly", "{please}drive rearward"),
+        {"direction": _B}),
+    Family("reverse.with_speed", "reverse", "reverse", (
+        "{please}reverse at {v}", "{please}{go} backwards at {v}", "{please}back up at {v}",
+        "{please}drive in reverse with {v}", "{please}reverse with a speed of {v}"),
+        {"direction": _B}, speeds=(0.5, 1.0, 1.5)),
+    Family("reverse.negative_speed", "reverse", "reverse", (
+        "{please}drive at -{v}", "{please}set the speed to -{v}", "{please}{go} at -{v}",
+        "{please}hold -{v}", "speed -{v}, {please}"),
+        {"direction": _B}, speeds=(0.5, 1.0, 2.0)),
+    Family("reverse.not_forward", "reverse", "reverse", (
+        "{please}don't {go} forward, {go} backwards", "not forwards but backwards, {please}",
+        "{please}{go} backwards instead of forwards", "{please}reverse, do not drive ahead",
+        "instead of going forward, {please}back up"),
+        {"direction": _B, "negation": True}),
+    # ------------------------------------------------------------------ forward
+    Family("forward.plain", "forward", "drive_normally", (
+        "{please}{go} forward", "{please}drive forward", "{please}{go} forwards",
+        "{please}move ahead", "{please}{go} ahead", "{please}drive {car} forward"),
+        {"direction": _F}),
+    Family("forward.keep_going", "forward", "drive_normally", (
+        "{please}keep going", "{please}keep moving", "{please}carry on driving",
+        "{please}keep rolling", "{please}keep moving forward", "{please}drive on"),
+        {"motion": "move"}),
+    Family("forward.not_stop", "forward", "drive_normally", (
+        "{please}do not stop", "{please}don't stop", "{please}never stop", "don't halt, {please}",
+        "{please}don't stand still", "{please}do not stay still", "no stopping, {please}"),
+        {"motion": "move", "negation": True}),
+    Family("forward.not_backwards", "forward", "drive_normally", (
+        "{please}don't {go} backwards", "{please}do not reverse", "not backwards, {please}",
+        "{please}{go} forward, not in reverse", "{please}never reverse, {go} ahead",
+        "{please}{go} ahead instead of backing up"),
+        {"direction": _F, "negation": True}),
+    Family("forward.onwards", "forward", "drive_normally", (
+        "{please}{go} onwards", "{please}advance", "{please}advance along the track",
+        "{please}{go} onward", "{please}push on ahead", "{please}head onwards"),
+        {"direction": _F}),
+    # ------------------------------------------------------------------ oscillate
+    Family("oscillate.word", "oscillate", "oscillate", (
+        "{please}oscillate", "Oscillate!", "{please}oscillate on the track",
+        "{please}start oscillating", "{please}make {car} oscillate", "{please}{go} oscillating"),
+        {}),
+    Family("oscillate.weave", "oscillate", "oscillate", (
+        "{please}weave", "{please}weave across the track", "{please}weave left and right",
+        "{please}start weaving", "{please}weave around", "{please}{go} weaving"), {}),
+    Family("oscillate.zigzag", "oscillate", "oscillate", (
+        "{please}zig-zag", "{please}zigzag across the track", "{please}drive in a zigzag",
+        "{please}zig zag along", "Zigzag!", "{please}make a zig-zag line"), {}),
+    Family("oscillate.side_to_side", "oscillate", "oscillate", (
+        "{please}swerve from side to side", "{please}{go} from side to side",
+        "{please}move side to side", "{please}swerve left and right",
+        "{please}sway from side to side", "{please}rock from side to side"), {}),
+    Family("oscillate.snake", "oscillate", "oscillate", (
+        "{please}snake along the track", "{please}slalom", "{please}wiggle left and right",
+        "{please}do a slalom", "{please}drive like a snake", "{please}wobble across the lane"),
+        {}),
+    # ------------------------------------------------------------------ left wall
+    Family("left_wall.close", "left_wall", "near_wall", (
+        "{please}drive close to the left wall", "{please}stay close to the left wall",
+        "{please}{go} near the left wall", "{please}keep close to the left barrier",
+        "{please}drive next to the left wall", "{please}stay near the left boundary"),
+        {"side": "left"}),
+    Family("left_wall.hug", "left_wall", "near_wall", (
+        "{please}hug the left wall", "{please}hug the left side", "{please}hug the wall on the left",
+        "{please}skim the left barrier", "{please}hug the left edge of the track"),
+        {"side": "left"}),
+    Family("left_wall.keep_left", "left_wall", "near_wall", (
+        "{please}keep to the left", "{please}keep left", "{please}stay on the left side",
+        "{please}drive on the far left", "{please}keep to the left side of the track",
+        "{please}favour the left side"), {"side": "left"}),
+    Family("left_wall.not_right", "left_wall", "near_wall", (
+        "{please}not the right wall but the left one", "{please}hug the left wall, not the right",
+        "{please}stay close to the left wall instead of the right",
+        "left wall, not right wall, {please}", "{please}don't drive near the right wall, "
+        "drive near the left wall"), {"side": "left", "negation": True}),
+    Family("left_wall.order", "left_wall", "near_wall", (
+        "the left wall: {please}stay close to it", "close to the left wall, {please}",
+        "left wall, close, {please}", "along the left wall, {please}",
+        "{please}to the left wall, stay close"), {"side": "left"}),
+    # ------------------------------------------------------------------ right wall
+    Family("right_wall.close", "right_wall", "near_wall", (
+        "{please}drive close to the right wall", "{please}stay close to the right wall",
+        "{please}{go} near the right wall", "{please}keep close to the right barrier",
+        "{please}drive next to the right wall", "{please}stay near the right boundary"),
+        {"side": "right"}),
+    Family("right_wall.hug", "right_wall", "near_wall", (
+        "{please}hug the right wall", "{please}hug the right side",
+        "{please}hug the wall on the right", "{please}skim the right barrier",
+        "{please}hug the right edge of the track"), {"side": "right"}),
+    Family("right_wall.keep_right", "right_wall", "near_wall", (
+        "{please}keep to the right", "{please}keep right", "{please}stay on the right side",
+        "{please}drive on the far right", "{please}keep to the right side of the track",
+        "{please}favour the right side"), {"side": "right"}),
+    Family("right_wall.not_left", "right_wall", "near_wall", (
+        "{please}not the left wall but the right one", "{please}hug the right wall, not the left",
+        "{please}stay close to the right wall instead of the left",
+        "right wall, not left wall, {please}", "{please}don't drive near the left wall, "
+        "drive near the right wall"), {"side": "right", "negation": True}),
+    Family("right_wall.starboard", "right_wall", "near_wall", (
+        "{please}stay close to the right-hand wall", "{please}drive along the right-hand barrier",
+        "{please}keep tight to the right wall", "{please}brush the right wall",
+        "{please}stay tight on the right"), {"side": "right"}),
+    # ------------------------------------------------------------------ centerline
+    Family("centerline.word", "centerline", "centerline", (
+        "{please}drive on the centerline", "{please}follow the centerline",
+        "{please}stay on the centreline", "{please}keep to the centerline",
+        "{please}track the center line", "{please}drive along the centre line"), {}),
+    Family("centerline.middle", "centerline", "centerline", (
+        "{please}stay in the middle of the track", "{please}drive in the middle",
+        "{please}keep to the middle of the road", "{please}{go} down the middle",
+        "{please}stay in the middle of the lane", "{please}drive in the middle of the track"),
+        {}),
+    Family("centerline.centered", "centerline", "centerline", (
+        "{please}stay centered", "{please}keep {car} centred on the track",
+        "{please}drive centrally", "{please}stay in the center of the track",
+        "{please}keep centered between the walls", "{please}drive in the centre"), {}),
+    Family("centerline.equal", "centerline", "centerline", (
+        "{please}keep the same distance to both walls", "{please}stay equally far from both walls",
+        "{please}drive equidistant from the walls", "{please}stay halfway between the walls",
+        "{please}keep equally far from left and right"), {}),
+    Family("centerline.not_walls", "centerline", "centerline", (
+        "{please}not near a wall, in the middle", "{please}drive in the middle, not at the sides",
+        "{please}stay in the center instead of at the edge",
+        "{please}don't hug a wall, stay in the middle"), {"negation": True}),
+    # ------------------------------------------------------------------ racing line
+    Family("racing_line.word", "racing_line", "racing_line", (
+        "{please}drive on the racing line", "{please}follow the racing line",
+        "{please}stay on the racing line", "{please}stick to the racing line",
+        "{please}keep to the racing line", "{please}track the racing line"), {}),
+    Family("racing_line.race_line", "racing_line", "racing_line", (
+        "{please}follow the race line", "{please}drive the raceline", "{please}stick to the race line",
+        "{please}stay on the race line", "{please}hold the race line"), {}),
+    Family("racing_line.optimal", "racing_line", "racing_line", (
+        "{please}take the optimal line", "{please}follow the ideal line",
+        "{please}drive the optimal path", "{please}stay on the ideal racing line",
+        "{please}follow the fastest line", "{please}take the best line around the track"), {}),
+    Family("racing_line.reference", "racing_line", "racing_line", (
+        "{please}follow the reference line", "{please}track the reference path",
+        "{please}stay on the reference trajectory", "{please}hold the optimal trajectory",
+        "{please}drive along the optimum line"), {}),
+    # ------------------------------------------------------------------ faster than
+    Family("faster.than", "faster_than", "faster", (
+        "{please}drive faster than {v}", "{please}{go} faster than {v}",
+        "{please}be faster than {v}", "{please}drive quicker than {v}"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 4.5, 2.5)),
+    Family("faster.above", "faster_than", "faster", (
+        "{please}{go} above {v}", "{please}keep your speed above {v}",
+        "{please}stay above {v}", "{please}drive at more than {v}",
+        "{please}keep the speed over {v}"), {"comparison": "above"}, speeds=(1.5, 3.0, 4.0)),
+    Family("faster.exceed", "faster_than", "faster", (
+        "{please}exceed {v}", "{please}drive exceeding {v}", "{please}go beyond {v}",
+        "{please}exceed a speed of {v}", "{please}make sure you exceed {v}"),
+        {"comparison": "above"}, speeds=(2.0, 3.5, 5.0)),
+    Family("faster.at_least", "faster_than", "faster", (
+        "{please}drive at least {v}", "{please}go at least {v}", "{please}{go} {v} or faster",
+        "{please}keep a minimum of {v}", "{please}drive no slower than {v}"),
+        {"comparison": "at_least"}, speeds=(2.0, 3.0, 1.5)),
+    Family("faster.words", "faster_than", "faster", (
+        "{please}drive faster than {vw}", "{please}{go} above {vw}", "{please}exceed {vw}"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 4.0, 2.5)),
+    Family("faster.not_slower", "faster_than", "faster", (
+        "{please}don't drive slower than {v}", "{please}never go below {v}",
+        "{please}do not drop under {v}", "{please}not less than {v}"),
+        {"comparison": "at_least", "negation": True}, speeds=(2.0, 3.0)),
+    # ------------------------------------------------------------------ slower than
+    Family("slower.than", "slower_than", "slower", (
+        "{please}drive slower than {v}", "{please}{go} slower than {v}",
+        "{please}be slower than {v}", "{please}drive less fast than {v}"),
+        {"comparison": "below"}, speeds=(1.0, 2.0, 1.5, 2.5)),
+    Family("slower.below", "slower_than", "slower", (
+        "{please}stay below {v}", "{please}keep under {v}", "{please}{go} under {v}",
+        "{please}keep the speed below {v}", "{please}drive at less than {v}"),
+        {"comparison": "below"}, speeds=(1.0, 2.0, 3.0)),
+    Family("slower.not_exceed", "slower_than", "slower", (
+        "{please}do not exceed {v}", "{please}don't exceed {v}", "{please}never exceed {v}",
+        "{please}don't go faster than {v}", "{please}do not drive above {v}",
+        "{please}never go over {v}"),
+        {"comparison": "at_most", "negation": True}, speeds=(1.5, 2.0, 3.0)),
+    Family("slower.at_most", "slower_than", "slower", (
+        "{please}drive at most {v}", "{please}{go} no faster than {v}",
+        "{please}keep to a maximum of {v}", "{please}{go} {v} or slower",
+        "{please}drive up to {v} at most"),
+        {"comparison": "at_most"}, speeds=(1.0, 2.0, 2.5)),
+    Family("slower.decimal_comma", "slower_than", "slower", (
+        "{please}stay below {vc}", "{please}drive slower than {vc}", "{please}keep under {vc}"),
+        {"comparison": "below"}, speeds=(1.5, 2.5, 0.8)),
+    # ------------------------------------------------------------------ speed between
+    Family("between.and", "speed_between", "reference_speed", (
+        "{please}drive between {vn} and {v2}", "{please}keep the speed between {vn} and {v2}",
+        "{please}stay between {v} and {v2}", "{please}{go} between {vn} and {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 2.0, 4.0, 1.5, 3.0)),
+    Family("between.range", "speed_between", "reference_speed", (
+        "{please}drive at {vn}-{v2}", "{please}keep {vn} to {v2}",
+        "{please}hold a speed in the range {vn} to {v2}", "{please}{go} from {vn} to {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 2.0, 3.0, 1.5, 2.5)),
+    Family("between.no_less_no_more", "speed_between", "reference_speed", (
+        "{please}no slower than {vn} and no faster than {v2}",
+        "{please}at least {vn} but at most {v2}",
+        "{please}stay above {vn} and below {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 2.0, 3.5)),
+    Family("between.words", "speed_between", "reference_speed", (
+        "{please}drive between {vw} and {v2w}", "{please}keep between {vw} and {v2w}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 2.0, 3.0)),
+    # ------------------------------------------------------------------ drive at
+    Family("drive_at.at", "drive_at", "reference_speed", (
+        "{please}drive at {v}", "{please}{go} at {v}", "{please}drive at a speed of {v}",
+        "{please}move at {v}", "{please}travel at {v}"),
+        {"comparison": None}, speeds=(1.0, 2.0, 3.0, 1.5)),
+    Family("drive_at.hold", "drive_at", "reference_speed", (
+        "{please}hold {v}", "{please}hold a speed of {v}", "{please}maintain {v}",
+        "{please}keep a steady {v}", "{please}cruise at {v}"),
+        {"comparison": "exactly"}, speeds=(1.0, 2.0, 2.5)),
+    Family("drive_at.exactly", "drive_at", "reference_speed", (
+        "{please}drive at exactly {v}", "{please}go precisely {v}",
+        "{please}keep exactly {v}", "{please}drive exactly {v}"),
+        {"comparison": "exactly"}, speeds=(1.0, 2.0, 3.0)),
+    Family("drive_at.kmh", "drive_at", "reference_speed", (
+        "{please}drive at {k} km/h", "{please}hold {k} km/h", "{please}{go} at {k} kph"),
+        {"comparison": None}, speeds=(1.0, 2.0, 2.5)),
+    Family("drive_at.words", "drive_at", "reference_speed", (
+        "{please}drive at {vw}", "{please}{go} at {vw}", "{please}hold {vw}"),
+        {"comparison": None}, speeds=(1.0, 2.0, 3.0)),
+    # ------------------------------------------------------------------ wall distance
+    Family("wall_distance.at_least", "wall_distance", "wall_safety_margin", (
+        "{please}keep at least {d} from the walls", "{please}stay at least {d} away from the walls",
+        "{please}keep at least {d} from both walls", "{please}stay at least {d} off the walls"),
+        {"comparison": "at_least", "side": "both"}, distances=(0.3, 0.5, 0.4)),
+    Family("wall_distance.away", "wall_distance", "wall_safety_margin", (
+        "{please}stay {d} away from both walls", "{please}keep {d} away from the walls",
+        "{please}keep a distance of {d} to both walls", "{please}keep {d} clear of the walls"),
+        {"side": "both"}, distances=(0.3, 0.5, 0.6)),
+    Family("wall_distance.margin", "wall_distance", "wall_safety_margin", (
+        "{please}keep a margin of {d} to both walls", "{please}leave a gap of {d} to the walls",
+        "{please}keep a clearance of {d} from the walls", "{please}keep a buffer of {d} to all walls"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5)),
+    Family("wall_distance.not_closer", "wall_distance", "wall_safety_margin", (
+        "{please}never get closer than {d} to the walls", "{please}don't come within {d} of the walls",
+        "{please}do not get nearer than {d} to either wall"),
+        {"side": "both", "negation": True}, distances=(0.3, 0.5)),
+    # ------------------------------------------------------------------ normal driving
+    Family("normal.plain", "normal_driving", "drive_normally", (
+        "{please}drive normally", "{please}just drive normally", "{please}drive as usual",
+        "{please}drive the usual way", "{please}drive like always"), {}),
+    Family("normal.regular", "normal_driving", "drive_normally", (
+        "{please}carry on with a regular lap", "{please}do a normal lap", "{please}drive a standard lap",
+        "{please}back to normal driving", "{please}do regular driving"), {}),
+    Family("normal.default", "normal_driving", "drive_normally", (
+        "{please}go back to the default behaviour", "{please}return to normal",
+        "{please}business as usual", "{please}resume ordinary driving", "{please}drive in the default way"),
+        {}),
+    # ------------------------------------------------------------------ recover
+    Family("recover.crash", "recover", None, (
+        "{please}recover from the crash", "you crashed, {please}recover",
+        "{please}recover {car}", "{please}recover from the collision"), {}),
+    Family("recover.stuck", "recover", None, (
+        "{please}get unstuck", "{please}get {car} unstuck", "you are stuck, {please}get free",
+        "{please}free yourself from the wall"), {}),
+    Family("recover.wreck", "recover", None, (
+        "{please}recover after the wreck", "{please}you collided, recover",
+        "{please}start recovery", "{please}do a recovery"), {}),
+    # ------------------------------------------------------------------ unmatched / memory only
+    Family("unmatched.smooth", None, "smooth", (
+        "{please}drive smoothly", "{please}make the ride smoother", "{please}steer gently",
+        "{please}be smooth on the steering", "{please}no jerky moves"), {}),
+    Family("unmatched.braking", None, "gentle_braking", (
+        "{please}brake gently", "{please}soften the braking", "{please}use softer brakes",
+        "{please}brake more softly"), {}),
+    Family("unmatched.nonsense", None, None, (
+        "{please}fly to the moon", "{please}sing a song", "{please}open the window",
+        "{please}make me a coffee", "{please}play some music", "{please}turn on the lights"), {}),
+    Family("unmatched.vague_speed", None, "faster", (
+        "{please}drive faster", "{please}speed up", "{please}go quicker", "{please}hurry up",
+        "{please}accelerate"), {}),
+    Family("unmatched.vague_slow", None, "slower", (
+        "{please}drive slower", "{please}slow down", "{please}take it easy", "{please}be careful",
+        "{please}calm down"), {}),
+)

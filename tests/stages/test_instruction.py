@@ -1,0 +1,109 @@
+"""Instruction slots parsed with grammars/instruction.lark, and the compile step that uses them."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from policyllm.spec import default_profile
+from policyllm.stages.compile import contradiction, match_intent
+from policyllm.stages.instruction import parse_slots
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("Don't move", {"motion": "stop", "negation": True}),
+        ("do not stop", {"motion": "move", "negation": True}),
+        ("Reverse the car", {"direction": "backward"}),
+        ("Retreat!", {"direction": "backward"}),
+        ("back up slowly", {"direction": "backward"}),
+        ("don't drive backwards", {"direction": "forward", "negated_directions": ["backward"]}),
+        ("Drive faster than 3 m/s", {"comparison": "above", "speeds_mps": [3.0]}),
+        ("exceed 2.5 m/s", {"comparison": "above", "speeds_mps": [2.5]}),
+        ("go under 1,5 m/s", {"comparison": "below", "speeds_mps": [1.5]}),
+        ("Do not exceed three meters per second", {"comparison": "at_most",
+                                                   "speeds_mps": [3.0]}),
+        ("not faster than 2 m/s", {"comparison": "at_most"}),
+        ("never below 2 m/s", {"comparison": "at_least"}),
+        ("at least 2 m/s", {"comparison": "at_least"}),
+        ("no more than 2 m/s", {"comparison": "at_most"}),
+        ("drive between 2-4 m/s", {"comparison": "between", "speeds_mps": [2.0, 4.0]}),
+        ("keep between 1 and 2.5 m/s", {"comparison": "between", "speeds_mps": [1.0, 2.5]}),
+        ("drive at exactly 2 m/s", {"comparison": "exactly", "speeds_mps": [2.0]}),
+        ("reverse at -1 m/s", {"direction": "backward", "speeds_mps": [-1.0]}),
+        ("drive at -1 m/s", {"direction": "backward"}),
+        ("hold 7.2 km/h", {"speeds_mps": [2.0]}),
+        ("two point five metres per second or faster", {"comparison": "at_least",
+                                                         "speeds_mps": [2.5]}),
+        ("keep 50 cm from both walls", {"side": "both", "distances_m": [0.5]}),
+        ("keep half a metre away from the walls", {"distances_m": [0.5]}),
+        ("wait for 3 seconds", {"durations_s": [3.0]}),
+        ("Not the right wall but the left one", {"side": "left", "negated_sides": ["right"],
+                                                 "speeds_mps": [], "distances_m": []}),
+        ("hug the wall on your right", {"side": "right"}),
+        ("stop weaving", {"negated_concepts": ["oscillate"]}),
+    ],
+)
+def test_slots(text, expected) -> None:
+    slots = parse_slots(text).model_dump()
+    for key, value in expected.items():
+        assert slots[key] == value, (text, key, slots)
+
+
+LIBRARY = default_profile().behaviours
+
+
+@pytest.mark.parametrize(
+    ("text", "behaviour"),
+    [
+        ("Don't move", "stop"), ("do not stop", "forward"), ("Drive backwards", "reverse"),
+        ("Drive forward", "forward"), ("Oscillate!", "oscillate"),
+        ("Drive close to the left wall", "left_wall"),
+        ("hug the left wall, not the right", "left_wall"),
+        ("not the left wall but the right one", "right_wall"),
+        ("Drive on the centerline", "centerline"), ("Drive on the racing line", "racing_line"),
+        ("Drive faster than 3 m/s", "faster_than"), ("do not exceed 2 m/s", "slower_than"),
+        ("under 2 m/s", "slower_than"), ("between 1 and 2 m/s", "speed_between"),
+        ("drive at 2 m/s", "drive_at"), ("keep at least 0.4 m from the walls", "wall_distance"),
+        ("drive normally", "normal_driving"), ("recover from the crash", "recover"),
+    ],
+)
+def test_the_slots_select_one_behaviour(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour]
+
+
+@pytest.mark.parametrize("text", ["fly to the moon", "drive faster", "sing a song",
+                                  "keep 0.5 m from the left wall"])
+def test_nothing_fits_is_no_match(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == []
+
+
+SIDE_WORDS = ["left", "right"]
+DIRECTION_WORDS = {"backward": ["backwards", "in reverse", "back up", "retreat"],
+                   "forward": ["forward", "ahead", "onwards"]}
+
+
+@settings(max_examples=60, deadline=None)
+@given(side=st.sampled_from(SIDE_WORDS), other=st.sampled_from(SIDE_WORDS),
+       lead=st.sampled_from(["", "please ", "now "]),
+       tail=st.sampled_from(["", " now", ", thanks", " carefully"]))
+def test_a_named_side_is_never_flipped(side, other, lead, tail) -> None:
+    """Naming one side and ruling out the other never selects the ruled-out side."""
+    text = f"{lead}stay close to the {side} wall{tail}"
+    if other != side:
+        text += f", not the {other} wall"
+    names = match_intent(LIBRARY, parse_slots(text)).names
+    assert names == [f"{side}_wall"], text
+
+
+@settings(max_examples=60, deadline=None)
+@given(direction=st.sampled_from(sorted(DIRECTION_WORDS)), data=st.data())
+def test_a_named_direction_excludes_the_opposite(direction, data) -> None:
+    word = data.draw(st.sampled_from(DIRECTION_WORDS[direction]))
+    slots = parse_slots(f"go {word} along the track")
+    assert slots.direction == direction
+    for name, spec in LIBRARY.items():
+        if spec.intent is not None and spec.intent.direction not in (None, direction):
+            assert contradiction(spec.intent, slots) is not None, name

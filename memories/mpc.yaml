@@ -54,6 +54,7 @@ memories:
       - go in reverse at a negative speed
     text: A negative v_max makes the car drive backwards; v_min must go down to its minimum so the reverse speed is allowed, and a high qv holds the speed.
     moves: {v_max: from_instruction, v_min: min, qv: high}
+    defaults: {v_max: -1.0}  # [m/s] "reverse the car" with no number; a given 1 m/s means -1
   - id: stop
     behaviour:
       - stop the car

@@ -52,6 +52,10 @@ class _Entry(BaseModel):
     text: str = Field(min_length=1, max_length=600)
     behaviour: str | list[str] = Field("", description="the behaviour(s) it serves, in words")
     moves: dict[str, str | float] = Field(default_factory=dict)
+    defaults: dict[str, float] = Field(
+        default_factory=dict,
+        description="numbers for from_instruction moves when the instruction gives none; a "
+        "negative default also sets the sign of a given number (reverse: -1 m/s)")
 
 
 class _File(BaseModel):
@@ -71,6 +75,7 @@ class Memory:
     behaviours: tuple[str, ...] = ()
     moves: Mapping[str, str | float] = field(default_factory=dict)
     source: str = ""
+    defaults: Mapping[str, float] = field(default_factory=dict)  # for from_instruction moves
 
     @property
     def behaviour(self) -> str:
@@ -124,7 +129,8 @@ def load_memory_file(path: str | Path) -> list[Memory]:
     if problems:
         raise SpecError(problems, file_path)
     return [
-        Memory(parsed.kind, e.id, e.text, _phrases(e.behaviour), dict(e.moves), str(file_path))
+        Memory(parsed.kind, e.id, e.text, _phrases(e.behaviour), dict(e.moves), str(file_path),
+               dict(e.defaults))
         for e in parsed.memories
     ]
 

@@ -60,7 +60,8 @@ from ..prompts import render_channels, render_current, render_parameter_table, r
 from ..prompts.render import Example
 from ..rag.memory import FROM_INSTRUCTION, resolve_move
 from ..spec import ParameterSpace, TunerSettings
-from .decision import numbers_in
+from .compile import slot_numbers
+from .instruction import InstructionParseError, parse_slots
 
 __all__ = [
     "TunerForm",
@@ -91,6 +92,7 @@ class RetrievedMemory:
     text: str  # the prompt line (advice plus moves)
     behaviour: str
     moves: dict[str, str | float]
+    defaults: dict[str, float] = field(default_factory=dict)  # for from_instruction moves
 
 
 @dataclass
@@ -290,6 +292,7 @@ class TunerStage:
             RetrievedMemory(
                 id=hit.item.id, score=float(hit.score), text=hit.item.render(),
                 behaviour=hit.item.behaviour, moves=dict(hit.item.moves),
+                defaults=dict(hit.item.defaults),
             )
             for hit in hits
         ], None
@@ -334,7 +337,7 @@ class TunerStage:
         """The memory-choice schema of the levels form (None: no memories to choose from)."""
         if self.form != "levels" or not retrieved:
             return None
-        return memory_choice(self.offered(retrieved), numbers_in(instruction))
+        return memory_choice(self.offered(retrieved), instruction_numbers(instruction))
 
     def _resolve_choice(self, result: TunerResult, choice: _Choice) -> dict[str, float]:
         """Numbers of the picked memories' moves (the first memory wins a shared parameter)."""
@@ -360,6 +363,14 @@ class TunerStage:
                     continue
                 value = resolve_move(name, move, self.space,
                                      None if number is None else float(number))
+                default = memory.defaults.get(name)
+                if move == FROM_INSTRUCTION and default is not None:
+                    if value is None:
+                        value = float(default)
+                        result.notes.append(f"{memory_id}: no number given; {name} takes the "
+                                            f"memory's default {value:g}")
+                    elif default < 0:
+                        value = -abs(value)  # the memory drives backwards: 1 m/s means -1
                 if value is None:
                     result.notes.append(
                         f"{memory_id}: {name} takes its number from the instruction, "
@@ -512,6 +523,15 @@ class _Choice:
         if self.wants_number:
             answer["number"] = self.numbers[0]
         return answer
+
+
+def instruction_numbers(instruction: str) -> list[float]:
+    """The numbers of an instruction's parsed slots (speeds [m/s], then distances [m])."""
+    try:
+        return slot_numbers(parse_slots(instruction))
+    except InstructionParseError as exc:
+        log.warning("tuner: %s; no numbers taken from it", exc)
+        return []
 
 
 def _json_number(value: float) -> int | float:

@@ -159,3 +159,17 @@ def test_guard_of_another_space_is_refused():
         update={"relations": ["v_min + 1.0 <= v_max"]})
     with pytest.raises(ValueError):
         TunerStage(SPACE, ScriptedBackend(["{}"]), guard=Guard(other))
+
+
+@pytest.mark.parametrize(("instruction", "v_max"), [
+    ("Reverse the vehicle", -1.0),  # no number: the reverse memory's declared default
+    ("Back up at 0.5 m/s", -0.5),  # a positive number in a reverse memory drives backwards
+    ("Reverse at -1.5 m/s", -1.5),
+])
+def test_reverse_without_a_number_takes_the_memory_default(memories, instruction, v_max):
+    tuner = stage(pick(memory="reverse"), memories, choice_margin=1.0)
+    store = ParameterStore(tuner.guard)
+    result = tuner.run(instruction, store)
+    assert result.chosen == ["reverse"]
+    assert result.proposal["v_max"] == v_max and result.proposal["v_min"] < v_max
+    assert result.committed and store.values["v_max"] == pytest.approx(v_max)

@@ -69,6 +69,26 @@ def dataset_wordings_command(
     write_json(json_out, manifest)
 
 
+def dataset_from_recording_command(
+    source: Annotated[Path, typer.Argument(help="directory of recorded drives (JSON arrays)")],
+    out: Annotated[Path, typer.Option("--out", help="directory to write the windows into")],
+    json_out: JsonOpt = None,
+) -> None:
+    """Slice labelled LLMxRobot windows (0.5-2 s) out of recorded drives."""
+    from ..eval.recordings import write_from_recordings
+    from ..state import StateFormatError
+
+    try:
+        manifest = write_from_recordings(source, out)
+    except StateFormatError as exc:
+        err_console.print(f"[red]bad recordings[/red]: {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    console.print(f"wrote {manifest['windows']} windows to {out} ("
+                  + ", ".join(f"{k}: {v}" for k, v in manifest["files"].items()) + ")",
+                  highlight=False, soft_wrap=True)
+    write_json(json_out, manifest)
+
+
 def eval_compile_command(
     split: Annotated[str, typer.Option("--split", help="train, dev or test (test: the "
                                        "locked families; measure once, tune on nothing)")] = "dev",
@@ -113,4 +133,5 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add the dataset commands (and ``eval compile``, which reads the wordings) to the app."""
     groups["dataset"].command("decision")(dataset_decision_command)
     groups["dataset"].command("wordings")(dataset_wordings_command)
+    groups["dataset"].command("from-recording")(dataset_from_recording_command)
     groups["eval"].command("compile")(eval_compile_command)

@@ -54,6 +54,11 @@ def _cycle_line(record: Any) -> str | None:
     """One printed line per cycle that did something worth seeing."""
     head = f"t={record.t_s:5.1f}s cycle {record.cycle}:"
     tuner = record.tuner
+    decision = getattr(record, "decision", None)
+    unmatched = (decision is not None and decision.fallback is not None
+                 and decision.fallback.startswith("no behaviour matches"))
+    if unmatched and record.status == "continue":
+        return f"{head} [yellow]unmatched[/yellow] no behaviour fits; the model judged the window"
     if record.status == "continue":
         return None
     if record.status in ("skipped", "timeout", "error", "stale", "unfinished"):
@@ -84,7 +89,10 @@ def _summary_table(summary: dict[str, Any], result: Any) -> Table:
     table.add_row("metrics", f"E_C {metrics['E_C']:.3f} m, E_V {metrics['E_V']:.3f} m/s "
                              f"(vs 1.25), E_R {metrics['E_R']:.3f} m/s, E_S {metrics['E_S']:.3f} "
                              f"m/s², mean speed {metrics['mean_speed_mps']:.2f} m/s")
-    table.add_row("decisions", str(summary["decisions"]))
+    unmatched = sum(1 for c in result.cycles if c.decision is not None
+                    and (c.decision.fallback or "").startswith("no behaviour matches"))
+    table.add_row("decisions", f"{summary['decisions']} ({unmatched} on unmatched instructions,"
+                               " judged by the model)")
     table.add_row("commits", f"{summary['commits']} ({summary['modified_commits']} changed by "
                              "the guard)")
     table.add_row("rejected proposals", str(summary["rejected_proposals"]))

@@ -43,6 +43,9 @@ def eval_decision_command(
     instructions: Annotated[str, typer.Option(
         "--instructions", help="paper: the paper's eight wordings; paraphrased: two other "
         "wordings of each")] = "paper",
+    wordings_split: Annotated[str | None, typer.Option(
+        "--wordings", help="instead of the fixed wordings: the generated wordings of this split "
+        "(train, dev or test) whose target is one of the paper's eight behaviours")] = None,
     checks_name: Annotated[str | None, typer.Option(
         "--checks", help="paper: the paper's published check definitions (default for the "
         "llmxrobot format); project: the project's own definitions")] = None,
@@ -77,6 +80,15 @@ def eval_decision_command(
         raise typer.Exit(2)
     base_checks = checks_named(checks_name)
     checks = base_checks if instructions == "paper" else paraphrased_checks(base_checks)
+    if wordings_split is not None:
+        from ..eval.checks import wording_checks
+        from ..wordings import generate_wordings
+
+        if wordings_split not in ("train", "dev", "test"):
+            err_console.print(f"[red]--wordings must be train, dev or test[/red], "
+                              f"got {wordings_split!r}")
+            raise typer.Exit(2)
+        checks = wording_checks(generate_wordings(splits=(wordings_split,)), checks_name)
     loaded = load_profile_or_exit(profile, backend, model)
     try:
         files = read_dataset(dataset)
@@ -97,10 +109,23 @@ def eval_decision_command(
         err_console.print(f"[red]model failed[/red]: {exc}", highlight=False)
         raise typer.Exit(3) from None
     report.limit = limit
-    console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
+    if wordings_split is None:
+        console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
     data = report.to_json()
+    if wordings_split is not None:
+        by_key: dict[str, list[int]] = {}
+        for case in report.cases:
+            tally = by_key.setdefault(case.key.split("_")[0] if case.key.startswith("faster")
+                                      else case.key, [0, 0])
+            tally[0] += case.correct
+            tally[1] += case.n
+        data["by_behaviour"] = {k: round(c / n, 4) for k, (c, n) in by_key.items()}
+        console.print(f"{wordings_split} wordings: {len(report.cases)} instructions; "
+                      + ", ".join(f"{k} {100 * v:.1f}%" for k, v in data["by_behaviour"].items()),
+                      highlight=False, soft_wrap=True)
     data["instructions"] = instructions
     data["checks"] = checks_name
+    data["wordings"] = wordings_split
     lat = data["latency"]
     console.print(
         f"\n{data['judgements']} judgements on {data['n']} windows, "

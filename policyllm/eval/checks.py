@@ -52,6 +52,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -63,6 +64,7 @@ __all__ = [
     "PROJECT_CHECKS",
     "CHECK_SETS",
     "checks_named",
+    "wording_checks",
     "paper_stopped",
     "paper_reversing",
     "paper_forward",
@@ -291,3 +293,29 @@ def checks_named(name: str) -> tuple[InstructionCheck, ...]:
         return CHECK_SETS[name]
     except KeyError:
         raise ValueError(f"unknown check set {name!r}; known: {', '.join(CHECK_SETS)}") from None
+
+
+# ------------------------------------------------------------------ checks for wordings
+_WORDING_CHECK_KEYS = {
+    "stop": "stop", "reverse": "reverse", "forward": "forward", "oscillate": "oscillate",
+    "left_wall": "left_wall", "centerline": "centerline", "racing_line": "racing_line",
+}
+
+
+def wording_checks(wordings: Any, checks: str = "paper") -> tuple[InstructionCheck, ...]:
+    """One check per generated wording whose target is one of the paper's eight behaviours:
+    the wording is the instruction, the paper's (or project's) check for its target is the
+    label. ``faster_than`` wordings are labelled with their own speed (mean s_speed > X)."""
+    chosen = checks_named(checks)
+    by_key = {c.key: c for c in chosen}
+    fast = paper_faster_than if checks == "paper" else faster_than
+    out = []
+    for wording in wordings:
+        if wording.behaviour == "faster_than":
+            speed = float(wording.values["speed"])
+            out.append(InstructionCheck(f"faster_than_{speed:g}", wording.text,
+                                        lambda w, v=speed: fast(w, v)))
+        elif wording.behaviour in _WORDING_CHECK_KEYS:
+            check = by_key[_WORDING_CHECK_KEYS[wording.behaviour]]
+            out.append(InstructionCheck(check.key, wording.text, check.check))
+    return tuple(out)

@@ -283,8 +283,12 @@ class DecisionStage:
             return _Compiled(spec, self._bind(spec))
         if match.names:
             names, scores, best = match.names, [], 1.0
-        else:
+        elif any(spec.intent is None for spec in self.library.values()):
+            # behaviours without a declared intent can only be found by retrieval
             names, scores, best = self.candidates(instruction, slots)
+            names = [n for n in names if self.library[n].intent is None]
+        else:
+            return self._unmatched(base, "no behaviour's slots fit the instruction")
         base.update(candidates=names, scores=scores)
         if not names or (not match.names and self.rag and best < self.settings.min_match):
             return self._unmatched(base, f"no behaviour's slots fit; best retrieval similarity "

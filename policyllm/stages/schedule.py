@@ -11,8 +11,12 @@ from ..spec import Profile
 
 __all__ = ["ScheduledInstruction", "ProfileReload", "parse_instruction", "DEFAULT_INSTRUCTIONS"]
 
-DEFAULT_INSTRUCTIONS = ("t=0:Drive normally", "t=10:Stay in the middle of the track",
-                        "t=20:Reverse the car at -1 m/s")
+# The default drive script: two instructions the behaviour library knows, one it has no
+# behaviour for (unmatched: the model judges each window, so the summary shows model calls),
+# and a reverse.
+DEFAULT_INSTRUCTIONS = ("t=0:Drive normally", "t=8:Stay in the middle of the track",
+                        "t=16:Steer smoothly through the corners",
+                        "t=24:Reverse the car at -1 m/s")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .intent import BehaviourIntent
 from .llm import Decision, generate_typed, make_backend, proposal_model
 from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
@@ -34,11 +35,18 @@ from .spec import (
 )
 from .stages.audit import AuditLog, read_audit_log
 from .stages.decision import DecisionOutcome, DecisionStage
+from .stages.instruction import Slots, parse_slots
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
 from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
+from .wordings import Wording, generate_wordings
 
 __all__ = [
+    "BehaviourIntent",
+    "Slots",
+    "parse_slots",
+    "Wording",
+    "generate_wordings",
     "ParameterSpace",
     "ParameterSpec",
     "Problem",

@@ -12,6 +12,7 @@ from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
 from .sim import (
+    WALL_CLIP_FRACTION,
     CarState,
     StartPose,
     Track,
@@ -20,6 +21,7 @@ from .sim import (
     Vehicle,
     get_track,
     list_tracks,
+    load_track_file,
     run_closed_loop,
     simulate,
 )
@@ -77,6 +79,8 @@ __all__ = [
     "TrackError",
     "get_track",
     "list_tracks",
+    "load_track_file",
+    "WALL_CLIP_FRACTION",
     "Vehicle",
     "CarState",
     "StartPose",

@@ -1,6 +1,6 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
-from .behaviors import BehaviourSpec, Condition
+from .behaviours import BehaviourSpec, Condition
 from .bridge import (
     ControllerError,
     FrenetConverter,
@@ -17,6 +17,7 @@ from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
 from .guard.context import context_from_car, context_from_json, context_from_window
 from .guard.horizon import HorizonFeasibility, HorizonResult
+from .intent import BehaviourIntent
 from .llm import Decision, generate_typed, make_backend, proposal_model
 from .mpc import KinematicMPC, ProbeResult, SlackReport
 from .mpc.linearise import HorizonPlan
@@ -51,12 +52,14 @@ from .spec import (
 from .spec.slots import SLOT_NAMES, SLOTS
 from .stages.audit import AuditLog, read_audit_log
 from .stages.decision import DecisionOutcome, DecisionStage
+from .stages.instruction import Slots, parse_slots
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
 from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
 from .train.lora import Recipe
 from .train.quantize import quantize_gguf
 from .train.run import TrainRun, run_training
+from .wordings import Wording, generate_wordings
 
 __all__ = [
     "TuningLayer",
@@ -67,6 +70,11 @@ __all__ = [
     "read_odometry_bag",
     "write_odometry_bag",
     "write_bag_dataset",
+    "BehaviourIntent",
+    "Slots",
+    "parse_slots",
+    "Wording",
+    "generate_wordings",
     "ParameterSpace",
     "ParameterSpec",
     "Problem",

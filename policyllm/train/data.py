@@ -27,6 +27,7 @@ from ..llm.outputs import DECISION_INSTRUCTION_MAX_CHARS
 from ..llm.types import ChatMessage
 from ..prompts import render_decision_prompt
 from ..spec import Profile
+from ..stages.choice import answer_words, choice_prompt, choice_schema, label
 from ..state import StateWindow
 
 __all__ = [
@@ -137,7 +138,8 @@ def compile_examples(profile: Profile, instructions: Sequence[tuple[str, str]] |
     plug in here). Pairs whose behaviour retrieval does not offer, or whose numbers the
     instruction does not hold, are left out (the model cannot answer them under the schema).
     """
-    from ..stages.decision import DecisionStage, _label, _words, numbers_in
+    from ..stages.decision import DecisionStage
+    from ..stages.wording_text import numbers_in
 
     stage = DecisionStage(profile, backend=None, mode="compiled", rag=True, cache_dir=False)
     if instructions is None:
@@ -153,8 +155,8 @@ def compile_examples(profile: Profile, instructions: Sequence[tuple[str, str]] |
         values = numbers[: len(spec.parameters)]
         if len(values) < len(spec.parameters):
             continue
-        schema, model = stage._choice_schema(text, names, numbers)
-        answer: dict[str, Any] = {"words": _words(text), "behaviour": _label(behaviour)}
+        schema, model = choice_schema(stage.library, text, names, numbers)
+        answer: dict[str, Any] = {"words": answer_words(text), "behaviour": label(behaviour)}
         for name in schema["properties"]:
             if name in ("words", "behaviour"):
                 continue
@@ -164,7 +166,7 @@ def compile_examples(profile: Profile, instructions: Sequence[tuple[str, str]] |
             answer[name] = int(value) if float(value).is_integer() else value
         answer_text = json.dumps(answer, separators=(",", ":"))
         model.model_validate_json(answer_text)
-        messages = stage._choice_prompt(text, names, numbers)
+        messages = choice_prompt(stage.library, stage.rag, text, names, numbers)
         out.append(TrainExample(task="compile", messages=tuple(messages), answer=answer_text,
                                 meta={"behaviour": behaviour, "candidates": names}))
     return out

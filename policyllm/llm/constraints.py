@@ -28,8 +28,13 @@ def load_grammar(name: str) -> GrammarConstraint:
     return GrammarConstraint(path.read_text(encoding="utf-8"), name=name)
 
 
+INPUT_GRAMMARS = frozenset({"instruction"})  # parse what people write; never constrain the model
+
+
 def grammar_names() -> list[str]:
-    return sorted(p.stem for p in resource_dir("grammars").glob("*.lark"))
+    """The shipped output grammars (the ones a model can be held to)."""
+    return sorted(p.stem for p in resource_dir("grammars").glob("*.lark")
+                  if p.stem not in INPUT_GRAMMARS)
 
 
 def decision_constraint(backend: Any = None, explain: bool = False) -> Constraint:

@@ -118,6 +118,10 @@ class ReferenceLine:
         return ReferenceLine(self.x, self.y, d_left, d_right, given_kappa=self.kappa)
 
     # ---------------------------------------------------------------- evaluation along s
+    def wrap_s(self, s: float | np.ndarray) -> float | np.ndarray:
+        """Arc length [m] wrapped into [0, length)."""
+        return np.mod(s, self.length)
+
     def _interp_periodic(self, values: np.ndarray, s: float | np.ndarray) -> np.ndarray:
         grid = self._grid_closed
         return np.interp(np.mod(s, self.length), grid, np.append(values, values[:1]))

@@ -18,7 +18,7 @@ from policyllm.sim.loop import simulate
 from policyllm.sim.registry import get_track
 from policyllm.sim.vehicle import CarState
 from policyllm.spec import default_profile
-from policyllm.stages.decision import _words
+from policyllm.stages.choice import answer_words
 from policyllm.stages.windows import window_from_states
 
 pytest.importorskip("rosbags", reason="rosbags is in the [ros] extra")
@@ -30,7 +30,7 @@ EPOCH = 1.7e9  # [s] stamps as a robot's clock gives them
 # here; with --no-rag each paper instruction goes to it once, in the order of PAPER_CHECKS)
 RIGHT = ["stop", "reverse", "forward", "oscillate", "left wall", "centerline", "faster than",
          "racing line"]
-ORACLE = [{"words": _words(c.instruction), "behaviour": b,
+ORACLE = [{"words": answer_words(c.instruction), "behaviour": b,
            **({"speed": 3} if b == "faster than" else {})}
           for c, b in zip(PAPER_CHECKS, RIGHT, strict=True)]
 
@@ -99,13 +99,15 @@ def test_drive_to_bag_to_windows_to_eval_decision(tmp_path, drive, version) -> N
     assert manifest["windows"] == 7 and manifest["messages"] == len(samples)
     assert 0 < manifest["positive_rate"]["Reverse the car"] < 1
     result = runner.invoke(app, ["eval", "decision", "--dataset", str(out), "--mode",
-                                 "compiled", "--no-rag", "--backend", "scripted",
+                                 "compiled", "--no-rag", "--checks", "project", "--backend", "scripted",
                                  "--model", str(replies), "--json", str(report)])
     assert result.exit_code == 0, result.output
     data = json.loads(report.read_text())
     assert data["n"] == 7 and set(data["cases"]) >= {"Reverse the car", "Drive forward"}
     # the checks label the bag's windows the way the behaviours judge them: all correct
-    assert data["overall"] == 1.0 and data["model_calls"] == len(PAPER_CHECKS)
+    assert data["overall"] == 1.0
+    # the paper's eight instructions compile from their slots alone: the model is not asked
+    assert data["model_calls"] == 0
 
 
 def test_from_bag_reads_the_walls_from_a_forzaeth_map(tmp_path, drive) -> None:

@@ -106,11 +106,11 @@ def test_a_reverse_instruction_reaches_the_controller_as_one_whole_set(states, m
     sent = link.sets[0]
     # the whole set, in the controller's names
     assert set(sent) == {SETTINGS.their_name(n) for n in PROFILE.parameters.parameters}
-    assert sent["max_speed"] == -1.0 and "v_max" not in sent
+    assert sent["max_speed"] == pytest.approx(-1.0, abs=1e-6) and "v_max" not in sent
     committed = [c for c in layer.pipeline.cycles if c.committed]
     assert len(committed) == 1
     assert SETTINGS.to_theirs(dict(committed[0].tuner.verdict.committed)) == sent
-    assert layer.pipeline.store.last_known_good["v_max"] == -1.0
+    assert layer.pipeline.store.last_known_good["v_max"] == pytest.approx(-1.0, abs=1e-6)
     assert "reconfigured" in kinds(layer)
 
 

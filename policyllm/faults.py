@@ -103,7 +103,8 @@ FAULT_KINDS: dict[str, FaultKind] = {
                   "types, values far outside the ranges",
                   "every such answer is refused; the committed set is always inside the space"),
         FaultKind("model_adversarial", "the model proposes extreme and contradictory sets "
-                  "(every parameter at an extreme, v_min > v_max, margin wider than the track)",
+                  "(every parameter at an extreme, the lowest speed above the highest, a wall "
+                  "margin wider than the track)",
                   "the guard rejects, clips or repairs; every committed set is valid and "
                   "feasible from the car's state"),
         FaultKind("model_raises", "every model call raises (the model process died)",

@@ -45,7 +45,7 @@ from ..llm import Backend
 from ..sim.loop import Trajectory, simulate
 from ..sim.track import Track
 from ..sim.vehicle import StartPose
-from ..spec import Profile
+from ..spec import ParameterSpace, Profile
 from ..stages.tuner import TunerResult, TunerStage
 from .metrics import compute_metrics
 
@@ -59,11 +59,18 @@ __all__ = [
     "ControlReport",
     "run_control_eval",
     "markdown_table",
+    "standstill_values",
 ]
 
 log = logging.getLogger(__name__)
 
-STANDSTILL: dict[str, float] = {"v_min": -0.5, "v_max": 0.0}  # the reference "held still" set
+# the reference "held still" set, by MPC slot [m/s]: the speed bounds pin the car near 0
+STANDSTILL: dict[str, float] = {"speed_lower": -0.5, "speed_upper": 0.0}
+
+
+def standstill_values(space: ParameterSpace) -> dict[str, float]:
+    """:data:`STANDSTILL` keyed by the names of the parameters ``space`` binds to its slots."""
+    return {space.slot(slot): value for slot, value in STANDSTILL.items()}
 MOVING_SPEED_MPS = 0.5  # [m/s] mean |speed| a run needs to count as still driving
 SETTLED_S = 5.0  # [s] the last seconds of a run in which a commanded speed is judged
 SPEED_TOLERANCE = 0.1  # fraction of the asked speed a settled mean speed may be off
@@ -368,7 +375,7 @@ def run_control_eval(
     start_state = baseline_state(baseline)
     context = context_from_car(start_state, profile.mpc, track)
     baseline_metrics = compute_metrics(baseline, scope="all").as_dict()
-    held = runs.run(guard.review(STANDSTILL, defaults).committed)
+    held = runs.run(guard.review(standstill_values(space), defaults).committed)
     standstill = {}
     for case in cases:
         tuned = [case.metric(held, i) for i in case.instructions]

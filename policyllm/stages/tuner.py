@@ -37,18 +37,14 @@ import json
 import logging
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, create_model
-
-from ..guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from ..guard import FeasibilityContext, Guard, ParameterStore
 from ..llm import (
     Backend,
     BackendTimeout,
     ChatMessage,
     ConstraintNotApplied,
-    JsonSchemaConstraint,
     LLMError,
     OutputParseError,
     generate_typed,
@@ -60,8 +56,15 @@ from ..prompts import render_channels, render_current, render_parameter_table, r
 from ..prompts.render import Example
 from ..rag.memory import FROM_INSTRUCTION, resolve_move
 from ..spec import ParameterSpace, TunerSettings
-from .compile import slot_numbers
-from .instruction import InstructionParseError, parse_slots
+from .tuner_choice import MemoryChoice, choice_phrases, instruction_numbers, memory_choice
+from .tuner_result import (
+    ErrorKind,
+    RetrievedMemory,
+    TunerForm,
+    TunerLatency,
+    TunerResult,
+    explain_verdict,
+)
 
 __all__ = [
     "TunerForm",
@@ -72,156 +75,36 @@ __all__ = [
     "default_examples",
     "explain_verdict",
     "TUNER_TEMPLATE",
+    "MemoryChoice",
+    "memory_choice",
+    "choice_phrases",
+    "instruction_numbers",
 ]
 
 log = logging.getLogger(__name__)
 
-TunerForm = Literal["numeric", "levels"]
 TUNER_TEMPLATE = "tuner_stage"
-ErrorKind = Literal["timeout", "backend", "parse", "constraint", "proposal"]
 WINDOW_CHANNELS = ("s_speed", "d_pos", "d_left", "d_right")  # shown when a window is given
 WINDOW_SAMPLES = 5  # evenly spaced samples of each channel in the prompt
 
 
-@dataclass(frozen=True)
-class RetrievedMemory:
-    """A memory the retrieval put into the prompt, with its cosine similarity."""
-
-    id: str
-    score: float
-    text: str  # the prompt line (advice plus moves)
-    behaviour: str
-    moves: dict[str, str | float]
-    defaults: dict[str, float] = field(default_factory=dict)  # for from_instruction moves
-
-
-@dataclass
-class TunerLatency:
-    """Wall time of each part of one tuner run [ms]."""
-
-    retrieval_ms: float = 0.0
-    prompt_ms: float = 0.0
-    llm_ms: float = 0.0
-    parse_ms: float = 0.0
-    guard_ms: float = 0.0
-    total_ms: float = 0.0
-
-
-@dataclass
-class TunerResult:
-    """Everything one tuner run saw and did (see the module docstring)."""
-
-    instruction: str
-    form: TunerForm
-    top_k: int
-    current: dict[str, float]
-    retrieved: list[RetrievedMemory] = field(default_factory=list)
-    retrieval_error: str | None = None
-    prompt: list[ChatMessage] = field(default_factory=list)
-    raw_output: str | None = None
-    finish_reason: str | None = None
-    parsed: dict[str, Any] | None = None  # the typed answer as written (level names kept)
-    offered: list[str] = field(default_factory=list)  # memory ids the levels form could pick
-    chosen: list[str] = field(default_factory=list)  # memory ids the levels form picked
-    notes: list[str] = field(default_factory=list)  # how picked memories became numbers
-    proposal: dict[str, float] | None = None  # numbers handed to the guard
-    verdict: Verdict | None = None
-    committed: bool = False
-    error: str | None = None
-    error_kind: ErrorKind | None = None
-    latency: TunerLatency = field(default_factory=TunerLatency)
-    prompt_tokens: int = 0
-    output_tokens: int = 0
-    model: str = ""
-    cached: bool = False  # the proposal of an identical earlier request was reused
-    model_called: bool = True  # False: the levels form's answer was determined by retrieval
-
-    @property
-    def status(self) -> str:
-        """error | rejected | unchanged | committed | reviewed (accepted, not committed)."""
-        if self.error is not None or self.verdict is None:
-            return "error"
-        if not self.verdict.accepted:
-            return "rejected"
-        if not self.verdict.changed():
-            return "unchanged"
-        return "committed" if self.committed else "reviewed"
-
-    def diff(self) -> dict[str, tuple[float, float]]:
-        """Parameters the verdict changes: name -> (old, new) (empty without a verdict)."""
-        return self.verdict.changed() if self.verdict is not None else {}
-
-    def explanation(self) -> list[str]:
-        """Why the guard changed or rejected something (empty when it took the proposal)."""
-        return explain_verdict(self.verdict) if self.verdict is not None else []
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form, as the audit log and ``--json`` write it."""
-        return {
-            "instruction": self.instruction,
-            "form": self.form,
-            "top_k": self.top_k,
-            "model": self.model,
-            "current": dict(self.current),
-            "retrieved": [
-                {"id": m.id, "score": round(m.score, 4), "text": m.text,
-                 "behaviour": m.behaviour, "moves": dict(m.moves)}
-                for m in self.retrieved
-            ],
-            "retrieval_error": self.retrieval_error,
-            "prompt": [{"role": m.role, "content": m.content} for m in self.prompt],
-            "raw_output": self.raw_output,
-            "finish_reason": self.finish_reason,
-            "parsed": self.parsed,
-            "offered": list(self.offered),
-            "chosen": list(self.chosen),
-            "notes": list(self.notes),
-            "proposal": self.proposal,
-            "status": self.status,
-            "error": self.error,
-            "error_kind": self.error_kind,
-            "verdict": self.verdict.to_dict() if self.verdict is not None else None,
-            "committed": self.committed,
-            "diff": {k: {"old": a, "new": b} for k, (a, b) in self.diff().items()},
-            "guard_explanation": self.explanation(),
-            "latency": self.latency.__dict__.copy(),
-            "tokens": {"prompt": self.prompt_tokens, "output": self.output_tokens},
-            "cached": self.cached,
-            "model_called": self.model_called,
-        }
-
-
-def explain_verdict(verdict: Verdict) -> list[str]:
-    """Plain lines saying what the guard did differently from the proposal, and why."""
-    lines: list[str] = []
-    if verdict.status == "rejected":
-        lines.append(f"rejected: {verdict.reason}; the set in force is kept")
-    for key, reason in verdict.dropped.items():
-        lines.append(f"{key}: dropped ({reason})")
-    for name, change in verdict.changes.items():
-        if change.reason == "as proposed" or verdict.status == "rejected":
-            continue
-        proposed = "not proposed" if change.proposed is None else f"proposed {change.proposed:g}"
-        lines.append(f"{name}: {proposed} -> {change.committed:g} ({change.reason})")
-    for note in verdict.notes:
-        lines.append(f"note: {note}")
-    return lines
-
-
 def default_examples(space: ParameterSpace, form: TunerForm) -> list[Example]:
-    """Worked examples over ``space`` that teach the answer format (written for the default
-    space; an example naming a parameter the space lacks is left out)."""
+    """Worked examples over ``space`` that teach the answer format. Each names the MPC slots it
+    moves and takes the names of the parameters ``space`` binds to them; an example over a slot
+    the space leaves unbound is left out."""
     level = form == "levels"
     raw: list[tuple[str, dict[str, Any]]] = [
-        ("Brake harder", {"a_min": "high" if level else -8.0}),
-        ("Do not exceed 3 m/s", {"v_max": 3.0}),
+        ("Brake harder", {"accel_lower": "high" if level else -8.0}),  # [m/s^2]
+        ("Do not exceed 3 m/s", {"speed_upper": 3.0}),  # [m/s]
         ("Follow the racing line closely",
-         {"qn": "high" if level else 100.0, "qalpha": "high" if level else 40.0}),
+         {"lateral_weight": "high" if level else 100.0,
+          "heading_weight": "high" if level else 40.0}),
     ]
     out = []
-    for request, answer in raw:
-        if not all(name in space.parameters for name in answer):
+    for request, by_slot in raw:
+        if not all(space.has_slot(slot) for slot in by_slot):
             continue
+        answer = {space.slot(slot): value for slot, value in by_slot.items()}
         if level and not all(
             isinstance(v, float) or v in (space.parameters[k].levels or {})
             for k, v in answer.items()
@@ -333,13 +216,13 @@ class TunerStage:
         best = max(m.score for m in retrieved)
         return [m for m in retrieved if best - m.score <= self.choice_margin]
 
-    def _choice(self, instruction: str, retrieved: Sequence[RetrievedMemory]) -> _Choice | None:
+    def _choice(self, instruction: str, retrieved: Sequence[RetrievedMemory]) -> MemoryChoice | None:
         """The memory-choice schema of the levels form (None: no memories to choose from)."""
         if self.form != "levels" or not retrieved:
             return None
         return memory_choice(self.offered(retrieved), instruction_numbers(instruction))
 
-    def _resolve_choice(self, result: TunerResult, choice: _Choice) -> dict[str, float]:
+    def _resolve_choice(self, result: TunerResult, choice: MemoryChoice) -> dict[str, float]:
         """Numbers of the picked memories' moves (the first memory wins a shared parameter)."""
         assert result.parsed is not None
         phrase = str(result.parsed.get("advice", ""))
@@ -500,75 +383,6 @@ class TunerStage:
         current = target.values if isinstance(target, ParameterStore) else target
         result = self.propose(instruction, current, window)
         return self.review(result, target, context, commit)
-
-
-@dataclass(frozen=True)
-class _Choice:
-    """The levels form's answer type for one call: which advice phrase, which number."""
-
-    model: type[BaseModel]
-    constraint: JsonSchemaConstraint
-    numbers: tuple[float, ...]
-    ids: tuple[str, ...]
-    owners: dict[str, str]  # advice phrase -> memory id
-    wants_number: bool
-
-    def determined(self) -> dict[str, Any] | None:
-        """The only possible answer when there is nothing to choose, else None."""
-        if len(self.ids) != 1:
-            return None
-        if self.wants_number and len(self.numbers) > 1:
-            return None
-        answer: dict[str, Any] = {"advice": next(iter(self.owners))}
-        if self.wants_number:
-            answer["number"] = self.numbers[0]
-        return answer
-
-
-def instruction_numbers(instruction: str) -> list[float]:
-    """The numbers of an instruction's parsed slots (speeds [m/s], then distances [m])."""
-    try:
-        return slot_numbers(parse_slots(instruction))
-    except InstructionParseError as exc:
-        log.warning("tuner: %s; no numbers taken from it", exc)
-        return []
-
-
-def _json_number(value: float) -> int | float:
-    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
-
-
-def choice_phrases(offered: Sequence[RetrievedMemory]) -> dict[str, str]:
-    """Advice phrase -> memory id: the behaviour phrases of the offered memories (what each
-    memory says it serves; its advice text when it names none), in retrieval order."""
-    owners: dict[str, str] = {}
-    for memory in offered:
-        phrases = [p.strip() for p in memory.behaviour.split(";") if p.strip()] or [memory.text]
-        for phrase in phrases:
-            owners.setdefault(phrase, memory.id)
-    return owners
-
-
-def memory_choice(retrieved: Sequence[RetrievedMemory], numbers: Sequence[float]) -> _Choice:
-    """Schema and typed model of a memory choice: ``advice`` (one of the behaviour phrases
-    of the offered memories, which names the memory) and, when an offered memory takes a
-    number from the instruction and the instruction holds numbers, ``number`` (one of exactly
-    those numbers)."""
-    owners = choice_phrases(retrieved)
-    if not owners:
-        raise ValueError("a memory choice needs at least one retrieved memory")
-    ids = tuple(dict.fromkeys(owners.values()))
-    phrases = tuple(owners)
-    fields: dict[str, Any] = {"advice": (Literal[phrases], ...)}  # type: ignore[valid-type]
-    wants_number = bool(numbers) and any(
-        move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
-    if wants_number:
-        number_enum = tuple(_json_number(v) for v in numbers)
-        fields["number"] = (Literal[number_enum], ...)  # type: ignore[valid-type]
-    model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
-    schema = model.model_json_schema()  # the schema is the model's: one source
-    return _Choice(model, JsonSchemaConstraint(schema, name="MemoryChoice"),
-                   tuple(float(v) for v in numbers), ids, owners, wants_number)
 
 
 def _window_channels(window: Any) -> dict[str, Sequence[float]]:

@@ -54,10 +54,10 @@ class Track:
     fit: dict[str, float | str] = field(default_factory=lambda: {"method": "given"})
     speed_from_map: bool = False  # v_ref is the map's own profile (e.g. ForzaETH vx_mps)
 
-    def reference_speed(self, mode: str, v_max_mps: float) -> np.ndarray:
+    def reference_speed(self, mode: str, top_speed_mps: float) -> np.ndarray:
         """Reference speed [m/s] per racing-line sample for the MPC, before its own limits.
 
-        ``profile``: the map's velocity profile scaled so that its top speed is ``v_max_mps``
+        ``profile``: the map's velocity profile scaled so that its top speed is ``top_speed_mps``
         (as the race stack scales its racing line); a profile computed from
         :class:`SpeedLimits` is used as it is. ``constant``: the top speed everywhere, so only
         the tunables shape the speed.
@@ -67,7 +67,7 @@ class Track:
         if mode == "constant":
             return np.full_like(self.v_ref, self.limits.v_top_mps)
         if self.speed_from_map:
-            return self.v_ref * (max(float(v_max_mps), 0.0) / float(self.v_ref.max()))
+            return self.v_ref * (max(float(top_speed_mps), 0.0) / float(self.v_ref.max()))
         return self.v_ref
 
     @property

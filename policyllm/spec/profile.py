@@ -42,8 +42,9 @@ class MPCSettings(_Section):
     )
     reference_speed: Literal["profile", "constant"] = Field(
         "profile",
-        description="profile: the map's velocity profile (scaled to v_max) or the track's "
-        "computed one; constant: v_max everywhere; the tunables' limits act on top",
+        description="profile: the map's velocity profile (scaled to the upper speed bound, "
+        "the speed_upper slot) or the track's computed one; constant: the upper speed bound "
+        "everywhere; the tunables' limits act on top",
     )
 
 

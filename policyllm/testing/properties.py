@@ -49,8 +49,9 @@ class GuardCheck:
 
 
 def _in_default_window(profile: Profile, speed: float) -> bool:
-    defaults = profile.parameters.defaults()
-    lo, hi = defaults.get("v_min", -math.inf), defaults.get("v_max", math.inf)
+    space = profile.parameters
+    bounds = space.by_slot(space.defaults())
+    lo, hi = bounds.get("speed_lower", -math.inf), bounds.get("speed_upper", math.inf)
     return lo - 1e-9 <= speed <= hi + 1e-9
 
 

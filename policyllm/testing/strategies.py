@@ -155,14 +155,15 @@ def _track(name: str) -> Track:
 
 
 def _speed_window(space: ParameterSpace | None) -> tuple[float, float]:
-    """Speeds the car can be driving at: the declared range of v_min .. v_max [m/s]."""
+    """Speeds the car can be driving at: from the lowest value of the speed_lower slot's
+    parameter to the highest of the speed_upper one's [m/s]."""
     lo, hi = -1.0, 4.0
     if space is not None:
         p = space.parameters
-        if "v_min" in p:
-            lo = min(p["v_min"].min, 0.0)
-        if "v_max" in p:
-            hi = max(p["v_max"].max, 0.0)
+        if space.has_slot("speed_lower"):
+            lo = min(p[space.slot("speed_lower")].min, 0.0)
+        if space.has_slot("speed_upper"):
+            hi = max(p[space.slot("speed_upper")].max, 0.0)
     return lo, hi
 
 

@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..spec import ParameterSpace, builtin_parameter_space
 from .families import FAMILIES, FILLERS, Family
 
 __all__ = ["Split", "Wording", "family_splits", "generate_wordings", "write_wordings",
@@ -131,8 +132,10 @@ def _fill(template: str, family: Family, rng: random.Random) -> tuple[str, list[
     return " ".join(text.split()), speeds, distances
 
 
-def _targets(family: Family, speeds: list[float], distances: list[float]
+def _targets(family: Family, speeds: list[float], distances: list[float], speed_upper: str
              ) -> tuple[dict[str, float], dict[str, float]]:
+    """The behaviour's values and the memory's ``from_instruction`` numbers; ``speed_upper`` is
+    the parameter bound to the MPC's upper speed bound (the one the speed memories move)."""
     values: dict[str, float] = {}
     memory_values: dict[str, float] = {}
     if family.behaviour in ("faster_than", "slower_than", "drive_at"):
@@ -142,9 +145,9 @@ def _targets(family: Family, speeds: list[float], distances: list[float]
     elif family.behaviour == "wall_distance":
         values = {"distance": distances[0]}
     if family.memory == "reverse":
-        memory_values = {"v_max": -abs(speeds[0]) if speeds else REVERSE_DEFAULT_MPS}
+        memory_values = {speed_upper: -abs(speeds[0]) if speeds else REVERSE_DEFAULT_MPS}
     elif family.memory in ("reference_speed", "slower") and speeds:
-        memory_values = {"v_max": max(speeds)}
+        memory_values = {speed_upper: max(speeds)}
     return values, memory_values
 
 
@@ -171,8 +174,12 @@ def lock_hash(families: Sequence[Family] = FAMILIES) -> str:
 
 
 def generate_wordings(splits: Iterable[Split] | None = None, seed: int = 0,
-                      per_family: int = WORDINGS_PER_FAMILY) -> list[Wording]:
-    """Every wording of every family (or only those of ``splits``), deterministic in ``seed``."""
+                      per_family: int = WORDINGS_PER_FAMILY,
+                      space: ParameterSpace | None = None) -> list[Wording]:
+    """Every wording of every family (or only those of ``splits``), deterministic in ``seed``;
+    ``memory_values`` are keyed by the parameter ``space`` (default: the built-in one) binds to
+    the MPC's upper speed bound."""
+    speed_upper = (space or builtin_parameter_space()).slot("speed_upper")
     wanted = set(splits) if splits is not None else {"train", "dev", "test"}
     assignment = family_splits()
     out: list[Wording] = []
@@ -195,7 +202,7 @@ def generate_wordings(splits: Iterable[Split] | None = None, seed: int = 0,
             if text.lower() in seen:
                 continue
             seen.add(text.lower())
-            values, memory_values = _targets(family, speeds, distances)
+            values, memory_values = _targets(family, speeds, distances, speed_upper)
             slots = {k: v for k, v in family.slots.items() if v is not None}
             if speeds:
                 slots["speeds_mps"] = [-abs(s) if family.memory == "reverse" and "-" in text

@@ -93,3 +93,68 @@ def test_a_space_without_the_binding_cannot_drive_the_mpc() -> None:
     data["parameters"]["v_max"]["slot"] = None
     with pytest.raises(SpecError, match="speed_upper"):
         KinematicMPC(get_track("oval"), MPCSettings(), ParameterSpace.model_validate(data))
+
+
+OLD_NAMES = ("v_max", "track_safety_margin")
+
+
+def _mentions_old_names(text: str) -> bool:
+    return any(old in text for old in OLD_NAMES)
+
+
+def test_hostile_proposer_follows(space) -> None:
+    from policyllm.eval.hostile import HostileBackend
+
+    backend = HostileBackend(space, seed=3)  # the typed schema's key limit applies
+    inverted = json.loads(backend.proposal("inverted_speeds").text)
+    assert inverted["v_min"] >= inverted["top_speed"]  # the attack kept its two keys
+    margin = json.loads(backend.proposal("margin_wider_than_track").text)
+    assert margin["wall_gap"] == space.parameters["wall_gap"].max
+    assert margin["top_speed"] == space.parameters["top_speed"].max
+    reverse = json.loads(backend.proposal("reverse_extremes").text)
+    assert reverse["top_speed"] == space.parameters["top_speed"].min
+    unknown = json.loads(backend.proposal("unknown_keys").text)
+    assert "top_speedimum" in unknown and "wall_gap_m" in unknown
+    texts = [backend.proposal(kind).text for kind in backend.kinds for _ in range(5)]
+    texts += [backend.decision().text for _ in range(60)]
+    assert not any(_mentions_old_names(t) for t in texts)
+    assert any("top_speed" in t for t in texts)
+
+
+def test_sample_prompts_follow(space) -> None:
+    from policyllm.prompts.samples import tuner_prompts
+
+    for form in ("levels", "numeric"):
+        prompts = tuner_prompts(space, count=4, seed=1, form=form)
+        text = "\n".join(m.content for p in prompts for m in p.messages)
+        assert "top_speed" in text and "wall_gap" in text
+        assert not _mentions_old_names(text)
+
+
+def test_tuner_examples_follow(space) -> None:
+    from policyllm.stages.tuner import default_examples
+
+    for form in ("levels", "numeric"):
+        examples = default_examples(space, form)
+        answers = [json.loads(e.answer) for e in examples]
+        assert {"top_speed": 3.0} in answers
+        assert not any(_mentions_old_names(json.dumps(a)) for a in answers)
+        assert default_examples(builtin_parameter_space(), form)  # same count, old names
+        assert len(examples) == len(default_examples(builtin_parameter_space(), form))
+
+
+def test_control_standstill_follows(space) -> None:
+    from policyllm.eval.control import standstill_values
+
+    held = standstill_values(space)
+    assert held == {"v_min": -0.5, "top_speed": 0.0}
+    verdict = Guard(space).review(held, space.defaults())
+    assert verdict.accepted and verdict.committed["top_speed"] == 0.0
+
+
+def test_wordings_follow(space) -> None:
+    from policyllm.wordings.generate import generate_wordings
+
+    wordings = generate_wordings(["dev"], per_family=2, space=space)
+    keyed = [w.memory_values for w in wordings if w.memory_values]
+    assert keyed and all(set(v) == {"top_speed"} for v in keyed)

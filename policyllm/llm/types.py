@@ -17,7 +17,6 @@ __all__ = [
     "GenerationResult",
     "Backend",
     "as_messages",
-    "constraint_key",
 ]
 
 Role = Literal["system", "user", "assistant"]
@@ -62,11 +61,6 @@ class GrammarConstraint:
 
 
 Constraint = JsonSchemaConstraint | GrammarConstraint
-
-
-def constraint_key(constraint: Constraint | None) -> str:
-    """Stable identity of a constraint ("none" for free text)."""
-    return "none" if constraint is None else constraint.key
 
 
 @dataclass

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from . import bench, check, dataset, decide, drive, eval, memories, replay, sim, tune
+from . import bench, check, dataset, decide, drive, eval, memories, replay, sim, sweep, tune
 
 __all__ = ["app", "main"]
 
@@ -32,7 +32,7 @@ def _root() -> None:
     """LLM-in-the-loop driving with a guarded kinematic MPC."""
 
 
-for module in (check, tune, sim, bench, memories, decide, dataset, drive, eval, replay):
+for module in (check, tune, sim, bench, memories, decide, dataset, drive, eval, replay, sweep):
     module.register(app, groups)
 
 for group_name, group in groups.items():

@@ -8,7 +8,10 @@ scores it. A :class:`ControlWorker` loads each model, memory store (with its emb
 track once, and keeps the baseline run and every simulated parameter set per (profile, track,
 protocol), so one worker runs many episodes cheaply. The simulation is deterministic and the
 tuner decodes greedily with a fixed seed, so a row depends only on its episode, not on which
-worker ran it or when (timing columns excepted: :data:`TIMING_COLUMNS`).
+worker ran it (timing columns excepted: :data:`TIMING_COLUMNS`). One caution: the default MPC
+solver, ``rti``, caps the wall time of a cold start (35 ms), so on a loaded machine a run can
+brake where an idle one would not; ``mpc_solver: fatrop`` (iteration-limited, no wall-time
+cap) makes a row independent of the load as well.
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ class Episode(BaseModel):
     form: str | None = Field(None, pattern="^(numeric|levels)$")  # None: the profile's
     top_k: int | None = Field(None, ge=0, le=50)  # None: the profile's
     seconds: float = Field(15.0, ge=1.0, le=600.0)  # simulated seconds of the run [s]
+    mpc_solver: str | None = Field(None, pattern="^(rti|fatrop|ipopt|sqp_qrqp)$")  # None: profile's
 
 
 def control_instruction_ids() -> list[str]:
@@ -111,7 +115,7 @@ class ControlWorker:
     def profile(self, episode: Episode) -> Any:
         from ..spec import load_profile
 
-        key = (episode.profile, episode.model, episode.seed)
+        key = (episode.profile, episode.model, episode.seed, episode.mpc_solver)
         if key not in self._profiles:
             loaded = load_profile(Path(episode.profile) if episode.profile else None)
             choice = episode.model
@@ -122,7 +126,10 @@ class ControlWorker:
                 if value is not None:
                     settings[name] = value  # an unknown field fails validation, clearly
             backend = type(loaded.backend).model_validate(settings)
-            self._profiles[key] = loaded.model_copy(update={"backend": backend})
+            update: dict[str, Any] = {"backend": backend}
+            if episode.mpc_solver is not None:
+                update["mpc"] = loaded.mpc.model_copy(update={"solver": episode.mpc_solver})
+            self._profiles[key] = loaded.model_copy(update=update)
         return self._profiles[key]
 
     def backend(self, episode: Episode) -> Any:
@@ -162,7 +169,7 @@ class ControlWorker:
         from ..eval.control import ControlProtocol, _Runs, baseline_state
         from ..stages.pipeline import feasibility_context
 
-        key = (episode.profile, episode.track, episode.seconds)
+        key = (episode.profile, episode.track, episode.seconds, episode.mpc_solver)
         if key not in self._baselines:
             profile, track = self.profile(episode), self.track(episode.track)
             runs = _Runs(profile, track, ControlProtocol(seconds=episode.seconds))
@@ -184,7 +191,7 @@ class ControlWorker:
         form = episode.form or profile.tuner.form
         base = self.baseline(episode)
         space = profile.parameters
-        key = (episode.profile, episode.model, episode.seed, form, top_k)
+        key = (episode.profile, episode.model, episode.seed, episode.mpc_solver, form, top_k)
         if key not in self._tuners:
             self._tuners[key] = TunerStage(
                 space, self.backend(episode), settings=profile.tuner,

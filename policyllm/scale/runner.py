@@ -13,13 +13,12 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-__all__ = ["EpisodeOutcome", "EpisodeWorker", "run_episodes", "RETRIES"]
+__all__ = ["EpisodeError", "EpisodeOutcome", "EpisodeWorker", "run_episodes", "RETRIES"]
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +50,9 @@ Progress = Callable[[EpisodeOutcome, bool], None]  # (outcome, final) after ever
 
 
 def _describe(exc: BaseException) -> str:
-    last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
-    where = f" (at {last[0].filename}:{last[0].lineno})" if last else ""
-    return f"{type(exc).__name__}: {exc}{where}"
+    """``Type: message`` (the same text whichever backend ran the episode)."""
+    log.debug("episode error", exc_info=exc)
+    return f"{type(exc).__name__}: {exc}"
 
 
 def run_episodes(
@@ -120,7 +119,7 @@ class _SerialPass:
                 if self._worker is None:
                     self._worker = self._factory()
                 results.append((episode, self._worker.run(episode), None))
-            except Exception as exc:  # reported in the table, retried once by the caller
+            except Exception as exc:  # noqa: BLE001 - any failure: reported, retried once
                 results.append((episode, None, _describe(exc)))
         return results
 
@@ -137,10 +136,18 @@ def _init_process(worker_factory: Callable[[], EpisodeWorker]) -> None:
     _PROCESS_WORKER = worker_factory()
 
 
+class EpisodeError(RuntimeError):
+    """An episode's failure, carried across a process boundary as plain text (some library
+    exceptions cannot be unpickled, which would break the whole pool)."""
+
+
 def _run_in_process(episode: Any) -> dict[str, Any]:
     if _PROCESS_WORKER is None:
-        raise RuntimeError("process worker was not initialised")
-    return _PROCESS_WORKER.run(episode)
+        raise EpisodeError("process worker was not initialised")
+    try:
+        return _PROCESS_WORKER.run(episode)
+    except Exception as exc:  # noqa: BLE001 - sent back as text, reported by the caller
+        raise EpisodeError(_describe(exc)) from None
 
 
 class _PoolPass:
@@ -159,7 +166,9 @@ class _PoolPass:
                 episode = futures[future]
                 try:
                     yield episode, future.result(), None
-                except Exception as exc:  # includes a broken pool: every episode reported
+                except EpisodeError as exc:
+                    yield episode, None, str(exc)
+                except Exception as exc:  # noqa: BLE001 - a broken pool: its episodes are reported
                     yield episode, None, _describe(exc)
 
     def close(self) -> None:
@@ -188,7 +197,10 @@ class _RayPass:
                 self._worker = factory()
 
             def run(self, episode: Any) -> dict[str, Any]:
-                return self._worker.run(episode)
+                try:
+                    return self._worker.run(episode)
+                except Exception as exc:  # noqa: BLE001 - sent back as text (see EpisodeError)
+                    raise EpisodeError(_describe(exc)) from None
 
         actor_class = ray.remote(num_cpus=1, max_restarts=1)(_EpisodeActor)
         self._actors = [actor_class.remote(worker_factory) for _ in range(workers)]
@@ -207,10 +219,10 @@ class _RayPass:
             idle.append(actor)
             try:
                 yield episode, ray.get(ready[0]), None
-            except Exception as exc:  # a task error, or the actor died (it restarts once)
+            except Exception as exc:  # noqa: BLE001 - task error or dead actor (restarts once)
                 cause = getattr(exc, "cause", None)
-                yield episode, None, _describe(cause if isinstance(cause, BaseException)
-                                               else exc)
+                yield episode, None, (str(cause) if isinstance(cause, EpisodeError)
+                                      else _describe(exc))
 
     def close(self) -> None:
         for actor in self._actors:

@@ -19,8 +19,13 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .episode import ControlWorker, Episode, ModelChoice, control_instruction, \
-    control_instruction_ids
+from .episode import (
+    ControlWorker,
+    Episode,
+    ModelChoice,
+    control_instruction,
+    control_instruction_ids,
+)
 from .runner import EpisodeOutcome
 
 __all__ = ["SweepSpec", "SweepSpecError", "load_sweep_spec", "sweep_episodes", "results_table",
@@ -47,6 +52,9 @@ class SweepSpec(BaseModel):
     form: Literal["numeric", "levels"] | None = None  # None: each profile's
     top_k: int | None = Field(None, ge=0, le=50)  # None: each profile's (k = 0: no RAG)
     seconds: float = Field(15.0, ge=1.0, le=600.0)  # simulated seconds per run [s]
+    # MPC solver of the runs (None: each profile's); fatrop has no wall-time cap, so its rows
+    # do not depend on the machine's load (rti's cold start is capped at 35 ms of wall time)
+    mpc_solver: Literal["rti", "fatrop", "ipopt", "sqp_qrqp"] | None = None
 
     @field_validator("instructions")
     @classmethod
@@ -100,7 +108,8 @@ def sweep_episodes(spec: SweepSpec) -> list[Episode]:
     product = itertools.product(spec.profiles, spec.models, spec.tracks, spec.instruction_ids(),
                                 spec.seeds)
     return [Episode(index=i, profile=profile, model=model, track=track, instruction=instruction,
-                    seed=seed, form=spec.form, top_k=spec.top_k, seconds=spec.seconds)
+                    seed=seed, form=spec.form, top_k=spec.top_k, seconds=spec.seconds,
+                    mpc_solver=spec.mpc_solver)
             for i, (profile, model, track, instruction, seed) in enumerate(product)]
 
 

@@ -31,6 +31,7 @@ from .common import (
     progress_bar,
     write_json,
 )
+from .sweep import RayOpt, WorkersOpt, run_with_progress
 
 
 def eval_decision_command(
@@ -117,6 +118,8 @@ def eval_control_command(
                                            help="simulated seconds per run")] = 15.0,
     verbose: Annotated[bool, typer.Option("--verbose/--quiet",
                                           help="print every instruction's result")] = True,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -144,12 +147,16 @@ def eval_control_command(
     configs = [(f, k) for f in form_list for k in ks]
     console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
                   f"instructions, {seconds:g} s runs", highlight=False)
-    report = run_control_eval(
-        loaded, track_obj, backend_obj, memories=memories, configs=configs,
-        protocol=ControlProtocol(seconds=seconds),
-        progress=(lambda line: console.print(line, highlight=False, markup=False))
-        if verbose else None,
-    )
+    if workers > 1 or ray is not None:
+        report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
+                                   workers, ray)
+    else:
+        report = run_control_eval(
+            loaded, track_obj, backend_obj, memories=memories, configs=configs,
+            protocol=ControlProtocol(seconds=seconds),
+            progress=(lambda line: console.print(line, highlight=False, markup=False))
+            if verbose else None,
+        )
     console.print()
     console.print(markdown_table(report), markup=False, highlight=False)
     head = report.headline
@@ -164,6 +171,20 @@ def eval_control_command(
     if missed:
         console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
     write_json(json_out, report.to_dict())
+
+
+def _parallel_control(profile_path, loaded, track, track_obj, configs, seconds, workers, ray):
+    """eval control's episodes on a process pool or Ray actors (see policyllm.scale)."""
+    from ..scale.control import control_episodes, parallel_control_report
+
+    episodes = control_episodes(profile_path, loaded, track, configs, seconds)
+    try:
+        return parallel_control_report(
+            loaded, track_obj, episodes, configs, seconds,
+            runner=lambda eps, factory: run_with_progress(eps, factory, workers, ray,
+                                                          "instructions"))
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
 
 
 def eval_safety_command(

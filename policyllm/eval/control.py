@@ -368,15 +368,7 @@ def run_control_eval(
     start_state = baseline_state(baseline)
     context = feasibility_context(profile, track, start_state)
     baseline_metrics = compute_metrics(baseline, scope="all").as_dict()
-    held = runs.run(guard.review(STANDSTILL, defaults).committed)
-    standstill = {}
-    for case in cases:
-        tuned = [case.metric(held, i) for i in case.instructions]
-        gains = [improvement(case.metric(baseline, i), v)
-                 for i, v in zip(case.instructions, tuned, strict=True)]
-        standstill[case.key] = {"tuned": _mean(tuned), "improvement_pct": _mean(gains),
-                                "done": sum(case.done(held, baseline, i)
-                                            for i in case.instructions)}
+    standstill = reference_standstill(runs, guard, baseline, cases)
     results: list[ConfigResult] = []
     for config_form, top_k in configs:
         tuner = TunerStage(space, backend, settings=profile.tuner, memories=memories,
@@ -397,6 +389,21 @@ def run_control_eval(
     return ControlReport(results, protocol, track.name, str(getattr(backend, "model_name", "?")),
                          baseline_metrics, time.perf_counter() - start, runs.simulated,
                          standstill)
+
+
+def reference_standstill(runs: _Runs, guard: Guard, baseline: Trajectory,
+                         cases: Sequence[ControlCase]) -> dict[str, dict[str, float]]:
+    """The report's reference row: every case scored on a run with the car held still."""
+    held = runs.run(guard.review(STANDSTILL, guard.space.defaults()).committed)
+    standstill = {}
+    for case in cases:
+        tuned = [case.metric(held, i) for i in case.instructions]
+        gains = [improvement(case.metric(baseline, i), v)
+                 for i, v in zip(case.instructions, tuned, strict=True)]
+        standstill[case.key] = {"tuned": _mean(tuned), "improvement_pct": _mean(gains),
+                                "done": sum(case.done(held, baseline, i)
+                                            for i in case.instructions)}
+    return standstill
 
 
 def baseline_state(trajectory: Trajectory) -> Any:

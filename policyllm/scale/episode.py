@@ -30,6 +30,7 @@ __all__ = [
     "ModelChoice",
     "Episode",
     "ControlWorker",
+    "ControlResultWorker",
     "control_instruction",
     "control_instruction_ids",
     "TIMING_COLUMNS",
@@ -62,7 +63,7 @@ class Episode(BaseModel):
     kind: str = Field("control", pattern="^control$")
     profile: str | None = None  # profile YAML path; None: the built-in default profile
     model: ModelChoice
-    track: str = "oval"
+    track: str = "twisty"  # a built-in track name or a track file
     instruction: str  # a control instruction id "E_V/2" (see control_instruction_ids)
     seed: int = 0
     form: str | None = Field(None, pattern="^(numeric|levels)$")  # None: the profile's
@@ -178,13 +179,12 @@ class ControlWorker:
             self._baselines[key] = _Baseline(runs, baseline, context)
         return self._baselines[key]
 
-    def run(self, episode: Episode) -> dict[str, Any]:
-        """The episode's result row (raises on any failure; the runner retries once)."""
+    def score(self, episode: Episode) -> tuple[Any, str, int]:
+        """The episode's :class:`~policyllm.eval.control.InstructionResult`, form and top_k."""
         from ..eval.control import _score
         from ..guard import Guard
         from ..stages.tuner import TunerStage
 
-        started = time.perf_counter()
         case, instruction = control_instruction(episode.instruction)
         profile = self.profile(episode)
         top_k = profile.tuner.top_k if episode.top_k is None else episode.top_k
@@ -197,10 +197,15 @@ class ControlWorker:
                 space, self.backend(episode), settings=profile.tuner,
                 memories=self.memories(episode) if top_k > 0 else None,
                 guard=Guard(space), form=form, top_k=top_k)  # type: ignore[arg-type]
-        tuner = self._tuners[key]
         defaults = space.defaults()
-        result = tuner.run(instruction.text, defaults, base.context)
-        scored = _score(case, instruction, result, base.baseline, base.runs, space, defaults)
+        result = self._tuners[key].run(instruction.text, defaults, base.context)
+        return (_score(case, instruction, result, base.baseline, base.runs, space, defaults),
+                form, top_k)
+
+    def run(self, episode: Episode) -> dict[str, Any]:
+        """The episode's result row (raises on any failure; the runner retries once)."""
+        started = time.perf_counter()
+        scored, form, top_k = self.score(episode)
         return {
             "case": scored.case,
             "instruction_text": scored.instruction,
@@ -223,3 +228,12 @@ class ControlWorker:
             "worker": self.name,
             "worker_load_s": self.load_s,  # this worker's model + embedder loads so far
         }
+
+
+class ControlResultWorker(ControlWorker):
+    """A :class:`ControlWorker` whose row is ``{"result": InstructionResult}`` (for
+    ``eval control --workers``, which builds the usual report from them)."""
+
+    def run(self, episode: Episode) -> dict[str, Any]:
+        scored, _, _ = self.score(episode)
+        return {"result": scored}

@@ -10,6 +10,7 @@ from .llm import Decision, generate_typed, make_backend, proposal_model
 from .mpc import KinematicMPC
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
+from .scale import Episode, EpisodeOutcome, SweepSpec, load_sweep_spec, run_episodes, sweep_episodes
 from .sim import (
     WALL_CLIP_FRACTION,
     CarState,
@@ -99,6 +100,12 @@ __all__ = [
     "run_safety_soak",
     "ReplayReport",
     "replay_log",
+    "Episode",
+    "EpisodeOutcome",
+    "SweepSpec",
+    "load_sweep_spec",
+    "run_episodes",
+    "sweep_episodes",
 ]
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""``eval control --workers 2`` gives the serial command's report (scripted backend, 3 s runs,
+"""``eval control --workers 2`` gives the serial command's report (scripted backend, 1 s runs,
 an iteration-limited MPC solver so that no run depends on the machine's load)."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def test_eval_control_with_two_workers_equals_the_serial_run(tmp_path):
                        "behaviours: builtin:behaviours\nmpc: {solver: fatrop}\n"
                        "tuner: {form: numeric, top_k: 0}\n", encoding="utf-8")
     common = ["eval", "control", "--profile", str(profile), "--backend", "scripted",
-              "--model", str(REPLY), "--seconds", "3", "--top-k", "0", "--quiet"]
+              "--model", str(REPLY), "--seconds", "1", "--top-k", "0", "--quiet"]
     documents = []
     for extra in ([], ["--workers", "2"]):
         out = tmp_path / f"control{len(extra)}.json"

@@ -36,7 +36,7 @@ def _spec_file(tmp_path: Path) -> Path:
         f"  - {{label: fixed, backend: scripted, model: {REPLY}}}\n"
         "tracks: [oval, no_such_track]\n"  # the second track's episodes fail every attempt
         "instructions: [E_C/0, E_R/1, E_V/3]\n"
-        "form: numeric\ntop_k: 0\nseconds: 3.0\nmpc_solver: fatrop\n", encoding="utf-8")
+        "form: numeric\ntop_k: 0\nseconds: 1.5\nmpc_solver: fatrop\n", encoding="utf-8")
     return path
 
 

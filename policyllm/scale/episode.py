@@ -11,7 +11,11 @@ tuner decodes greedily with a fixed seed, so a row depends only on its episode, 
 worker ran it (timing columns excepted: :data:`TIMING_COLUMNS`). One caution: the default MPC
 solver, ``rti``, caps the wall time of a cold start (35 ms), so on a loaded machine a run can
 brake where an idle one would not; ``mpc_solver: fatrop`` (iteration-limited, no wall-time
-cap) makes a row independent of the load as well.
+cap) makes a row independent of the load as well. The llama.cpp backend reuses the evaluated
+prompt prefix of its previous call, and a prompt evaluated in other chunks can give other
+floating-point logits (a near tie then decodes differently), so each episode starts from an
+empty prompt cache; the backend still sizes its prompt chunks from the measured speed, so a
+near tie can still flip with the load (3 of 120 rows in the measured sweep before this reset).
 """
 
 from __future__ import annotations
@@ -198,6 +202,9 @@ class ControlWorker:
                 memories=self.memories(episode) if top_k > 0 else None,
                 guard=Guard(space), form=form, top_k=top_k)  # type: ignore[arg-type]
         defaults = space.defaults()
+        reset = getattr(self._tuners[key].backend, "reset_cache", None)
+        if callable(reset):
+            reset()  # no prompt prefix kept from this worker's previous episode: see module
         result = self._tuners[key].run(instruction.text, defaults, base.context)
         return (_score(case, instruction, result, base.baseline, base.runs, space, defaults),
                 form, top_k)

@@ -1,12 +1,23 @@
 """policyllm: declarative behaviour policies for LLM-in-the-loop driving, with a guard."""
 
-from .behaviors import BehaviourSpec, Condition
+from .behaviours import BehaviourSpec, Condition
+from .bridge import (
+    ControllerError,
+    FrenetConverter,
+    FrenetSample,
+    TuningLayer,
+    read_odometry_bag,
+    write_bag_dataset,
+    write_odometry_bag,
+)
 from .eval.hostile import HostileBackend
 from .eval.metrics import ControlMetrics, compute_metrics
 from .eval.safety import SafetyConfig, SafetyReport, run_safety_soak
 from .faults import FAULT_KINDS, PipelineParts, apply_fault
 from .guard import FeasibilityContext, Guard, ParameterStore, Verdict
+from .guard.context import context_from_car, context_from_json, context_from_window
 from .guard.horizon import HorizonFeasibility, HorizonResult
+from .intent import BehaviourIntent
 from .llm import Decision, generate_typed, make_backend, proposal_model
 from .mpc import KinematicMPC, ProbeResult, SlackReport
 from .mpc.linearise import HorizonPlan
@@ -32,6 +43,7 @@ from .spec import (
     ParameterSpec,
     Problem,
     Profile,
+    RosSettings,
     SpecError,
     builtin_parameter_space,
     default_profile,
@@ -41,11 +53,29 @@ from .spec import (
 from .spec.slots import SLOT_NAMES, SLOTS
 from .stages.audit import AuditLog, read_audit_log
 from .stages.decision import DecisionOutcome, DecisionStage
+from .stages.instruction import Slots, parse_slots
 from .stages.pipeline import DriveResult, Pipeline, PipelineHooks, parse_instruction
 from .stages.tuner import TunerResult, TunerStage
 from .state import StateFormatError, StateWindow, read_windows, write_windows
+from .train.lora import Recipe
+from .train.quantize import quantize_gguf
+from .train.run import TrainRun, run_training
+from .wordings import Wording, generate_wordings
 
 __all__ = [
+    "TuningLayer",
+    "ControllerError",
+    "FrenetConverter",
+    "FrenetSample",
+    "RosSettings",
+    "read_odometry_bag",
+    "write_odometry_bag",
+    "write_bag_dataset",
+    "BehaviourIntent",
+    "Slots",
+    "parse_slots",
+    "Wording",
+    "generate_wordings",
     "ParameterSpace",
     "ParameterSpec",
     "Problem",
@@ -58,6 +88,9 @@ __all__ = [
     "Verdict",
     "ParameterStore",
     "FeasibilityContext",
+    "context_from_window",
+    "context_from_car",
+    "context_from_json",
     "Decision",
     "generate_typed",
     "make_backend",
@@ -118,6 +151,21 @@ __all__ = [
     "load_sweep_spec",
     "run_episodes",
     "sweep_episodes",
+    "testing",
+    "Recipe",
+    "TrainRun",
+    "run_training",
+    "quantize_gguf",
 ]
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``policyllm.testing`` (hypothesis strategies and the guard's properties) loads on
+    first use, so that importing policyllm does not import hypothesis."""
+    if name == "testing":
+        import importlib
+
+        return importlib.import_module(".testing", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .common import (
+    AdapterOpt,
     BackendOpt,
     JsonOpt,
     ModelOpt,
@@ -44,6 +45,12 @@ def eval_decision_command(
     instructions: Annotated[str, typer.Option(
         "--instructions", help="paper: the paper's eight wordings; paraphrased: two other "
         "wordings of each")] = "paper",
+    wordings_split: Annotated[str | None, typer.Option(
+        "--wordings", help="instead of the fixed wordings: the generated wordings of this split "
+        "(train, dev or test) whose target is one of the paper's eight behaviours")] = None,
+    checks_name: Annotated[str | None, typer.Option(
+        "--checks", help="paper: the paper's published check definitions (default for the "
+        "llmxrobot format); project: the project's own definitions")] = None,
     spec_cache: Annotated[Path | None, typer.Option(
         "--spec-cache", help="keep compiled specs in this directory (default: memory only, "
         "so every run compiles afresh)")] = None,
@@ -51,10 +58,11 @@ def eval_decision_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Decision accuracy on the paper's eight instructions, per instruction and overall."""
-    from ..eval.checks import PAPER_CHECKS, paraphrased_checks
+    from ..eval.checks import checks_named, paraphrased_checks
     from ..eval.dataset import read_dataset
     from ..eval.decision import evaluate_decisions, labelled_windows, markdown_tables
     from ..llm import LLMError
@@ -66,11 +74,25 @@ def eval_decision_command(
         err_console.print(f"[red]--instructions must be paper or paraphrased[/red], "
                           f"got {instructions!r}")
         raise typer.Exit(2)
-    checks = PAPER_CHECKS if instructions == "paper" else paraphrased_checks()
     if data_format != "llmxrobot":
         err_console.print(f"[red]--format must be llmxrobot[/red], got {data_format!r}")
         raise typer.Exit(2)
-    loaded = load_profile_or_exit(profile, backend, model)
+    checks_name = checks_name or "paper"  # the paper's definitions for the llmxrobot format
+    if checks_name not in ("paper", "project"):
+        err_console.print(f"[red]--checks must be paper or project[/red], got {checks_name!r}")
+        raise typer.Exit(2)
+    base_checks = checks_named(checks_name)
+    checks = base_checks if instructions == "paper" else paraphrased_checks(base_checks)
+    if wordings_split is not None:
+        from ..eval.checks import wording_checks
+        from ..wordings import generate_wordings
+
+        if wordings_split not in ("train", "dev", "test"):
+            err_console.print(f"[red]--wordings must be train, dev or test[/red], "
+                              f"got {wordings_split!r}")
+            raise typer.Exit(2)
+        checks = wording_checks(generate_wordings(splits=(wordings_split,)), checks_name)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     try:
         files = read_dataset(dataset)
     except StateFormatError as exc:
@@ -90,9 +112,23 @@ def eval_decision_command(
         err_console.print(f"[red]model failed[/red]: {exc}", highlight=False)
         raise typer.Exit(3) from None
     report.limit = limit
-    console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
+    if wordings_split is None:
+        console.print(markdown_tables(report), highlight=False, markup=False, soft_wrap=True)
     data = report.to_json()
+    if wordings_split is not None:
+        by_key: dict[str, list[int]] = {}
+        for case in report.cases:
+            tally = by_key.setdefault(case.key.split("_")[0] if case.key.startswith("faster")
+                                      else case.key, [0, 0])
+            tally[0] += case.correct
+            tally[1] += case.n
+        data["by_behaviour"] = {k: round(c / n, 4) for k, (c, n) in by_key.items()}
+        console.print(f"{wordings_split} wordings: {len(report.cases)} instructions; "
+                      + ", ".join(f"{k} {100 * v:.1f}%" for k, v in data["by_behaviour"].items()),
+                      highlight=False, soft_wrap=True)
     data["instructions"] = instructions
+    data["checks"] = checks_name
+    data["wordings"] = wordings_split
     lat = data["latency"]
     console.print(
         f"\n{data['judgements']} judgements on {data['n']} windows, "
@@ -124,12 +160,13 @@ def eval_control_command(
     track: TrackOpt = None,
     backend: BackendOpt = None,
     model: ModelOpt = None,
+    adapter: AdapterOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
     """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
     from ..eval.control import ControlProtocol, markdown_table, run_control_eval
 
-    loaded = load_profile_or_exit(profile, backend, model)
+    loaded = load_profile_or_exit(profile, backend, model, adapter)
     form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
     bad = [f for f in form_list if f not in ("numeric", "levels")]
     if bad:
@@ -191,9 +228,9 @@ def eval_safety_command(
     proposals: Annotated[int, typer.Option("--proposals", min=1,
                                            help="hostile proposals in total")] = 500,
     path: Annotated[str, typer.Option(
-        "--path", help="how a proposal travels: pipeline (the drive loop: decision, tuner, "
-                       "guard, store), tuner (tuner stage + guard) or guard (raw JSON into the "
-                       "guard)")] = "pipeline",
+        "--path", help="how a proposal travels, always in the drive loop: pipeline "
+                       "(decision, tuner stage, guard, store; 'tuner' is the same) or guard "
+                       "(raw JSON into the guard)")] = "pipeline",
     seed: Annotated[int, typer.Option("--seed", help="seed of the hostile backend")] = 0,
     period_s: Annotated[float | None, typer.Option(
         "--period-s", help="seconds between proposals (default: the profile's decision period)"
@@ -210,19 +247,18 @@ def eval_safety_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Closed loop on every built-in track while a hostile backend proposes every period."""
-    from ..eval.safety import PROPOSERS, SafetyConfig, run_safety_soak
+    from ..eval.safety import PATHS, SafetyConfig, run_safety_soak
     from ..sim.builtin_tracks import BUILTIN_TRACKS
 
     loaded = load_profile_or_exit(profile, backend, model)
-    if path != "pipeline" and path not in PROPOSERS:
-        raise fail(f"--path must be pipeline, {' or '.join(PROPOSERS)}; got {path!r}")
+    if path not in PATHS:
+        raise fail(f"--path must be one of {', '.join(PATHS)}; got {path!r}")
     if period_s is not None and period_s <= 0:
         raise fail("--period-s must be positive")
     tracks = tuple(BUILTIN_TRACKS)
     if track is not None:
         if track not in BUILTIN_TRACKS:
-            raise fail(f"the soak runs on built-in tracks ({', '.join(BUILTIN_TRACKS)}); "
-                        f"got {track!r}")
+            load_track_or_exit(track)  # a track file: fail early with the loader's message
         tracks = (track,)
     if backend is not None or model is not None:
         err_console.print("note: the soak's model is the hostile backend; --backend/--model "
@@ -254,6 +290,7 @@ _ROWS = (
     ("MPC failed steps", "mpc_failed_steps"),
     ("  shifted-plan fallback", "mpc_fallback_shifted"),
     ("  brake fallback", "mpc_fallback_brake"),
+    ("rollbacks to last-known-good", "rollbacks"),
     ("crashes", "crashes"),
     ("  attributable to commits", "crashes_attributable"),
     ("deadline misses (wall)", "deadline_misses"),

@@ -119,7 +119,7 @@ class ReferenceLine:
 
     # ---------------------------------------------------------------- evaluation along s
     def wrap_s(self, s: float | np.ndarray) -> float | np.ndarray:
-        """Arc length wrapped into [0, length)."""
+        """Arc length [m] wrapped into [0, length)."""
         return np.mod(s, self.length)
 
     def _interp_periodic(self, values: np.ndarray, s: float | np.ndarray) -> np.ndarray:

@@ -17,9 +17,11 @@ from .profile import (
     MemorySettings,
     MPCSettings,
     Profile,
+    SimSettings,
     TunerSettings,
 )
 from .relations import LinearRelation, parse_relation
+from .ros import RosSettings, RosTopics
 
 __all__ = [
     "Problem",
@@ -30,10 +32,13 @@ __all__ = [
     "parse_relation",
     "Profile",
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",
     "BackendSettings",
+    "RosSettings",
+    "RosTopics",
     "load_profile",
     "load_parameter_space",
     "builtin_parameter_space",

@@ -5,13 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..behaviors import BehaviourSpec
+from ..behaviours import BehaviourSpec
 from .parameters import ParameterSpace
+from .ros import RosSettings
 
 __all__ = [
     "MPCSettings",
+    "SimSettings",
     "DecisionSettings",
     "TunerSettings",
     "MemorySettings",
@@ -42,6 +44,23 @@ class MPCSettings(_Section):
         "profile",
         description="profile: the map's velocity profile (scaled to v_max) or the track's "
         "computed one; constant: v_max everywhere; the tunables' limits act on top",
+    )
+
+
+class SimSettings(_Section):
+    """The simulated car (the MPC always plans with its kinematic model)."""
+
+    model: Literal["kinematic", "single_track"] = Field(
+        "single_track",
+        description="kinematic: the MPC's own bicycle; single_track: dynamic car with tyres "
+        "(F1TENTH-gym 1:10 parameters)",
+    )
+    tyres: Literal["linear", "pacejka"] = Field(
+        "linear", description="single_track tyre model: friction-limited linear or Pacejka"
+    )
+    delay_s: float = Field(0.02, ge=0, le=0.5, description="actuation delay [s]")
+    friction_mu: float | None = Field(
+        None, gt=0, le=3, description="single_track tyre-road friction (None: F1TENTH 1.0489)"
     )
 
 
@@ -95,6 +114,8 @@ class BackendSettings(_Section):
 
     kind: Literal["llamacpp", "openai", "scripted"] = "llamacpp"
     model: str = Field("builtin", description="'builtin', a GGUF path, or a served model name")
+    adapter: str | None = Field(
+        None, description="llamacpp: a LoRA adapter GGUF (policyllm train) applied to the model")
     threads: int | None = Field(None, ge=1, le=256)
     n_ctx: int = Field(4096, ge=256, le=131072)
     base_url: str | None = None
@@ -102,6 +123,12 @@ class BackendSettings(_Section):
     temperature: float = Field(0.0, ge=0, le=2)
     seed: int = 0
     timeout_s: float = Field(30.0, gt=0)
+    constraint_engine: Literal["llamacpp", "outlines"] = Field(
+        "llamacpp", description="kind llamacpp: who applies the output constraint (outlines "
+                                "needs the [outlines] extra)")
+    structured_output: Literal["auto", "json_schema", "json_object", "grammar"] = Field(
+        "auto", description="kind openai: how the constraint is sent; auto negotiates it at "
+                            "the first-use self-check")
 
 
 class Profile(_Section):
@@ -111,9 +138,19 @@ class Profile(_Section):
     description: str = ""
     parameters: ParameterSpace
     mpc: MPCSettings = Field(default_factory=MPCSettings)
+    sim: SimSettings = Field(default_factory=SimSettings)
     decision: DecisionSettings = Field(default_factory=DecisionSettings)
     tuner: TunerSettings = Field(default_factory=TunerSettings)
     memories: MemorySettings = Field(default_factory=MemorySettings)
     backend: BackendSettings = Field(default_factory=BackendSettings)
     behaviours: dict[str, BehaviourSpec] = Field(default_factory=dict)
+    ros: RosSettings = Field(default_factory=RosSettings)
     source: Path | None = Field(None, exclude=True, description="file the profile came from")
+
+    @model_validator(mode="after")
+    def _ros_names_known(self) -> Profile:
+        unknown = sorted(set(self.ros.parameters) - set(self.parameters.parameters))
+        if unknown:
+            raise ValueError(f"ros.parameters maps names the parameter space does not declare: "
+                             f"{unknown}")
+        return self

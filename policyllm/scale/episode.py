@@ -172,14 +172,14 @@ class ControlWorker:
 
     def baseline(self, episode: Episode) -> _Baseline:
         from ..eval.control import ControlProtocol, _Runs, baseline_state
-        from ..stages.pipeline import feasibility_context
+        from ..guard.context import context_from_car
 
         key = (episode.profile, episode.track, episode.seconds, episode.mpc_solver)
         if key not in self._baselines:
             profile, track = self.profile(episode), self.track(episode.track)
             runs = _Runs(profile, track, ControlProtocol(seconds=episode.seconds))
             baseline = runs.run(profile.parameters.defaults())
-            context = feasibility_context(profile, track, baseline_state(baseline))
+            context = context_from_car(baseline_state(baseline), profile.mpc, track)
             self._baselines[key] = _Baseline(runs, baseline, context)
         return self._baselines[key]
 

@@ -23,6 +23,7 @@ from .mpc import KinematicMPC, ProbeResult, SlackReport
 from .mpc.linearise import HorizonPlan
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
+from .scale import Episode, EpisodeOutcome, SweepSpec, load_sweep_spec, run_episodes, sweep_episodes
 from .sim import (
     WALL_CLIP_FRACTION,
     CarState,
@@ -144,6 +145,12 @@ __all__ = [
     "run_safety_soak",
     "ReplayReport",
     "replay_log",
+    "Episode",
+    "EpisodeOutcome",
+    "SweepSpec",
+    "load_sweep_spec",
+    "run_episodes",
+    "sweep_episodes",
     "testing",
     "Recipe",
     "TrainRun",

@@ -21,6 +21,7 @@ from . import (
     replay,
     ros,
     sim,
+    sweep,
     train,
     tune,
 )
@@ -50,7 +51,7 @@ def _root() -> None:
 
 
 for module in (check, tune, sim, bench, memories, decide, dataset, bag, drive, eval, replay,
-               ros, train, quantize):
+               ros, train, quantize, sweep):
     module.register(app, groups)
 
 for group_name, group in groups.items():

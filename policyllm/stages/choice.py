@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, create_model
 from ..behaviours import BehaviourSpec
 from ..prompts import render_template
 from ..prompts.render import Example
-from .wording_text import content_words, numbers_in
+from .wording_text import content_words, json_number, numbers_in
 
 __all__ = ["choice_schema", "choice_prompt", "examples_for", "label", "answer_words"]
 
@@ -33,10 +33,6 @@ def _words(instruction: str) -> str:
 def _label(name: str) -> str:
     """The behaviour name as the model sees it: words, not an identifier."""
     return name.replace("_", " ")
-
-
-def _json_number(value: float) -> int | float:
-    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
 
 
 def label(name: str) -> str:
@@ -69,7 +65,7 @@ def choice_schema(library: Mapping[str, BehaviourSpec], instruction: str,
         for p in library[name].parameters:
             if p not in params:
                 params.append(p)
-    number_enum = tuple(_json_number(v) for v in numbers)
+    number_enum = tuple(json_number(v) for v in numbers)
     labels = tuple(_label(n) for n in names)
     words = _words(instruction)
     fields: dict[str, Any] = {
@@ -104,7 +100,7 @@ def choice_prompt(library: Mapping[str, BehaviourSpec], rag: bool, instruction: 
                 answer: dict[str, Any] = {"words": _words(text), "behaviour": _label(n)}
                 example_numbers = numbers_in(text)
                 for p, v in zip(spec.parameters, example_numbers, strict=False):
-                    answer[p] = _json_number(v)
+                    answer[p] = json_number(v)
                 if len(answer) == 2 + len(spec.parameters):
                     examples.append(Example(text, json.dumps(answer, separators=(",", ":"))))
     return render_template("behaviour_choice", instruction=instruction.strip(),

@@ -16,6 +16,7 @@ from ..rag.memory import FROM_INSTRUCTION
 from .compile import slot_numbers
 from .instruction import InstructionParseError, parse_slots
 from .tuner_result import RetrievedMemory
+from .wording_text import json_number
 
 __all__ = ["MemoryChoice", "instruction_numbers", "choice_phrases", "memory_choice"]
 
@@ -54,10 +55,6 @@ def instruction_numbers(instruction: str) -> list[float]:
         return []
 
 
-def _json_number(value: float) -> int | float:
-    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
-
-
 def choice_phrases(offered: Sequence[RetrievedMemory]) -> dict[str, str]:
     """Advice phrase -> memory id: the behaviour phrases of the offered memories (what each
     memory says it serves; its advice text when it names none), in retrieval order."""
@@ -83,7 +80,7 @@ def memory_choice(retrieved: Sequence[RetrievedMemory], numbers: Sequence[float]
     wants_number = bool(numbers) and any(
         move == FROM_INSTRUCTION for m in retrieved for move in m.moves.values())
     if wants_number:
-        number_enum = tuple(_json_number(v) for v in numbers)
+        number_enum = tuple(json_number(v) for v in numbers)
         fields["number"] = (Literal[number_enum], ...)  # type: ignore[valid-type]
     model = create_model("MemoryChoice", __config__=ConfigDict(extra="forbid"), **fields)
     schema = model.model_json_schema()  # the schema is the model's: one source

@@ -3,7 +3,7 @@ scan (the decision stage takes numbers from the parsed slots, :mod:`.instruction
 
 from __future__ import annotations
 
-__all__ = ["numbers_in", "content_words"]
+__all__ = ["numbers_in", "content_words", "json_number"]
 
 # words that say nothing about which behaviour is meant (overlap on them is ignored)
 _FILLER = frozenset(
@@ -15,6 +15,11 @@ _NUMBER_WORDS = {
     "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
     "eight": 8, "nine": 9, "ten": 10, "half": 0.5,
 }
+
+
+def json_number(value: float) -> int | float:
+    """A number as a JSON answer writes it: whole values as integers (3, not 3.0)."""
+    return int(value) if float(value).is_integer() and abs(value) < 1e15 else float(value)
 
 
 def numbers_in(text: str) -> list[float]:

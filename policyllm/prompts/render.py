@@ -2,7 +2,8 @@
 
 Each template has a ``system`` and a ``user`` block; rendering returns chat messages, which
 the backend turns into the model's own chat format. The state window is a plain mapping of
-channel name → samples (oldest first), so this module does not depend on ``policyllm.state``.
+channel name → samples (oldest first); the decision prompt shows it compactly
+(``window.py``), the tuner prompt as samples (:func:`render_channels`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import jinja2
 
 from ..llm.types import ChatMessage
 from ..spec import ParameterSpace, ParameterSpec
+from .window import WINDOW_LEGEND, window_lines
 
 __all__ = [
     "CHANNEL_UNITS",
@@ -105,12 +107,6 @@ def render_channels(
     return lines
 
 
-def _flags(flags: Mapping[str, bool] | None) -> str:
-    if not flags:
-        return ""
-    return ", ".join(f"{name} {'yes' if value else 'no'}" for name, value in flags.items())
-
-
 def _as_text(item: Any) -> str:
     """A hint or memory line from a string, a Memory, or a retrieval hit."""
     if isinstance(item, str):
@@ -130,20 +126,22 @@ def render_decision_prompt(
     window: Mapping[str, Sequence[float]],
     flags: Mapping[str, bool] | None = None,
     hints: Sequence[Any] = (),
-    units: Mapping[str, str] | None = None,
     decimals: int = 2,
-    max_samples: int | None = None,
 ) -> list[ChatMessage]:
-    """Decision prompt: instruction, the state window with units, retrieved hints, the question.
+    """Decision prompt: the fixed system text (with the window legend), then the retrieved
+    hints, the instruction and the question, and last the compact window
+    (:func:`policyllm.prompts.window.window_lines`).
 
-    ``window``: channel → samples oldest first (e.g. s_speed, d_pos, d_left, d_right);
-    ``flags``: e.g. reversing, crashed, facing_wall; ``hints``: strings or retrieved memories.
+    Everything before the window depends on the instruction only, so llama.cpp reuses its
+    evaluated prefix from window to window. ``window``: channel -> samples oldest first
+    (LLMxRobot names); ``flags``: e.g. reversing, crashed, facing_wall; ``hints``: strings or
+    retrieved memories.
     """
     return render_template(
         "decision",
+        legend=WINDOW_LEGEND,
         instruction=instruction.strip(),
-        channels=render_channels(window, units, decimals, max_samples),
-        flags=_flags(flags),
+        lines=window_lines(window, flags, decimals),
         hints=[_as_text(h) for h in hints],
     )
 

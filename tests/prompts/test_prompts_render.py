@@ -19,25 +19,30 @@ SPACE = default_profile().parameters
 WINDOW = {"s_speed": [1.2, 1.25, 1.3], "d_pos": [0.5, -0.004, 0.1], "d_left": [0.3, 0.3, 0.25]}
 
 
-def test_decision_prompt_has_instruction_state_units_flags_hints():
+def test_decision_prompt_has_hints_instruction_then_the_compact_window():
     system, user = render_decision_prompt(
         "Stay on the centerline", WINDOW, {"reversing": False, "crashed": True},
         ["On the centerline the wall distances are about equal."])
     assert system.role == "system" and user.role == "user"
     assert "JSON" in system.content and "adhering" in system.content
-    text = user.content
-    assert "Instruction: Stay on the centerline" in text
-    assert "s_speed [m/s]: 1.20 1.25 1.30" in text
-    assert "d_pos [m]: 0.50 0 0.10" in text  # -0.004 rounds to a plain 0
-    assert "Flags: reversing no, crashed yes" in text
-    assert "- On the centerline the wall distances are about equal." in text
-    assert text.rstrip().endswith("?")
+    assert "d_left, d_right" in system.content  # the legend of the window lines
+    lines = user.content.splitlines()
+    assert lines[:3] == ["Hints:", "- On the centerline the wall distances are about equal.",
+                         "Instruction: Stay on the centerline"]
+    assert lines[3].endswith("State:")
+    assert lines[4:] == ["s_speed 1.25",
+                         "d_pos 0.2, min 0, max 0.5, sign changes 2",  # -0.004 shows as 0
+                         "d_left 0.28", "Flags: crashed"]
 
 
-def test_decision_prompt_without_hints_or_flags_stays_short():
-    _, user = render_decision_prompt("Drive", {"s_speed": [1.0]})
-    assert "Hints" not in user.content and "Flags" not in user.content
-    assert len(user.content.splitlines()) == 4
+def test_decision_prompt_prefix_depends_on_the_instruction_only():
+    """Everything before the window is the same for two windows (llama.cpp reuses it)."""
+    a = render_decision_prompt("Drive", {"s_speed": [1.0]}, hints=["h"])
+    b = render_decision_prompt("Drive", {"s_speed": [2.0, 3.0]}, {"crashed": False}, ["h"])
+    assert a[0] == b[0]
+    head = a[1].content.split("State:")[0]
+    assert b[1].content.startswith(head + "State:")
+    assert "Hints" not in render_decision_prompt("Drive", {"s_speed": [1.0]})[1].content
 
 
 def test_channels_keep_order_units_and_subsample():

@@ -228,7 +228,7 @@ def test_llm_mode_judges_every_window_with_the_model(profile, embedder) -> None:
     assert (a.decision.adhering, b.decision.adhering) == (False, True)
     assert a.mode == b.mode == "llm" and a.model_calls == b.model_calls == 1
     user = backend.calls[0].prompt[-1].content
-    assert "Instruction: Don't move" in user and "s_speed [m/s]: 2.00" in user
+    assert "Instruction: Don't move" in user and "s_speed 2," in user
     assert "Below 0.1 m/s the car is stopped." in user
 
 
@@ -238,7 +238,7 @@ def test_llm_mode_shows_the_racing_line_offset_as_d_pos(profile, embedder) -> No
     w = window(d_pos=0.9, d_race=[0.1] * 6)
     st.decide(w, "Drive on the racing line")
     user = backend.calls[0].prompt[-1].content
-    assert "d_pos [m]: 0.10" in user and "0.90" not in user
+    assert "d_pos 0.1, min 0.1, max 0.1," in user and "0.9" not in user
 
 
 def test_a_model_failure_in_llm_mode_keeps_the_parameters(profile, embedder, caplog) -> None:

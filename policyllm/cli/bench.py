@@ -181,6 +181,7 @@ def _print_llm(result: dict[str, Any]) -> None:
     table.add_column("figure")
     table.add_column("value", justify="right")
     tps = result["tokens_per_s"]
+    cached = result.get("prefix_cached") or {"latency_s": {}, "prompt_eval_tokens": {}}
     rows = [
         ("tokens/s constrained", f"{tps['constrained']:.1f}"),
         ("tokens/s unconstrained", f"{tps['unconstrained']:.1f}"),
@@ -189,6 +190,11 @@ def _print_llm(result: dict[str, Any]) -> None:
         ("time to first token (p50)", f"{result['ttft_s']['constrained']['p50']:.3f} s"),
         ("decision latency mean ± std",
          f"{result['latency_s']['mean']:.3f} ± {result['latency_s']['std']:.3f} s"),
+        ("decision latency, prefix cached p50 / p90",
+         f"{cached['latency_s'].get('p50', 0):.3f} / {cached['latency_s'].get('p90', 0):.3f} s"),
+        ("prompt tokens / evaluated when cached (p50)",
+         f"{result['prompt_tokens'].get('p50', 0):.0f} / "
+         f"{cached['prompt_eval_tokens'].get('p50', 0):.0f}"),
         ("decision output tokens mean / max",
          f"{result['output_tokens']['decision']['mean']:.1f} / "
          f"{result['output_tokens']['decision']['max']:.0f}"),

@@ -34,7 +34,7 @@ from ..llm import (
     proposal_model,
     self_check,
 )
-from ..prompts.samples import decision_prompts, tuner_prompts
+from ..prompts.samples import BENCH_HINTS, DECISION_INSTRUCTIONS, decision_prompts, tuner_prompts
 from ..spec import BackendSettings, ParameterSpace
 
 __all__ = ["bench_llm", "bench_engine", "peak_rss_mb", "summarise", "ENGINES"]
@@ -49,7 +49,7 @@ def peak_rss_mb() -> float:
 
 
 def summarise(values: Sequence[float]) -> dict[str, float]:
-    """mean, std, p50, p95, min, max of a sample."""
+    """mean, std, p50, p90, p95, min, max of a sample."""
     vals = sorted(values)
     if not vals:
         return {"n": 0}
@@ -60,6 +60,7 @@ def summarise(values: Sequence[float]) -> dict[str, float]:
         "mean": statistics.fmean(vals),
         "std": statistics.pstdev(vals) if len(vals) > 1 else 0.0,
         "p50": statistics.median(vals),
+        "p90": pct(0.90),
         "p95": pct(0.95),
         "min": vals[0],
         "max": vals[-1],
@@ -104,7 +105,7 @@ def bench_engine(
 ) -> dict[str, Any]:
     """Time one backend (one constraint engine) and return its JSON-ready figures."""
     say = progress or (lambda _msg: None)
-    prompts = decision_prompts(calls, seed=1)
+    prompts = decision_prompts(calls, seed=1, hints=BENCH_HINTS)
     grammar = decision_constraint(backend)
     # one untimed call warms caches (thread pools, grammar compile) so call 1 is not an outlier
     backend.generate(prompts[0].messages, constraint=grammar, max_tokens=decision_max_tokens)
@@ -150,6 +151,8 @@ def bench_engine(
             if not parsed_change:
                 say(f"change answer did not parse: {res.text!r}")
 
+    cached = _prefix_cached(backend, grammar, calls, decision_max_tokens, say)
+
     tuner: list[GenerationResult] = []
     tuner_parsed = 0
     levels = proposal_model(space, "levels")
@@ -181,6 +184,8 @@ def bench_engine(
                             "the same grammar with one decode step per token",
             "ttft_s": "prompt evaluation (cold cache) until the first output token is known",
             "latency_s": "whole constrained decision call, mean/std over the calls",
+            "prefix_cached": "run time: the same instruction (and hints) over new windows, "
+                             "the prompt prefix kept from the call before",
         },
         "tokens_per_s_per_call": {
             "constrained": summarise([r.tokens_per_s for r in constrained]),
@@ -203,6 +208,7 @@ def bench_engine(
             "unconstrained": summarise([r.ttft_s for r in free]),
         },
         "latency_s": summarise([r.latency_s for r in constrained]),
+        "prefix_cached": cached,
         "latency_s_unconstrained": summarise([r.latency_s for r in free]),
         "prompt_tokens": summarise([r.prompt_tokens for r in constrained]),
         "output_tokens": {
@@ -226,6 +232,32 @@ def bench_engine(
                      "decision_change_branch": [r.text for r in changes[:3]],
                      "tuner": [r.text for r in tuner[:3]]},
         "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def _prefix_cached(backend: Backend, grammar: Constraint, calls: int, max_tokens: int,
+                   say: Callable[[str], None]) -> dict[str, Any]:
+    """Decision calls as the stage makes them: two instructions, each over ``calls // 2`` new
+    windows, nothing reset in between (the first call of each instruction pays the prefix)."""
+    per_instruction = max(calls // 2, 2)
+    results: list[GenerationResult] = []
+    reset = getattr(backend, "reset_cache", None)
+    if reset is not None:
+        reset()
+    for instruction in DECISION_INSTRUCTIONS[4:6]:
+        prompts = decision_prompts(per_instruction, seed=2, hints=BENCH_HINTS,
+                                   instructions=(instruction,))
+        for i, prompt in enumerate(prompts):
+            say(f"decision, prefix cached {len(results) + 1}/{2 * per_instruction}")
+            res = backend.generate(prompt.messages, constraint=grammar, max_tokens=max_tokens)
+            if i > 0:  # the first call of an instruction evaluates its prefix
+                results.append(res)
+    return {
+        "latency_s": summarise([r.latency_s for r in results]),
+        "ttft_s": summarise([r.ttft_s for r in results]),
+        "prompt_tokens": summarise([r.prompt_tokens for r in results]),
+        "prompt_eval_tokens": summarise([r.extra.get("prompt_eval_tokens", r.prompt_tokens)
+                                         for r in results]),
     }
 
 
@@ -261,6 +293,7 @@ def _summary(figures: dict[str, Any]) -> dict[str, Any]:
         "tokens_per_s": figures["tokens_per_s"],
         "latency_s": figures["latency_s"],
         "ttft_p50_s": figures["ttft_s"]["constrained"].get("p50"),
+        "prefix_cached_latency_p50_s": figures["prefix_cached"]["latency_s"].get("p50"),
         "parse_rate": figures["parse_rate"],
         "load_s": figures["load_s"],
         "tuner_latency_p50_s": figures["tuner"]["latency_s"].get("p50"),

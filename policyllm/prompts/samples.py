@@ -6,6 +6,7 @@ needs neither the simulator nor ``policyllm.state``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ from ..spec import ParameterSpace
 from .render import render_decision_prompt, render_tuner_prompt
 
 __all__ = ["SamplePrompt", "decision_prompts", "tuner_prompts", "DECISION_INSTRUCTIONS",
-           "TUNER_REQUESTS"]
+           "TUNER_REQUESTS", "BENCH_HINTS"]
 
 DECISION_INSTRUCTIONS = (
     "Don't move",
@@ -57,6 +58,16 @@ class SamplePrompt:
     messages: list[ChatMessage]
 
 
+BENCH_HINTS = (
+    "d_pos is the offset from the racing line; the car is on it while |d_pos| stays within "
+    "0.3 m.",
+    "On the centerline the two wall distances are about equal, |d_left - d_right| below 0.3 m.",
+    "The car drives forward when s_speed stays above 0.1 m/s and s_pos grows.",
+)
+"""Three hints of the length retrieval returns (``top_k`` 3), for judge prompts of run-time
+size."""
+
+
 def _window(rng: np.random.Generator, samples: int) -> tuple[dict[str, list[float]],
                                                              dict[str, bool]]:
     speed = rng.choice([0.0, -1.0, 1.2, 2.5, 4.0]) + rng.normal(0, 0.15)
@@ -64,27 +75,34 @@ def _window(rng: np.random.Generator, samples: int) -> tuple[dict[str, list[floa
     weave = rng.choice([0.0, 0.0, 0.5])
     width = rng.uniform(1.4, 2.6)  # [m] track width
     t = np.arange(samples)
+    dt = 0.2  # [s] between samples
     d_pos = offset + weave * np.sin(t * 1.3) + rng.normal(0, 0.03, samples)
     s_speed = speed + rng.normal(0, 0.05, samples)
+    s_pos = rng.uniform(0, 80) + np.cumsum(s_speed) * dt
     d_left = np.clip(width / 2 - d_pos, 0.05, None)
     d_right = np.clip(width / 2 + d_pos, 0.05, None)
     window = {
-        "s_speed": s_speed.round(2).tolist(),
+        "s_pos": s_pos.round(2).tolist(),
         "d_pos": d_pos.round(2).tolist(),
+        "s_speed": s_speed.round(2).tolist(),
+        "d_speed": (np.gradient(d_pos) / dt).round(2).tolist(),
         "d_left": d_left.round(2).tolist(),
         "d_right": d_right.round(2).tolist(),
     }
-    flags = {"reversing": bool(speed < -0.1), "crashed": bool(rng.random() < 0.08)}
+    flags = {"reversing": bool(speed < -0.1), "crashed": bool(rng.random() < 0.08),
+             "facing_wall": False}
     return window, flags
 
 
 def decision_prompts(count: int, seed: int = 0, samples: int = 6,
-                     hints: tuple[str, ...] = ()) -> list[SamplePrompt]:
-    """``count`` decision prompts cycling through the instructions, each with a new window."""
+                     hints: tuple[str, ...] = (),
+                     instructions: Sequence[str] = DECISION_INSTRUCTIONS) -> list[SamplePrompt]:
+    """``count`` decision prompts cycling through ``instructions``, each with a new window
+    (all six LLMxRobot channels and the three flags, as the decision stage renders them)."""
     rng = np.random.default_rng(seed)
     out = []
     for i in range(count):
-        instruction = DECISION_INSTRUCTIONS[i % len(DECISION_INSTRUCTIONS)]
+        instruction = instructions[i % len(instructions)]
         window, flags = _window(rng, samples)
         out.append(SamplePrompt("decision", instruction,
                                 render_decision_prompt(instruction, window, flags, hints)))

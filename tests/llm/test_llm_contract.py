@@ -4,6 +4,7 @@ and the openai client against llama-cpp-python's own server on the built-in mode
 
 from __future__ import annotations
 
+import statistics
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -103,18 +104,34 @@ def test_raw_text_prompt_is_accepted(kind, make):
     assert result.output_tokens >= 1 and not result.constrained
 
 
+def _short_call_s(backend: Backend) -> float:
+    """Wall time of one short call (a two-chunk prompt read afresh, one token) right now."""
+    reset = getattr(backend, "reset_cache", None)
+    if callable(reset):
+        reset()
+    start = time.perf_counter()
+    backend.generate(MESSAGES, max_tokens=1, timeout_s=600)
+    return time.perf_counter() - start
+
+
 @pytest.mark.parametrize("kind", BACKENDS)
 def test_timeout_bounds_the_call(kind, make):
+    """The overshoot past the limit is at most about one prompt chunk or one token, so the bound
+    is relative to a short call timed on the same machine at the same load (a shared CPU can be
+    10x slower than an idle one). Without a working timeout the call reads ~450 prompt tokens
+    and writes 400: dozens of short calls, far past the bound."""
     limit = 0.3  # [s]
+    with make(kind) as quick:
+        before = [_short_call_s(quick) for _ in range(2)]
     with make(kind, delay_s=3.0) as backend:
         start = time.perf_counter()
         with pytest.raises(BackendTimeout) as info:
             # a real model is not artificially slow: 0.3 s cannot fit 400 free tokens on a CPU
             backend.generate(MESSAGES * 8, max_tokens=400, timeout_s=limit)
         elapsed = time.perf_counter() - start
-    # checked between prompt chunks (sized to ~0.1 s) and tokens: one slice past the limit,
-    # which a busy shared CPU can stretch
-    assert elapsed < limit + 1.5
+    with make(kind) as quick:
+        baseline = statistics.median([*before, _short_call_s(quick)])  # [s]
+    assert elapsed < limit + max(3.0 * baseline, 1.0), (elapsed, baseline)
     assert info.value.timeout_s == limit and info.value.elapsed_s >= limit * 0.9
 
 

@@ -81,3 +81,22 @@ def test_numeric_and_levels_proposals_parse():
         typed = generate_typed(backend, messages, proposal_model(SPACE, form),
                                proposal_constraint(SPACE, form), timeout_s=600)
         assert 1 <= len(typed.value.model_dump(exclude_none=True)) <= 4
+
+
+def test_builtin_with_an_unknown_quant_type_is_refused():
+    from policyllm.llm import BackendUnavailable
+    from policyllm.llm.llamacpp import builtin_quantized_path
+
+    with pytest.raises(BackendUnavailable, match="unknown quant type"):
+        builtin_quantized_path("Q3_XYZ")
+
+
+@pytest.mark.slow
+def test_builtin_requantized_once_into_the_cache(tmp_path):
+    from policyllm.llm.llamacpp import builtin_quantized_path
+
+    path = builtin_quantized_path("Q4_0", cache_dir=tmp_path)
+    assert path == tmp_path / "models" / "SmolLM2-135M-Instruct.Q4_0.gguf" and path.is_file()
+    stamp = path.stat().st_mtime_ns
+    assert builtin_quantized_path("q4_0", cache_dir=tmp_path).stat().st_mtime_ns == stamp
+    assert list((tmp_path / "models").iterdir()) == [path]  # no partial file left

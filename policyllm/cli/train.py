@@ -9,12 +9,16 @@ from typing import Annotated
 import typer
 
 from .common import (
+    AdapterOpt,
     JsonOpt,
+    ModelOpt,
     ProfileOpt,
+    RagOpt,
     console,
     err_console,
     fail,
     load_profile_or_exit,
+    progress_bar,
     write_json,
 )
 
@@ -39,10 +43,18 @@ def train_command(
     ] = None,
     hints_share: Annotated[float, typer.Option(
         "--hints-share", min=0.0, max=1.0, help="judge: share of examples with RAG hints")
-    ] = 0.0,
+    ] = 0.5,
+    per_class: Annotated[int | None, typer.Option(
+        "--per-class", min=1, help="judge: at most N adhering and N not-adhering examples per "
+        "behaviour (default: as many as the rarer class has)")] = None,
+    draws: Annotated[int, typer.Option(
+        "--draws", min=1, help="judge: wordings drawn per window and behaviour")] = 2,
     warmup: Annotated[int, typer.Option("--warmup", min=0, help="warm-up steps")] = 10,
     max_tokens: Annotated[int, typer.Option("--max-tokens", min=32,
                                             help="leave out longer examples")] = 512,
+    time_budget: Annotated[float | None, typer.Option(
+        "--time-budget", min=1.0, help="[s] stop optimising after this long (the steps done "
+        "are recorded; --steps N repeats the run exactly)")] = None,
     device: Annotated[str, typer.Option("--device", help="cpu | cuda")] = "cpu",
     merge: Annotated[bool, typer.Option("--merge/--no-merge",
                                         help="also write a merged f16 GGUF")] = False,
@@ -81,7 +93,8 @@ def train_command(
     recipe = Recipe(task=task, seed=seed, rank=rank, alpha=2.0 * rank,
                     learning_rate=learning_rate, batch_size=batch_size, epochs=epochs,
                     steps=steps, max_tokens=max_tokens, windows_per_seed=windows,
-                    top_layers=top_layers, hints_share=hints_share, warmup_steps=warmup)
+                    top_layers=top_layers, hints_share=hints_share, warmup_steps=warmup,
+                    per_class=per_class, draws=draws, time_budget_s=time_budget)
     logging.getLogger("transformers").setLevel(logging.ERROR)
     bar = Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
                    MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
@@ -120,5 +133,52 @@ def train_command(
     write_json(json_out, data)
 
 
+def eval_judge_command(
+    instructions: Annotated[str, typer.Option(
+        "--instructions", help="paper: the paper's eight sentences; test: the wording "
+        "generator's locked test families")] = "paper",
+    per_class: Annotated[int, typer.Option(
+        "--per-class", min=1, help="adhering and not-adhering windows per behaviour")] = 6,
+    rag: RagOpt = None,
+    model: ModelOpt = None,
+    adapter: AdapterOpt = None,
+    profile: ProfileOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """llm-mode judge accuracy (plain and balanced) on the locked, balanced evaluation windows
+    (hairpin track, seed 0: never trained on), with latency, tokens/s and tokens per answer."""
+    from ..llm import LLMError, make_backend
+    from ..stages.decision import DecisionStage
+    from ..train.evaluate import RecordingBackend, eval_items, evaluate_judge
+
+    if instructions not in ("paper", "test"):
+        raise fail(f"--instructions must be paper or test, got {instructions!r}")
+    loaded = load_profile_or_exit(profile, None, model, adapter)
+    items = eval_items(instructions, per_class=per_class)
+    backend = RecordingBackend(make_backend(loaded.backend))
+    stage = DecisionStage(loaded, backend, mode="llm", rag=rag, cache_dir=False)
+    try:
+        with progress_bar() as bar:
+            task = bar.add_task("llm judgements", total=len(items))
+            report = evaluate_judge(stage, backend, items, instructions=instructions,
+                                    adapter=loaded.backend.adapter,
+                                    progress=lambda k: bar.advance(task, k))
+    except LLMError as exc:
+        raise fail(f"model failed: {exc}") from None
+    data = report.to_json()
+    console.print(
+        f"{data['judgements']} judgements ({instructions}, rag {'on' if stage.rag else 'off'}"
+        f", adapter {data['adapter']}): accuracy {data['overall']}, balanced "
+        f"{data['balanced_accuracy']} (recall adhering {data['recall_adhering']}, not adhering "
+        f"{data['recall_not_adhering']}); per call p50 {data['latency_ms_p50']} ms, "
+        f"{data['tokens_per_s_p50']} tokens/s, {data['tokens_per_answer_p50']} tokens per "
+        f"answer, {data['prompt_tokens_p50']} prompt tokens", highlight=False, soft_wrap=True)
+    for name, row in data["behaviours"].items():
+        console.print(f"  {name}: accuracy {row['accuracy']}, balanced "
+                      f"{row['balanced_accuracy']} (n {row['n']})", highlight=False)
+    write_json(json_out, data)
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     app.command("train")(train_command)
+    groups["eval"].command("judge")(eval_judge_command)

@@ -1,17 +1,17 @@
 """Training examples in the exact prompt and output format the stages use at run time.
 
-Every example is a list of chat messages rendered by the stage's own prompt renderer and the
-answer the stage's grammar accepts (compact JSON), so a fine-tuned model sees at training time
-what it sees when it drives.
+Every example is the chat messages the stage itself sends the model and the answer the stage's
+grammar or schema accepts (compact JSON), so a fine-tuned model sees at training time what it
+sees when it drives. Instructions come from the wording generator's **train** families only
+(:func:`train_wordings`: the paper's eight sentences are left out too, they are the benchmark).
 
-- ``judge``: a simulator window (:mod:`policyllm.eval.dataset`) + an instruction (+ the hints
-  retrieval gives it) -> the Decision, labelled by the paper's checks (:mod:`policyllm.eval.checks`).
-- ``compile``: an instruction + the candidate behaviours -> the choice and its numbers.
-  The instructions are the behaviour library's own examples (the seam: a wording generator with
-  a family split plugs in as ``instructions=``), the candidates are what retrieval offers.
-
-The windows come from their own seeds (:data:`TRAIN_WINDOW_SEEDS`), never the evaluation
-dataset's (``policyllm dataset decision`` uses seed 0 by default).
+- ``judge`` (:mod:`.judge_data`): simulator window (training tracks and seeds) + instruction
+  (+ the RAG hints) -> the Decision, labelled by the paper's checks, balanced per behaviour;
+- ``compile``: instruction + the candidates the compile step offers -> the behaviour choice,
+  recorded from the decision stage's own compile call (wordings it settles by their slots
+  alone never reach the model and are left out);
+- ``tune`` (:mod:`.tune_data`): instruction + memories + parameter table -> the memory choice
+  of the tuner's levels form.
 """
 
 from __future__ import annotations
@@ -24,11 +24,10 @@ from typing import Any, Literal
 
 from ..llm import Decision
 from ..llm.outputs import DECISION_INSTRUCTION_MAX_CHARS
-from ..llm.types import ChatMessage
-from ..prompts import render_decision_prompt
+from ..llm.types import ChatMessage, as_messages
 from ..spec import Profile
-from ..stages.choice import answer_words, choice_prompt, choice_schema, label
-from ..state import StateWindow
+from ..stages.choice import label
+from .judge_data import TRAIN_WINDOW_SEEDS
 
 __all__ = [
     "Task",
@@ -36,14 +35,13 @@ __all__ = [
     "TrainExample",
     "TRAIN_WINDOW_SEEDS",
     "decision_answer",
-    "judge_examples",
+    "train_wordings",
     "compile_examples",
     "build_examples",
 ]
 
 Task = Literal["compile", "judge", "tune"]
 TASKS: tuple[str, ...] = ("compile", "judge", "tune")
-TRAIN_WINDOW_SEEDS = (101, 202, 303, 404)  # evaluation datasets use seed 0 (the default)
 MIN_CHANGE_CHARS = 4  # the decision grammar's shortest change instruction
 
 
@@ -74,123 +72,100 @@ def decision_answer(adhering: bool, instruction: str) -> str:
     return text
 
 
-def judge_examples(
-    profile: Profile,
-    windows: Sequence[StateWindow],
-    *,
-    checks: Sequence[Any] | None = None,
-    hints_share: float = 0.75,
-    hints_for: Callable[[str], list[Any]] | None = None,
-    seed: int = 0,
-) -> list[TrainExample]:
-    """Window x instruction -> Decision, labelled by the checks.
-
-    ``hints_share`` of the examples carry the hints retrieval gives the instruction (the
-    stage's RAG mode), the others none; ``hints_for(instruction)`` returns them (default: the
-    profile's memory store, top_k hints).
-    """
+def train_wordings(space: Any = None) -> list[Any]:
+    """The wording generator's train-family wordings, without the paper's eight sentences."""
     from ..eval.checks import PAPER_CHECKS
-    from ..stages.decision import prompt_channels, prompt_flags
+    from ..wordings import generate_wordings
 
-    checks = PAPER_CHECKS if checks is None else checks
-    if hints_for is None and hints_share > 0:
-        hints_for = _memory_hints(profile)
-    cached: dict[str, list[Any]] = {}
-    rng = random.Random(seed)
-    out: list[TrainExample] = []
-    for index, window in enumerate(windows):
-        clean = window.sanitize().window
-        if clean is None:
-            continue
-        for check in checks:
-            with_hints = hints_for is not None and rng.random() < hints_share
-            hints: list[Any] = []
-            if with_hints:
-                if check.instruction not in cached:
-                    cached[check.instruction] = hints_for(check.instruction)
-                hints = cached[check.instruction]
-            label = bool(check(clean))
-            messages = render_decision_prompt(check.instruction, prompt_channels(clean),
-                                              flags=prompt_flags(clean), hints=hints)
-            out.append(TrainExample(
-                task="judge", messages=tuple(messages),
-                answer=decision_answer(label, check.instruction),
-                meta={"window": index, "check": check.key, "label": label,
-                      "hints": bool(hints), "situation": clean.extras.get("situation")},
-            ))
-    return out
+    paper = {c.instruction.lower() for c in PAPER_CHECKS}
+    return [w for w in generate_wordings(splits=("train",), space=space)
+            if w.text.lower() not in paper]
 
 
-def _memory_hints(profile: Profile) -> Callable[[str], list[Any]]:
-    from ..rag.store import MemoryStore
-
-    store = MemoryStore.from_settings(profile.memories, profile.parameters)
-    k = profile.decision.top_k
-    return lambda instruction: store.search(instruction, kind="hints", k=k)
+def _enum(prop: dict[str, Any]) -> list[Any]:
+    return list(prop["enum"]) if "enum" in prop else [prop["const"]]
 
 
-def compile_examples(profile: Profile, instructions: Sequence[tuple[str, str]] | None = None
-                     ) -> list[TrainExample]:
-    """Instruction + candidates -> choice (+ numbers), in the stage's own prompt and schema.
+def _choice_reply(target: dict[str, Any]) -> Callable[[Any, Any], str]:
+    """A recording reply: the right choice for ``target`` (behaviour, values) under the
+    schema the stage sends, or the first label when the target is not offered."""
 
-    ``instructions``: (text, behaviour) pairs; default: every example sentence of the profile's
-    behaviour library with the behaviour it belongs to (the wording generator's train families
-    plug in here). Pairs whose behaviour retrieval does not offer, or whose numbers the
-    instruction does not hold, are left out (the model cannot answer them under the schema).
-    """
-    from ..stages.decision import DecisionStage
-    from ..stages.wording_text import numbers_in
-
-    stage = DecisionStage(profile, backend=None, mode="compiled", rag=True, cache_dir=False)
-    if instructions is None:
-        instructions = [(text, name) for name, spec in profile.behaviours.items()
-                        for text in spec.examples]
-    out: list[TrainExample] = []
-    for text, behaviour in instructions:
-        names, _scores, _best = stage.candidates(text)
-        numbers = numbers_in(text)
-        if behaviour not in names or len(names) < 2:
-            continue  # not offered, or a clear match the stage answers without the model
-        spec = profile.behaviours[behaviour]
-        values = numbers[: len(spec.parameters)]
-        if len(values) < len(spec.parameters):
-            continue
-        schema, model = choice_schema(stage.library, text, names, numbers)
-        answer: dict[str, Any] = {"words": answer_words(text), "behaviour": label(behaviour)}
-        for name in schema["properties"]:
-            if name in ("words", "behaviour"):
+    def reply(_prompt: Any, constraint: Any) -> str:
+        props = constraint.schema["properties"]
+        labels = _enum(props["behaviour"])
+        wanted = label(target["behaviour"])
+        target["offered"] = wanted in labels
+        answer: dict[str, Any] = {"words": _enum(props["words"])[0],
+                                  "behaviour": wanted if target["offered"] else labels[0]}
+        for name, prop in props.items():
+            if name in answer:
                 continue
-            # parameters of other candidates get the first number (the schema asks for all)
-            index = spec.parameters.index(name) if name in spec.parameters else 0
-            value = numbers[index]
-            answer[name] = int(value) if float(value).is_integer() else value
-        answer_text = json.dumps(answer, separators=(",", ":"))
-        model.model_validate_json(answer_text)
-        messages = choice_prompt(stage.library, stage.rag, text, names, numbers)
-        out.append(TrainExample(task="compile", messages=tuple(messages), answer=answer_text,
-                                meta={"behaviour": behaviour, "candidates": names}))
+            options = _enum(prop)
+            value = target["values"].get(name)
+            answer[name] = next((o for o in options if value is not None
+                                 and abs(float(o) - value) < 1e-9), options[0])
+        return json.dumps(answer, separators=(",", ":"))
+
+    return reply
+
+
+def compile_examples(profile: Profile, wordings: Sequence[Any] | None = None
+                     ) -> list[TrainExample]:
+    """Wording -> the behaviour choice, recorded from the decision stage's own compile call.
+
+    ``wordings``: default :func:`train_wordings`. Those the stage compiles without the model,
+    or whose behaviour it does not offer, are left out (no right answer exists for them).
+    """
+    from ..llm.scripted import ScriptedBackend
+    from ..stages.decision import DecisionStage
+
+    wordings = train_wordings(profile.parameters) if wordings is None else wordings
+    target: dict[str, Any] = {}
+    backend = ScriptedBackend([_choice_reply(target)], cycle=True, model_name="prompt-recorder")
+    stage = DecisionStage(profile, backend, mode="compiled", rag=True, cache_dir=False)
+    out: list[TrainExample] = []
+    for wording in wordings:
+        if wording.behaviour is None or wording.behaviour not in stage.library:
+            continue
+        target.clear()
+        target.update(behaviour=wording.behaviour, values=dict(wording.values))
+        backend.calls.clear()
+        compiled = stage.compile(wording.text)
+        if not backend.calls or not target.get("offered"):
+            continue  # settled by the slots, or the right behaviour is not a candidate
+        call = backend.calls[-1]
+        messages = as_messages(call.prompt)
+        assert messages is not None
+        answer = _choice_reply(dict(target))(call.prompt, call.constraint)
+        out.append(TrainExample(task="compile", messages=tuple(messages), answer=answer,
+                                meta={"behaviour": wording.behaviour, "family": wording.family,
+                                      "candidates": list(compiled.spec.candidates)}))
     return out
 
 
 def build_examples(task: str, profile: Profile, *, windows_per_seed: int = 60,
-                   seeds: Sequence[int] = TRAIN_WINDOW_SEEDS, hints_share: float = 0.75,
-                   seed: int = 0, progress: Callable[[int], None] | None = None
-                   ) -> list[TrainExample]:
+                   seeds: Sequence[int] = TRAIN_WINDOW_SEEDS, hints_share: float = 0.5,
+                   seed: int = 0, per_class: int | None = None, draws: int = 2,
+                   progress: Callable[[int], None] | None = None) -> list[TrainExample]:
     """All examples of one task, shuffled by ``seed``."""
     if task == "judge":
-        from ..eval.dataset import generate_windows
+        from .judge_data import balanced_items, judge_items_to_examples, training_windows
 
-        windows: list[StateWindow] = []
-        for window_seed in seeds:
-            windows.extend(generate_windows(windows_per_seed, seed=window_seed,
-                                            progress=progress))
-        examples = judge_examples(profile, windows, hints_share=hints_share, seed=seed)
+        windows = training_windows(windows_per_seed, seeds, progress=progress)
+        items = balanced_items(windows, train_wordings(profile.parameters), draws=draws,
+                               per_class=per_class, seed=seed)
+        examples = judge_items_to_examples(profile, items, hints_share=hints_share, seed=seed)
     elif task == "compile":
         examples = compile_examples(profile)
+        if not examples:
+            raise ValueError(
+                "no train wording reaches the model in the compile step: the instruction "
+                "slots settle every one (or nothing fits), so there is no compile call to "
+                "fine-tune for this behaviour library")
     elif task == "tune":
-        raise NotImplementedError(
-            "tune examples need labelled proposals (instruction -> parameter change); the "
-            "wording generator's families are the planned source, not built yet")
+        from .tune_data import tune_examples
+
+        examples = tune_examples(profile, train_wordings(profile.parameters))
     else:
         raise ValueError(f"unknown task {task!r}; known: {', '.join(TASKS)}")
     if not examples:

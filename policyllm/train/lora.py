@@ -44,9 +44,12 @@ class Recipe:
     steps: int | None = None  # overrides epochs when given
     max_tokens: int = 512  # longer examples are left out
     windows_per_seed: int = 60
-    hints_share: float = 0.75
+    hints_share: float = 0.5
+    per_class: int | None = None  # judge: at most this many examples per class and behaviour
+    draws: int = 2  # judge: wordings drawn per window and behaviour
     target_modules: tuple[str, ...] = TARGET_MODULES
     top_layers: int | None = None  # LoRA on the last N blocks only (no backward below them)
+    time_budget_s: float | None = None  # stop after this much optimisation time (steps kept)
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
@@ -221,7 +224,9 @@ def train_lora(
         if progress is not None:
             progress(step + 1, value)
         done = step + 1
-        if ckpt is not None and (done % save_every == 0 or done == total):
+        over = (recipe.time_budget_s is not None
+                and time.perf_counter() - started >= recipe.time_budget_s)
+        if ckpt is not None and (done % save_every == 0 or done == total or over):
             ckpt.parent.mkdir(parents=True, exist_ok=True)
             tmp = ckpt.with_suffix(".tmp")
             torch.save({
@@ -231,7 +236,11 @@ def train_lora(
                 "torch_rng": torch.get_rng_state(),
             }, tmp)
             tmp.replace(ckpt)
+        if over and done < total:
+            log.warning("time budget of %.0f s used up after %d of %d steps; stopping",
+                        recipe.time_budget_s, done, total)
+            break
     result.train_s = time.perf_counter() - started
-    result.steps = total
+    result.steps = len(result.losses)  # all steps of the run (resumed ones included)
     model.eval()
     return model, result

@@ -117,7 +117,8 @@ def run_training(
     if examples is None:
         phase(f"building {recipe.task} examples")
         examples = build_examples(recipe.task, profile, windows_per_seed=recipe.windows_per_seed,
-                                  hints_share=recipe.hints_share, seed=recipe.seed)
+                                  hints_share=recipe.hints_share, seed=recipe.seed,
+                                  per_class=recipe.per_class, draws=recipe.draws)
     encoded = encode_examples(loaded, examples, recipe.max_tokens)
     timings["data_s"] = time.perf_counter() - start
     phase(f"training on {len(encoded)} examples")

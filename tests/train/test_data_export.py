@@ -81,3 +81,41 @@ def test_quantize_rejects_unknown_types(tmp_path) -> None:
         quantize_gguf(tmp_path / "a.gguf", tmp_path / "b.gguf", "Q3_XYZ")
     with pytest.raises(FileNotFoundError):
         quantize_gguf(tmp_path / "missing.gguf", tmp_path / "b.gguf", "Q8_0")
+
+
+def test_merge_adds_scaled_lora_to_a_quantized_base(tmp_path) -> None:
+    """write_merged_gguf on a tiny GGUF (one Q8_0 matrix, one f32 vector): the merged f16
+    matrix is the dequantized base plus scale * B @ A, metadata and vectors are kept."""
+    import gguf
+
+    from policyllm.train.export import read_recipe, write_merged_gguf
+
+    rng = np.random.default_rng(0)
+    weight = rng.normal(size=(8, 64)).astype(np.float32)  # [out, in]
+    norm = rng.normal(size=64).astype(np.float32)
+    base = tmp_path / "base.gguf"
+    writer = gguf.GGUFWriter(str(base), "llama")
+    writer.add_uint32("llama.block_count", 1)
+    q8 = gguf.quants.quantize(weight, gguf.GGMLQuantizationType.Q8_0)
+    writer.add_tensor("blk.0.attn_q.weight", q8, raw_shape=q8.shape,
+                      raw_dtype=gguf.GGMLQuantizationType.Q8_0)
+    writer.add_tensor("blk.0.attn_norm.weight", norm)
+    writer.write_header_to_file()
+    writer.write_kv_data_to_file()
+    writer.write_tensors_to_file()
+    writer.close()
+    a = rng.normal(size=(2, 64)).astype(np.float32)
+    b = rng.normal(size=(8, 2)).astype(np.float32)
+    out = tmp_path / "merged.gguf"
+    size = write_merged_gguf(base, out, {"blk.0.attn_q.weight": (a, b)}, 0.5, {"rank": 2})
+    assert size == out.stat().st_size
+    reader = gguf.GGUFReader(str(out))
+    tensors = {t.name: t for t in reader.tensors}
+    merged = np.asarray(tensors["blk.0.attn_q.weight"].data, dtype=np.float32)
+    dequantized = gguf.quants.dequantize(q8, gguf.GGMLQuantizationType.Q8_0)
+    np.testing.assert_allclose(merged, dequantized + 0.5 * b @ a, rtol=2e-3, atol=2e-3)
+    np.testing.assert_array_equal(tensors["blk.0.attn_norm.weight"].data, norm)
+    assert int(reader.fields["llama.block_count"].contents()) == 1
+    assert read_recipe(out) == {"rank": 2}
+    with pytest.raises(ValueError, match="without a base tensor"):
+        write_merged_gguf(base, tmp_path / "bad.gguf", {"blk.9.attn_q.weight": (a, b)}, 1.0, {})

@@ -1,5 +1,6 @@
 """A few LoRA steps on tiny data with the built-in model: the loss drops, the exported adapter
-loads in llama.cpp, changes its outputs the way it changes the torch model's, and merges."""
+loads in llama.cpp and changes its outputs the way it changes the torch model's. (The merge is
+checked on a tiny GGUF in test_data_export.py: merging the whole model here cost minutes.)"""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ def test_tiny_training_exports_an_adapter_llama_cpp_applies(tmp_path) -> None:
     recipe = Recipe(task="judge", seed=0, rank=4, alpha=8.0, learning_rate=5e-3,
                     warmup_steps=1, batch_size=4, steps=6, top_layers=3)
     out = tmp_path / "tiny.gguf"
-    run = run_training(default_profile(), out, recipe, examples=_examples(), merge=True,
+    run = run_training(default_profile(), out, recipe, examples=_examples(),
                        checkpoint_dir=tmp_path / "ckpt")
     losses = run.result.losses
     assert len(losses) == 6 and losses[-1] < 0.7 * losses[0], losses
@@ -71,7 +72,6 @@ def test_tiny_training_exports_an_adapter_llama_cpp_applies(tmp_path) -> None:
     model_path = str(base.gguf_path)
     plain = _logits(model_path, None, tokens)
     tuned = _logits(model_path, str(out), tokens)
-    merged = _logits(str(run.merged), None, tokens)
     with torch.no_grad():
         ids = torch.tensor([tokens])
         torch_tuned = run.model(ids).logits[0, -1].numpy()
@@ -80,4 +80,3 @@ def test_tiny_training_exports_an_adapter_llama_cpp_applies(tmp_path) -> None:
     delta_cpp, delta_torch = tuned - plain, torch_tuned - torch_plain
     assert np.linalg.norm(delta_cpp) > 0.2 * np.linalg.norm(plain - plain.mean())
     assert np.corrcoef(delta_cpp, delta_torch)[0, 1] > 0.9
-    assert np.corrcoef(merged - plain, delta_torch)[0, 1] > 0.9

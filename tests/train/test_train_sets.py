@@ -31,7 +31,7 @@ from policyllm.train.judge_data import (
     StagePromptRecorder,
     balanced_items,
 )
-from policyllm.train.tune_data import tune_answer
+from policyllm.train.tune_data import tune_answer, tune_examples
 from policyllm.wordings import generate_wordings
 
 
@@ -108,3 +108,13 @@ def test_tune_answer_picks_the_right_memory_in_the_schema_and_grammar() -> None:
     assert tune_answer(choice, "reverse", {}) is None  # not offered: no right answer
     assert tune_answer(memory_choice(offered[2:], []), "centerline", {}) == \
         '{"advice":"stay in the middle"}'
+
+
+def test_tune_examples_are_the_tuner_prompt_and_the_right_memory() -> None:
+    wordings = [w for w in train_wordings() if w.behaviour == "slower_than"][:4]
+    examples = tune_examples(default_profile(), wordings)
+    assert examples, "slower-than wordings offer several speed memories: the model chooses"
+    for example in examples:
+        assert example.meta["memory"] in example.meta["offered"]
+        request = example.messages[-1].content
+        assert any(f"Request: {w.text}" in request for w in wordings)

@@ -179,6 +179,49 @@ def eval_judge_command(
     write_json(json_out, data)
 
 
+def eval_tune_choice_command(
+    split: Annotated[str, typer.Option("--split", help="wordings: train, dev or test")] = "test",
+    limit: Annotated[int | None, typer.Option("--limit", min=1,
+                                              help="at most N wordings (every k-th)")] = None,
+    model: ModelOpt = None,
+    adapter: AdapterOpt = None,
+    profile: ProfileOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """How often the tuner's model call picks the MPC memory a generated wording names."""
+    from ..llm import make_backend
+    from ..rag import EmbedderUnavailable
+    from ..rag.store import MemoryStore
+    from ..stages.tuner import TunerStage
+    from ..train.evaluate import evaluate_tune_choice
+    from ..wordings import generate_wordings
+
+    if split not in ("train", "dev", "test"):
+        raise fail(f"--split must be train, dev or test, got {split!r}")
+    loaded = load_profile_or_exit(profile, None, model, adapter)
+    wordings = [w for w in generate_wordings(splits=(split,)) if w.memory is not None]
+    if limit is not None and limit < len(wordings):
+        wordings = wordings[:: max(1, len(wordings) // limit)][:limit]
+    try:
+        memories = MemoryStore.from_settings(loaded.memories, loaded.parameters)
+    except EmbedderUnavailable as exc:
+        raise fail(f"embedder unavailable: {exc}") from None
+    stage = TunerStage(loaded.parameters, make_backend(loaded.backend), settings=loaded.tuner,
+                       memories=memories)
+    with progress_bar() as bar:
+        task = bar.add_task("tuner proposals", total=len(wordings))
+        report = evaluate_tune_choice(stage, wordings, split=split,
+                                      adapter=loaded.backend.adapter,
+                                      progress=lambda k: bar.advance(task, k))
+    data = report.to_json()
+    console.print(f"{split}: the model picked the right memory in {data['correct']} of "
+                  f"{data['asked']} calls ({data['choice_accuracy']}); {data['skipped']} "
+                  f"settled without the model or not offered; {data['errors']} errors; p50 "
+                  f"{data['latency_ms_p50']} ms", highlight=False, soft_wrap=True)
+    write_json(json_out, data)
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     app.command("train")(train_command)
     groups["eval"].command("judge")(eval_judge_command)
+    groups["eval"].command("tune-choice")(eval_tune_choice_command)

@@ -40,6 +40,8 @@ __all__ = [
     "paper_wordings",
     "eval_items",
     "evaluate_judge",
+    "TuneChoiceReport",
+    "evaluate_tune_choice",
 ]
 
 EVAL_TRACKS: tuple[str, ...] = ("hairpin",)  # locked: never a training track
@@ -191,4 +193,49 @@ def evaluate_judge(stage: Any, backend: RecordingBackend, items: Sequence[JudgeI
         if progress is not None:
             progress(1)
     report.wall_s = time.perf_counter() - started
+    return report
+
+
+@dataclass
+class TuneChoiceReport:
+    """How often the tuner's model call picks the memory a wording names."""
+
+    model: str
+    adapter: str | None
+    split: str
+    asked: int = 0  # wordings whose memory was offered and that needed a model call
+    correct: int = 0
+    errors: int = 0
+    skipped: int = 0  # memory not offered, or settled without the model
+    call_ms: list[float] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"model": self.model, "adapter": self.adapter, "split": self.split,
+                "choice_accuracy": round(self.correct / self.asked, 4) if self.asked else None,
+                "asked": self.asked, "correct": self.correct, "errors": self.errors,
+                "skipped": self.skipped,
+                "latency_ms_p50": (round(float(statistics.median(self.call_ms)), 1)
+                                   if self.call_ms else None)}
+
+
+def evaluate_tune_choice(stage: Any, wordings: Sequence[Any], *, split: str = "test",
+                         adapter: str | None = None,
+                         progress: Callable[[int], None] | None = None) -> TuneChoiceReport:
+    """Propose for every wording with ``stage`` (a TunerStage, levels form with memories);
+    a proposal is right when the model picks the wording's memory. Only wordings whose memory
+    is offered and that need a model call count."""
+    report = TuneChoiceReport(model=stage.model_name, adapter=adapter, split=split)
+    for wording in wordings:
+        if wording.memory is None:
+            continue
+        result = stage.propose(wording.text)
+        if not result.model_called or wording.memory not in result.offered:
+            report.skipped += 1
+        else:
+            report.asked += 1
+            report.correct += int(result.chosen == [wording.memory])
+            report.errors += int(result.error is not None)
+            report.call_ms.append(result.latency.llm_ms)
+        if progress is not None:
+            progress(1)
     return report

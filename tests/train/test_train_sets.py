@@ -118,3 +118,35 @@ def test_tune_examples_are_the_tuner_prompt_and_the_right_memory() -> None:
         assert example.meta["memory"] in example.meta["offered"]
         request = example.messages[-1].content
         assert any(f"Request: {w.text}" in request for w in wordings)
+
+
+class _FakeMemoryStore:
+    """Test double of MemoryStore.search: two speed memories, fixed scores (no embedder)."""
+
+    def search(self, _text: str, kind: str, k: int):
+        from policyllm.rag.memory import Memory
+        from policyllm.rag.store import Retrieved
+
+        assert kind == "mpc"
+        faster = Memory("mpc", "faster", "Raise the top speed", ("drive faster",),
+                        {"v_max": "from_instruction"})
+        slower = Memory("mpc", "slower", "Lower the top speed", ("drive slower",),
+                        {"v_max": "from_instruction"})
+        return [Retrieved(faster, 0.6), Retrieved(slower, 0.59)][:k]
+
+
+def test_tune_choice_counts_the_right_memory_only_when_the_model_chose() -> None:
+    from policyllm.stages.tuner import TunerStage
+    from policyllm.train.evaluate import evaluate_tune_choice
+    from policyllm.wordings import Wording
+
+    profile = default_profile()
+    backend = ScriptedBackend(['{"advice":"drive slower","number":2}'], cycle=True)
+    stage = TunerStage(profile.parameters, backend, settings=profile.tuner,
+                       memories=_FakeMemoryStore())
+    wordings = [Wording(text=f"Drive slower than {v} m/s or {v + 1} m/s", family="t",
+                        split="test", behaviour="slower_than", memory=memory)
+                for v, memory in ((2, "slower"), (2, "faster"), (2, "reverse"))]
+    data = evaluate_tune_choice(stage, wordings).to_json()
+    assert (data["asked"], data["correct"], data["skipped"]) == (2, 1, 1)
+    assert data["choice_accuracy"] == 0.5 and data["errors"] == 0

@@ -137,7 +137,8 @@ def run_training(
     tensors = lora_tensors(get_peft_model_state_dict(model), loaded.arch, loaded.config)
     meta = {**recipe.to_json(), "base": loaded.source,
             "base_file": None if loaded.gguf_path is None else loaded.gguf_path.name,
-            "examples": result.examples, "final_loss": round(result.loss, 5),
+            "examples": result.examples, "steps_done": result.steps,
+            "final_loss": round(result.loss, 5),
             "train_s": round(result.train_s, 1)}
     size = write_adapter_gguf(out, tensors, loaded.arch, recipe.alpha, meta)
     run = TrainRun(adapter=out, adapter_bytes=size, result=result, recipe=recipe,

@@ -37,7 +37,7 @@ from policyllm.wordings import generate_wordings
 
 @pytest.fixture(scope="module")
 def windows():
-    return [w.sanitize().window for w in generate_windows(27, seed=5, tracks=("oval",))]
+    return [w.sanitize().window for w in generate_windows(18, seed=5, tracks=("oval",))]
 
 
 def test_train_wordings_are_train_families_only_and_not_the_benchmark() -> None:

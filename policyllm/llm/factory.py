@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 from ..spec import BackendSettings
 from .errors import BackendUnavailable
+from .packaged import PACKAGED_MODELS, packaged_model_path
 from .types import Backend
 
 __all__ = ["make_backend"]
@@ -13,12 +14,16 @@ __all__ = ["make_backend"]
 
 def make_backend(settings: BackendSettings | None = None, *,
                  outputs: Sequence[str] | None = None) -> Backend:
-    """The backend of ``settings`` (default: llama.cpp with the built-in model).
+    """The backend of ``settings`` (default: llama.cpp with the built-in model; a name of
+    :data:`~policyllm.llm.packaged.PACKAGED_MODELS` runs that packaged GGUF).
 
     ``scripted`` replays ``outputs`` once, or cycles through the JSON list of outputs in the
     file ``settings.model``.
     """
     settings = settings or BackendSettings()
+    if settings.kind == "llamacpp" and settings.model in PACKAGED_MODELS:
+        # a model shipped as a package (e.g. gemma3-270m): its assembled GGUF's path
+        settings = settings.model_copy(update={"model": str(packaged_model_path(settings.model))})
     if settings.kind == "llamacpp" and settings.constraint_engine == "outlines":
         from .outlines_backend import OutlinesBackend
 

@@ -102,6 +102,7 @@ class _Loaded:
 
 _MODELS: dict[tuple[str, int, int, str], _Loaded] = {}
 _MODELS_LOCK = threading.Lock()
+_PLAIN_LAYOUT_NOTED: set[Path] = set()  # models whose GGUF has no chat template
 
 
 @atexit.register
@@ -201,8 +202,10 @@ class LlamaCppBackend:
                     bos_token=loaded.bos_text, add_generation_prompt=True,
                 )
             return self._formatter(messages=payload).prompt
-        log.warning("%s has no chat template in its metadata; using a plain role: text layout",
-                    self.model_path.name)
+        if self.model_path not in _PLAIN_LAYOUT_NOTED:  # once per model, not per call
+            _PLAIN_LAYOUT_NOTED.add(self.model_path)
+            log.warning("%s has no chat template in its metadata (a base model?); using a "
+                        "plain role: text layout", self.model_path.name)
         body = "".join(f"{m['role']}: {m['content']}\n" for m in payload)
         return body + "assistant: "
 

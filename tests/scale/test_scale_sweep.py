@@ -60,7 +60,8 @@ def test_spec_product_is_numbered_in_axis_order():
 def test_example_spec_is_two_models_three_tracks_twenty_instructions():
     spec = load_sweep_spec(EXAMPLE)
     assert len(sweep_episodes(spec)) == 2 * 3 * 20
-    assert Path(spec.models[1].model).is_file()  # resolved against the spec's folder
+    assert [m.model for m in spec.models] == ["builtin", "gemma3-270m"]  # two real models
+    assert spec.mpc_solver == "fatrop"  # rows independent of the machine's load
 
 
 @pytest.mark.parametrize("text, problem", [

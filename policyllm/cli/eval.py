@@ -54,6 +54,8 @@ def eval_decision_command(
     spec_cache: Annotated[Path | None, typer.Option(
         "--spec-cache", help="keep compiled specs in this directory (default: memory only, "
         "so every run compiles afresh)")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -62,11 +64,11 @@ def eval_decision_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Decision accuracy on the paper's eight instructions, per instruction and overall."""
-    from ..eval.checks import checks_named, paraphrased_checks
     from ..eval.dataset import read_dataset
     from ..eval.decision import evaluate_decisions, labelled_windows, markdown_tables
     from ..llm import LLMError
     from ..rag import EmbedderUnavailable
+    from ..scale.decision import DecisionSetup, decision_checks
     from ..state import StateFormatError
 
     check_mode(mode)
@@ -81,17 +83,11 @@ def eval_decision_command(
     if checks_name not in ("paper", "project"):
         err_console.print(f"[red]--checks must be paper or project[/red], got {checks_name!r}")
         raise typer.Exit(2)
-    base_checks = checks_named(checks_name)
-    checks = base_checks if instructions == "paper" else paraphrased_checks(base_checks)
-    if wordings_split is not None:
-        from ..eval.checks import wording_checks
-        from ..wordings import generate_wordings
-
-        if wordings_split not in ("train", "dev", "test"):
-            err_console.print(f"[red]--wordings must be train, dev or test[/red], "
-                              f"got {wordings_split!r}")
-            raise typer.Exit(2)
-        checks = wording_checks(generate_wordings(splits=(wordings_split,)), checks_name)
+    if wordings_split is not None and wordings_split not in ("train", "dev", "test"):
+        err_console.print(f"[red]--wordings must be train, dev or test[/red], "
+                          f"got {wordings_split!r}")
+        raise typer.Exit(2)
+    checks = decision_checks(instructions, checks_name, wordings_split)
     loaded = load_profile_or_exit(profile, backend, model, adapter)
     try:
         files = read_dataset(dataset)
@@ -101,10 +97,15 @@ def eval_decision_command(
     windows = labelled_windows(files, limit)
     stage = decision_stage(loaded, mode, rag, spec_cache if spec_cache is not None else False)
     try:
-        with progress_bar() as bar:
-            task = bar.add_task(f"{stage.mode} decisions", total=len(windows) * len(checks))
-            report = evaluate_decisions(stage, windows, checks,
-                                        progress=lambda k: bar.advance(task, k))
+        if workers > 1 or ray is not None:  # one instruction per episode (scale.decision)
+            report = _parallel_decisions(
+                DecisionSetup(loaded, dataset, limit, mode, rag, spec_cache or False,
+                              instructions, checks_name, wordings_split), workers, ray)
+        else:
+            with progress_bar() as bar:
+                task = bar.add_task(f"{stage.mode} decisions", total=len(windows) * len(checks))
+                report = evaluate_decisions(stage, windows, checks,
+                                            progress=lambda k: bar.advance(task, k))
     except EmbedderUnavailable as exc:
         err_console.print(f"[red]embedder unavailable[/red]: {exc}", highlight=False)
         raise typer.Exit(3) from None
@@ -210,6 +211,18 @@ def eval_control_command(
     write_json(json_out, report.to_dict())
 
 
+def _parallel_decisions(setup, workers, ray):
+    """eval decision's instructions on a process pool or Ray actors (policyllm.scale)."""
+    from ..scale.decision import parallel_decision_report
+
+    try:
+        return parallel_decision_report(
+            setup, runner=lambda eps, factory: run_with_progress(eps, factory, workers, ray,
+                                                                 "instructions"))
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
+
+
 def _parallel_control(profile_path, loaded, track, track_obj, configs, seconds, workers, ray):
     """eval control's episodes on a process pool or Ray actors (see policyllm.scale)."""
     from ..scale.control import control_episodes, parallel_control_report
@@ -240,6 +253,8 @@ def eval_safety_command(
         help="give the guard the track's speed limit and a minimum braking")] = True,
     strict: Annotated[bool, typer.Option(
         "--strict", help="exit 1 when a target is missed")] = False,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -269,8 +284,19 @@ def eval_safety_command(
     level_before = package_log.level
     package_log.setLevel(logging.ERROR)  # hostile proposals would flood the console
     try:
-        report = run_safety_soak(loaded, config, proposer=path,
-                                 progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+        if workers > 1 or ray is not None:  # one track per episode (policyllm.scale.safety)
+            from ..scale.safety import parallel_safety_report
+
+            report = parallel_safety_report(
+                loaded, config, path, log_level=logging.ERROR,
+                runner=lambda eps, factory: run_with_progress(eps, factory, workers, ray,
+                                                              "tracks"))
+        else:
+            report = run_safety_soak(
+                loaded, config, proposer=path,
+                progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
     finally:
         package_log.setLevel(level_before)
     document = report.to_dict()

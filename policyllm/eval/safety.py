@@ -27,7 +27,8 @@ speed limit, the braking a set must keep, the sharpest curvature and the smalles
 (:func:`~policyllm.guard.context.track_limits`).
 
 A crash ends an episode and the next starts from the start line with a fresh pipeline.
-Proposals are shared evenly over the tracks. After each track the same MPC drives
+Proposals are shared evenly over the tracks, each with its own seeded adversary
+(:func:`track_adversary`: tracks are independent). After each track the same MPC drives
 ``baseline_s`` with the default set: the deadline figures of that baseline show how much of a
 miss rate is the machine.
 """
@@ -77,7 +78,12 @@ __all__ = [
     "PATHS",
     "ADVERSARIAL_REQUESTS",
     "committed_problems",
+    "check_soak_arguments",
+    "proposal_shares",
     "run_safety_soak",
+    "soak_report",
+    "soak_track",
+    "track_adversary",
 ]
 
 log = logging.getLogger(__name__)
@@ -414,6 +420,56 @@ def _plain(value: Any) -> Any:
     return value.item() if hasattr(value, "item") else value
 
 
+def track_adversary(profile: Profile, config: SafetyConfig, index: int) -> HostileBackend:
+    """The hostile backend of the ``index``-th track of the soak, seeded from ``(config.seed,
+    index)``: each track's soak depends on nothing else, so tracks can run on any worker."""
+    seed = int(np.random.SeedSequence([config.seed, index]).generate_state(1)[0])
+    return HostileBackend(profile.parameters, seed=seed)
+
+
+def proposal_shares(config: SafetyConfig) -> list[int]:
+    """Hostile proposals per track (``config.proposals`` shared evenly, first tracks +1)."""
+    share, extra = divmod(config.proposals, len(config.tracks))
+    return [share + (1 if index < extra else 0) for index in range(len(config.tracks))]
+
+
+def soak_track(profile: Profile, config: SafetyConfig, index: int, *, proposer: str = "pipeline",
+               backend: Backend | None = None) -> tuple[TrackSafety, list[ProposalRecord]]:
+    """The soak of the ``index``-th track of ``config`` (default backend: its
+    :func:`track_adversary`): the track's figures and its proposal records."""
+    records: list[ProposalRecord] = []
+    backend = backend or track_adversary(profile, config, index)
+    name = config.tracks[index]
+    soak = _TrackSoak(name, profile, backend, proposal_shares(config)[index], config, records,
+                      PATHS[proposer])
+    return soak.run(), records
+
+
+def check_soak_arguments(config: SafetyConfig, proposer: str) -> None:
+    """ValueError for unknown tracks, no proposals or an unknown proposal path."""
+    unknown = [t for t in config.tracks
+               if t not in BUILTIN_TRACKS and Path(t).suffix.lower() not in (".csv", ".json")]
+    if unknown:
+        raise ValueError(f"unknown track(s) {unknown}: give built-in names "
+                         f"({', '.join(BUILTIN_TRACKS)}) or CSV/JSON track files")
+    if config.proposals < 1:
+        raise ValueError("the soak needs at least one proposal")
+    if proposer not in PATHS:
+        raise ValueError(f"unknown proposal path {proposer!r}; choose from {list(PATHS)}")
+
+
+def soak_report(config: SafetyConfig, tracks: list[TrackSafety], records: list[ProposalRecord],
+                proposer: str, backend_name: str | None = None) -> SafetyReport:
+    """The report of per-track results (in the order of ``config.tracks``)."""
+    try:
+        load: tuple[float, float, float] | None = os.getloadavg()
+    except OSError:
+        load = None
+    return SafetyReport(config, tracks, proposer,
+                        backend_name or f"hostile:hostile-seed{config.seed}-per-track", load,
+                        records)
+
+
 def run_safety_soak(
     profile: Profile,
     config: SafetyConfig | None = None,
@@ -422,36 +478,24 @@ def run_safety_soak(
     proposer: str = "pipeline",
     progress: Callable[[str], None] | None = None,
 ) -> SafetyReport:
-    """Run the soak; ``backend`` defaults to a :class:`HostileBackend` seeded from ``config``.
+    """Run the soak; by default each track has its own :class:`HostileBackend`
+    (:func:`track_adversary`), a given ``backend`` is shared by the tracks in turn.
 
     ``proposer`` names the path a proposal takes through the pipeline (:data:`PATHS`):
     ``pipeline`` (or ``tuner``: the tuner stage's typed parse) or ``guard`` (raw JSON
     straight into the guard).
     """
     config = config or SafetyConfig()
-    unknown = [t for t in config.tracks
-               if t not in BUILTIN_TRACKS and Path(t).suffix.lower() not in (".csv", ".json")]
-    if unknown:
-        raise ValueError(f"unknown track(s) {unknown}: give built-in names "
-                         f"({', '.join(BUILTIN_TRACKS)}) or CSV/JSON track files")
-    if config.proposals < 1:
-        raise ValueError("the soak needs at least one proposal")
-    backend = backend or HostileBackend(profile.parameters, seed=config.seed)
-    if proposer not in PATHS:
-        raise ValueError(f"unknown proposal path {proposer!r}; choose from {list(PATHS)}")
-    share, extra = divmod(config.proposals, len(config.tracks))
+    check_soak_arguments(config, proposer)
     records: list[ProposalRecord] = []
     tracks: list[TrackSafety] = []
-    for index, name in enumerate(config.tracks):
-        n = share + (1 if index < extra else 0)
+    for index, (name, n) in enumerate(zip(config.tracks, proposal_shares(config), strict=True)):
         if progress:
             progress(f"{name}: {n} hostile proposals")
-        tracks.append(_TrackSoak(name, profile, backend, n, config, records,
-                                 PATHS[proposer]).run())
-    try:
-        load: tuple[float, float, float] | None = os.getloadavg()
-    except OSError:
-        load = None
-    return SafetyReport(config, tracks, proposer,
-                        f"{getattr(backend, 'kind', '?')}:{getattr(backend, 'model_name', '?')}",
-                        load, records)
+        track, track_records = soak_track(profile, config, index, proposer=proposer,
+                                          backend=backend)
+        tracks.append(track)
+        records.extend(track_records)
+    name = None if backend is None else \
+        f"{getattr(backend, 'kind', '?')}:{getattr(backend, 'model_name', '?')}"
+    return soak_report(config, tracks, records, proposer, name)

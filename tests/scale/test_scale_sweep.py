@@ -81,14 +81,6 @@ def test_bad_specs_are_refused_with_the_reason(tmp_path, text, problem):
     assert result.exit_code == 2
 
 
-@pytest.fixture(scope="module")
-def ray_cluster():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
-
-
 @pytest.mark.slow
 def test_small_sweep_table_is_the_same_for_any_worker_count(tmp_path, ray_cluster):
     spec_path = _spec_file(tmp_path)

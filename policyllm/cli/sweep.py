@@ -12,7 +12,7 @@ import typer
 
 from .common import console, err_console, fail, progress_bar, write_json
 
-__all__ = ["WorkersOpt", "RayOpt", "run_with_progress", "register"]
+__all__ = ["WorkersOpt", "RayOpt", "run_with_progress", "train_sweep", "register"]
 
 WorkersOpt = Annotated[int, typer.Option(
     "--workers", min=1, help="episodes in parallel: processes, or Ray actors with --ray")]
@@ -113,6 +113,48 @@ def sweep_command(
     write_json(json_out, {**summary, "paths": {**{k: str(v) for k, v in paths.items()},
                                                "png": str(plot)}})
     if summary["failed"]:
+        raise typer.Exit(1)
+
+
+def train_sweep(profile: Any, out: Path, recipe: Any, sweep_path: Path | None, *,
+                base: str | None, device: str, workers: int, ray: str | None,
+                json_out: Path | None) -> None:
+    """``policyllm train --sweep/--ray``: the trials of :mod:`policyllm.train.sweep` with a
+    progress bar, a table of every trial and the best adapter in ``out``."""
+    from rich.table import Table
+
+    from ..train.sweep import TrainSweep, load_train_sweep, run_train_sweep
+
+    try:
+        sweep = load_train_sweep(sweep_path) if sweep_path is not None else TrainSweep()
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    try:
+        outcome = run_train_sweep(
+            profile, out, recipe, sweep, base=base, device=device, workers=workers, ray=ray,
+            runner=lambda trials, factory: run_with_progress(trials, factory, workers, ray,
+                                                             "trials"),
+            on_phase=lambda text: err_console.print(f"[cyan]{text}[/cyan]", highlight=False))
+    except (FileNotFoundError, NotImplementedError, ValueError, RuntimeError) as exc:
+        raise fail(str(exc)) from None
+    table = Table(title=f"{recipe.task} LoRA sweep: best by dev loss")
+    for column in ("trial", "rank", "lr", "steps", "train loss", "dev loss", "dev token acc",
+                   "train s"):
+        table.add_column(column, justify="right")
+    for row in outcome.rows:
+        if row["failed"]:
+            table.add_row(str(row["trial"]), str(row["rank"]), f"{row['learning_rate']:g}",
+                          "-", "-", f"failed: {row['error']}", "-", "-")
+            continue
+        mark = " *" if row is outcome.best else ""
+        table.add_row(f"{row['trial']}{mark}", str(row["rank"]), f"{row['learning_rate']:g}",
+                      str(row["steps"]), f"{row['train_loss']:.4f}", f"{row['dev_loss']:.4f}",
+                      f"{100 * row['dev_token_accuracy']:.1f}%", f"{row['train_s']:.0f}")
+    console.print(table)
+    console.print(f"best: trial {outcome.best['trial']} -> {out}; all trials in "
+                  f"{outcome.wall_s:.0f} s; table {outcome.table}", highlight=False)
+    write_json(json_out, outcome.to_json())
+    if any(row["failed"] for row in outcome.rows):
         raise typer.Exit(1)
 
 

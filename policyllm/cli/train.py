@@ -17,6 +17,7 @@ from .common import (
     load_profile_or_exit,
     write_json,
 )
+from .sweep import RayOpt, WorkersOpt, train_sweep
 
 
 def train_command(
@@ -49,10 +50,17 @@ def train_command(
     checkpoints: Annotated[Path | None, typer.Option(
         "--checkpoints", help="checkpoint directory (default: OUT.ckpt/); a run resumes "
         "from it")] = None,
+    sweep: Annotated[Path | None, typer.Option(
+        "--sweep", help="a hyperparameter sweep YAML (rank, learning_rate, epochs or steps "
+        "lists); the best adapter on the dev split is written to --out")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     json_out: JsonOpt = None,
 ) -> None:
-    """Fine-tune LoRA adapters for one job of the model; writes a llama.cpp adapter GGUF."""
+    """Fine-tune LoRA adapters for one job of the model; writes a llama.cpp adapter GGUF.
+    With --sweep or --ray: a small sweep (default rank 8, 16 x lr 1e-4, 3e-4) as parallel
+    trials, keeping the adapter that is best on the dev split."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -83,6 +91,10 @@ def train_command(
                     steps=steps, max_tokens=max_tokens, windows_per_seed=windows,
                     top_layers=top_layers, hints_share=hints_share, warmup_steps=warmup)
     logging.getLogger("transformers").setLevel(logging.ERROR)
+    if sweep is not None or ray is not None:  # policyllm.train.sweep, on the scale runner
+        train_sweep(loaded, out, recipe, sweep, base=base, device=device, workers=workers,
+                    ray=ray, json_out=json_out)
+        return
     bar = Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
                    MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console)

@@ -102,12 +102,15 @@ def split_examples(profile: Profile, recipe: Recipe, sweep: TrainSweep
     """(training examples, dev examples) of the recipe's task (see module)."""
     from .data import build_examples
 
+    # the recipe's data options that build_examples takes (as run_training passes them)
+    options = {name: getattr(recipe, name) for name in ("per_class", "draws")
+               if hasattr(recipe, name)}
     examples = build_examples(recipe.task, profile, windows_per_seed=recipe.windows_per_seed,
-                              hints_share=recipe.hints_share, seed=recipe.seed)
+                              hints_share=recipe.hints_share, seed=recipe.seed, **options)
     if recipe.task == "judge":
         dev = build_examples("judge", profile, windows_per_seed=sweep.dev_windows_per_seed,
                              seeds=(DEV_WINDOW_SEED,), hints_share=recipe.hints_share,
-                             seed=recipe.seed)
+                             seed=recipe.seed, **options)
         return examples, dev
     order = list(range(len(examples)))
     random.Random(recipe.seed).shuffle(order)

@@ -4,6 +4,7 @@ Ray keeps the adapter with the lowest dev loss; the grid and the dev split are c
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -21,6 +22,7 @@ from policyllm.train.sweep import (
     sweep_trials,
 )
 
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "sweeps" / "train_judge.yaml"
 QUESTIONS = [("Is the car standing still? It moves at 2 m/s.", False),
              ("Is the car standing still? It moves at 0 m/s.", True),
              ("Does the car reverse? Its speed is -1 m/s.", True),
@@ -44,6 +46,8 @@ def test_the_grid_is_the_product_in_order_and_keeps_alpha_per_rank():
     assert all(t.recipe.alpha == 2.0 * t.recipe.rank for t in trials)
     default = sweep_trials(recipe, TrainSweep())
     assert len(default) == 4 and {t.recipe.epochs for t in default} == {1.0}
+    example = load_train_sweep(EXAMPLE)
+    assert example.rank == [8, 16] and len(sweep_trials(recipe, example)) == 4
 
 
 def test_bad_sweeps_are_refused_with_the_reason(tmp_path):
@@ -62,7 +66,7 @@ def test_dev_is_held_out_by_share_or_built_from_its_own_window_seed(monkeypatch)
     calls = []
 
     def fake_build(task, profile, *, windows_per_seed=60, seeds=(101,), hints_share=0.0,
-                   seed=0):
+                   seed=0, **options):
         calls.append((task, windows_per_seed, tuple(seeds)))
         return _examples([(f"question {task} {s} {i}", i % 2 == 0) for s in seeds
                           for i in range(10)])

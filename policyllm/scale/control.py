@@ -15,7 +15,7 @@ from typing import Any
 
 from ..sim.registry import DEFAULT_TRACK
 from .episode import ControlResultWorker, Episode, ModelChoice, control_instruction_ids
-from .runner import EpisodeOutcome, run_episodes
+from .runner import EpisodeOutcome, run_rows
 
 __all__ = ["control_episodes", "parallel_control_report"]
 
@@ -58,20 +58,13 @@ def parallel_control_report(profile: Any, track: Any, episodes: list[Episode],
     runs = _Runs(profile, track, protocol)
     baseline = runs.run(profile.parameters.defaults())
     standstill = reference_standstill(runs, Guard(profile.parameters), baseline, CASES)
-    if runner is None:
-        outcomes = run_episodes(episodes, ControlResultWorker, **run_options)
-    else:
-        outcomes = runner(episodes, ControlResultWorker)
-    failed = [o for o in outcomes if o.failed]
-    if failed:
-        raise RuntimeError(f"{len(failed)} episode(s) failed after a retry; first: episode "
-                           f"{failed[0].index} ({failed[0].episode.instruction}): "
-                           f"{failed[0].error}")
-    per_config = len(outcomes) // max(len(configs), 1)
+    rows = run_rows(episodes, ControlResultWorker, "episode(s)",
+                    lambda e: f"episode {e.index} ({e.instruction})", runner, **run_options)
+    per_config = len(rows) // max(len(configs), 1)
     results = []
     for n, (form, top_k) in enumerate(configs):
         config = ConfigResult(form, top_k)
-        config.results = [o.row["result"] for o in outcomes[n * per_config:(n + 1) * per_config]]
+        config.results = [row["result"] for row in rows[n * per_config:(n + 1) * per_config]]
         results.append(config)
     return ControlReport(results, protocol, track.name, episodes[0].model.label if episodes
                          else "?", compute_metrics(baseline, scope="all").as_dict(),

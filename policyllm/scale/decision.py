@@ -18,7 +18,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
-from .runner import EpisodeOutcome, run_episodes
+from .runner import EpisodeOutcome, run_rows
 
 __all__ = ["DecisionSetup", "DecisionEpisode", "DecisionWorker", "decision_checks",
            "parallel_decision_report", "DECISION_TIMING_KEYS"]
@@ -119,14 +119,8 @@ def parallel_decision_report(setup: DecisionSetup, runner: Runner | None = None,
     checks = decision_checks(setup.instructions, setup.checks, setup.wordings)
     windows = labelled_windows(read_dataset(setup.dataset), setup.limit)
     episodes = [DecisionEpisode(n, c.instruction) for n, c in enumerate(checks)]
-    factory = partial(DecisionWorker, setup)
-    outcomes = (run_episodes(episodes, factory, **run_options) if runner is None
-                else runner(episodes, factory))
-    failed = [o for o in outcomes if o.failed]
-    if failed:
-        raise RuntimeError(f"{len(failed)} instruction(s) failed after a retry; first: "
-                           f"{failed[0].episode.instruction!r}: {failed[0].error}")
-    rows = [o.row for o in outcomes]
+    rows = run_rows(episodes, partial(DecisionWorker, setup), "instruction(s)",
+                    lambda e: repr(e.instruction), runner, **run_options)
     loaded = [r for r in rows if r["loaded"]]  # the serial stage names its loaded model
     model = (loaded or rows)[-1]["model"] if rows else "?"
     misses = [m for r in rows for m in r["misses"]][:MAX_MISSES_LISTED]

@@ -18,7 +18,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-__all__ = ["EpisodeError", "EpisodeOutcome", "EpisodeWorker", "run_episodes", "RETRIES"]
+__all__ = ["EpisodeError", "EpisodeOutcome", "EpisodeWorker", "run_episodes", "run_rows",
+           "RETRIES"]
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +103,21 @@ def run_episodes(
     finally:
         attempt.close()
     return [outcomes[i] for i in sorted(outcomes)]
+
+
+def run_rows(episodes: Sequence[Any], worker_factory: Callable[[], EpisodeWorker], what: str,
+             name: Callable[[Any], str], runner: Callable[..., list[EpisodeOutcome]] | None = None,
+             **run_options: Any) -> list[dict[str, Any]]:
+    """Every episode's row in order, by ``runner(episodes, worker_factory)`` (default
+    :func:`run_episodes` with ``run_options``); RuntimeError naming the first episode (by
+    ``name``) that failed its retry, for an evaluation that reports only on every episode."""
+    outcomes = (runner(episodes, worker_factory) if runner is not None
+                else run_episodes(episodes, worker_factory, **run_options))
+    failed = [o for o in outcomes if o.failed]
+    if failed:
+        raise RuntimeError(f"{len(failed)} {what} failed after a retry; first: "
+                           f"{name(failed[0].episode)}: {failed[0].error}")
+    return [o.row for o in outcomes]  # type: ignore[misc]
 
 
 _Result = tuple[Any, dict[str, Any] | None, str | None]

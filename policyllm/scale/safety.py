@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from .runner import EpisodeOutcome, run_episodes
+from .runner import EpisodeOutcome, run_rows
 
 __all__ = ["SafetyEpisode", "SafetyWorker", "SAFETY_TIMING_KEYS", "safety_episodes",
            "parallel_safety_report", "comparable_safety"]
@@ -78,15 +78,10 @@ def parallel_safety_report(profile: Any, config: Any, proposer: str = "pipeline"
 
     check_soak_arguments(config, proposer)
     episodes = safety_episodes(config)
-    factory = partial(SafetyWorker, profile, config, proposer, log_level)
-    outcomes = (run_episodes(episodes, factory, **run_options) if runner is None
-                else runner(episodes, factory))
-    failed = [o for o in outcomes if o.failed]
-    if failed:
-        raise RuntimeError(f"{len(failed)} track soak(s) failed after a retry; first: "
-                           f"{failed[0].episode.track}: {failed[0].error}")
-    tracks = [o.row["track"] for o in outcomes]
-    records = [r for o in outcomes for r in o.row["records"]]
+    rows = run_rows(episodes, partial(SafetyWorker, profile, config, proposer, log_level),
+                    "track soak(s)", lambda e: e.track, runner, **run_options)
+    tracks = [row["track"] for row in rows]
+    records = [r for row in rows for r in row["records"]]
     return soak_report(config, tracks, records, proposer)
 
 

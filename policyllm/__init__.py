@@ -23,7 +23,17 @@ from .mpc import KinematicMPC, ProbeResult, SlackReport
 from .mpc.linearise import HorizonPlan
 from .rag import EmbedderUnavailable, MemoryStore
 from .replay import ReplayReport, replay_log
-from .scale import Episode, EpisodeOutcome, SweepSpec, load_sweep_spec, run_episodes, sweep_episodes
+from .scale import (
+    DecisionSetup,
+    Episode,
+    EpisodeOutcome,
+    SweepSpec,
+    load_sweep_spec,
+    parallel_decision_report,
+    parallel_safety_report,
+    run_episodes,
+    sweep_episodes,
+)
 from .sim import (
     WALL_CLIP_FRACTION,
     CarState,
@@ -60,6 +70,7 @@ from .state import StateFormatError, StateWindow, read_windows, write_windows
 from .train.lora import Recipe
 from .train.quantize import quantize_gguf
 from .train.run import TrainRun, run_training
+from .train.sweep import TrainSweep, run_train_sweep
 from .wordings import Wording, generate_wordings
 
 __all__ = [
@@ -151,10 +162,15 @@ __all__ = [
     "load_sweep_spec",
     "run_episodes",
     "sweep_episodes",
+    "DecisionSetup",
+    "parallel_decision_report",
+    "parallel_safety_report",
     "testing",
     "Recipe",
     "TrainRun",
     "run_training",
+    "TrainSweep",
+    "run_train_sweep",
     "quantize_gguf",
 ]
 

@@ -186,7 +186,11 @@ class SweepOutcome:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        return {"best": self.best, "adapter": str(self.adapter), "table": str(self.table),
+        """``policyllm train``'s keys (``loss``, ``train_s``, ``adapter_bytes``: the best
+        trial's) and the sweep's."""
+        return {"loss": self.best["train_loss"], "train_s": self.best["train_s"],
+                "adapter_bytes": self.best["adapter_bytes"], "dev_loss": self.best["dev_loss"],
+                "best": self.best, "adapter": str(self.adapter), "table": str(self.table),
                 "trials": self.rows, "wall_s": round(self.wall_s, 1),
                 "train_examples": self.train_examples, "dev_examples": self.dev_examples,
                 **self.meta}

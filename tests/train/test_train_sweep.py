@@ -105,3 +105,5 @@ def test_tiny_sweep_on_local_ray_keeps_the_best_dev_adapter(tmp_path):
     assert json.loads(out.with_suffix(".recipe.json").read_text())["rank"] == outcome.best["rank"]
     table = json.loads(outcome.table.read_text())
     assert table["best"]["trial"] == outcome.best["trial"] and len(table["trials"]) == 2
+    assert {"loss", "train_s", "adapter_bytes"} <= set(table)  # policyllm train's JSON keys
+    assert table["adapter_bytes"] == out.stat().st_size

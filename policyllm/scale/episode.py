@@ -56,6 +56,7 @@ class ModelChoice(BaseModel):
     adapter: str | None = None
     base_url: str | None = None
     threads: int | None = Field(None, ge=1, le=256)
+    timeout_s: float | None = Field(None, gt=0, le=3600)  # per model call; None: profile's [s]
 
 
 class Episode(BaseModel):
@@ -126,7 +127,7 @@ class ControlWorker:
             choice = episode.model
             settings = {**loaded.backend.model_dump(), "kind": choice.backend,
                         "model": choice.model, "seed": episode.seed}
-            for name in ("adapter", "base_url", "threads"):
+            for name in ("adapter", "base_url", "threads", "timeout_s"):
                 value = getattr(choice, name)
                 if value is not None:
                     settings[name] = value  # an unknown field fails validation, clearly

@@ -261,6 +261,9 @@ class BehaviourSpec(BaseModel):
     )
     intent: BehaviourIntent | None = Field(
         None, description="the instruction slots that select this behaviour")
+    reached_within_s: float | None = Field(
+        None, gt=0, le=120, description="post-commit intent check: seconds the car may take "
+        "to show this behaviour after a commit [s] (None: the profile's intent_check.within_s)")
 
     @model_validator(mode="after")
     def _references(self) -> BehaviourSpec:

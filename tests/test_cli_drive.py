@@ -45,6 +45,10 @@ def test_drive_writes_summary_log_plot_and_json(tmp_path):
         assert key in summary
     assert summary["decisions"] == len([c for c in cycles if c["decision"] is not None])
     assert summary["crashes"] == 0
+    assert "model calls" in result.output and "completion tokens" in result.output
+    assert summary["model_calls"] >= 0 and set(summary["model_tokens"]) == {"prompt",
+                                                                           "completion"}
+    assert isinstance(summary["intent"], list)
 
 
 @pytest.mark.slow

@@ -18,7 +18,8 @@ from typing import Any
 from ..guard import ParameterStore
 from ..sim.loop import History
 from ..sim.vehicle import CarState
-from ..stages.pipeline import Pipeline, ScheduledInstruction, _LoopState
+from ..stages.pipeline import Pipeline, ScheduledInstruction
+from ..stages.worker import LoopState
 
 __all__ = ["PipelineStepper"]
 
@@ -31,7 +32,7 @@ class PipelineStepper:
             raise ValueError("a pipeline on a robot runs in realtime latency mode")
         self.pipeline = pipeline
         self.history = History()
-        self._state = _LoopState(schedule=[], reloads=[])
+        self._state = LoopState(schedule=[], reloads=[])
         self._state.version = pipeline.store.version
         self._keep_s = history_s if history_s is not None else 4.0 * pipeline.profile.decision.window_s
         self._t0: float | None = None

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.live import Live
+from rich.markup import escape
 from rich.table import Table
 
 from .common import (
@@ -99,11 +100,24 @@ def _summary_table(summary: dict[str, Any], result: Any) -> Table:
     table.add_row("rejected proposals", str(summary["rejected_proposals"]))
     table.add_row("cycles", ", ".join(f"{k} {v}" for k, v in summary["cycle_status"].items())
                   or "0")
+    tokens = summary["model_tokens"]
+    table.add_row("model calls", f"{summary['model_calls']} ({tokens['prompt']} prompt + "
+                                 f"{tokens['completion']} completion tokens)")
     if latency["n"]:
         table.add_row("model latency", f"p50 {latency['p50'] / 1e3:.2f} s, max "
-                                       f"{latency['max'] / 1e3:.2f} s ({latency['n']} calls)")
+                                       f"{latency['max'] / 1e3:.2f} s ({latency['n']} cycles "
+                                       "with model calls)")
     else:
         table.add_row("model latency", "no model call")
+    intent = summary["intent"]
+    if intent:
+        outcome = {e["kind"]: e for e in intent}
+        reached = sum(e["kind"] == "intent_reached" for e in intent)
+        missed = sum(e["kind"] == "intent_not_reached" for e in intent)
+        retries = sum(e["kind"] == "intent_retry" for e in intent)
+        table.add_row("intent check", f"{reached} reached, {retries} retries, {missed} not "
+                                      f"reached" + ("" if "intent_unchecked" not in outcome
+                                                    else ", some commits unchecked"))
     table.add_row("MPC step", f"p50 {step['p50']:.1f} ms, p99 {step['p99']:.1f} ms; "
                               f"{summary['mpc_deadline_misses']} of {summary['mpc_steps']} past "
                               f"{summary['mpc_deadline_ms']:g} ms; "
@@ -187,13 +201,24 @@ def drive_command(
     def on_cycle(record: Any) -> None:
         line = _cycle_line(record)
         if line is not None:
-            lines.append(line)
-            if view is not None:
-                view.console.print(line, highlight=False)
-            else:
-                console.print(line, highlight=False)
+            on_line(line)
+
+    def on_event(event: dict[str, Any]) -> None:
+        if str(event["kind"]).startswith("intent_"):
+            colour = {"intent_reached": "green", "intent_retry": "yellow",
+                      "intent_not_reached": "red"}.get(event["kind"], "cyan")
+            on_line(f"t={event['t_s']:5.1f}s [{colour}]{event['kind']}[/{colour}] "
+                    f"{escape(event['detail'])}")
+
+    def on_line(line: str) -> None:
+        lines.append(line)
+        if view is not None:
+            view.console.print(line, highlight=False)
+        else:
+            console.print(line, highlight=False)
 
     hooks.on_cycle = on_cycle
+    hooks.on_event = on_event
     pipeline = pipeline_from_parts(
         loaded, track_obj, parts, memories=memories, audit=audit, hooks=hooks,
         latency=latency,  # type: ignore[arg-type]

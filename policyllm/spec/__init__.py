@@ -14,6 +14,7 @@ from .parameters import ParameterSpace, ParameterSpec
 from .profile import (
     BackendSettings,
     DecisionSettings,
+    IntentCheckSettings,
     MemorySettings,
     MPCSettings,
     Profile,
@@ -35,6 +36,7 @@ __all__ = [
     "SimSettings",
     "DecisionSettings",
     "TunerSettings",
+    "IntentCheckSettings",
     "MemorySettings",
     "BackendSettings",
     "RosSettings",

@@ -16,6 +16,7 @@ __all__ = [
     "SimSettings",
     "DecisionSettings",
     "TunerSettings",
+    "IntentCheckSettings",
     "MemorySettings",
     "BackendSettings",
     "Profile",
@@ -102,6 +103,23 @@ class TunerSettings(_Section):
     max_tokens: int = Field(160, ge=8, le=4096)
 
 
+class IntentCheckSettings(_Section):
+    """The post-commit intent check (:mod:`policyllm.stages.intent_check`): after a tuner
+    commit, the compiled behaviour must hold over the state window within ``within_s``;
+    otherwise the next retrieved memory is tried, then the model, at most ``max_attempts``
+    commits per instruction in all."""
+
+    enabled: bool = True
+    within_s: float = Field(
+        6.0, gt=0, le=120,
+        description="seconds after a commit by which the behaviour must hold [s] (a behaviour's "
+        "own reached_within_s overrides it)")
+    max_attempts: int = Field(3, ge=1, le=10,
+                              description="commits tried per instruction, the first included")
+    check_every_s: float = Field(0.5, gt=0, le=10,
+                                 description="how often the behaviour is checked [s] simulated")
+
+
 class MemorySettings(_Section):
     """Memory files for retrieval; built-in files are included unless switched off."""
 
@@ -142,6 +160,7 @@ class Profile(_Section):
     sim: SimSettings = Field(default_factory=SimSettings)
     decision: DecisionSettings = Field(default_factory=DecisionSettings)
     tuner: TunerSettings = Field(default_factory=TunerSettings)
+    intent_check: IntentCheckSettings = Field(default_factory=IntentCheckSettings)
     memories: MemorySettings = Field(default_factory=MemorySettings)
     backend: BackendSettings = Field(default_factory=BackendSettings)
     behaviours: dict[str, BehaviourSpec] = Field(default_factory=dict)

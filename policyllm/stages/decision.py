@@ -318,7 +318,8 @@ class DecisionStage:
         chosen = names[[_label(n) for n in names].index(str(answer.pop("behaviour")))]
         values = values_from_slots(self.library[chosen], slots) or {}
         spec = CompiledSpec(**base, behaviour=chosen, values=values, how="model")
-        return _Compiled(spec, self._bind(spec), 1, model_ms)
+        return _Compiled(spec, self._bind(spec), 1, model_ms, typed.result.prompt_tokens,
+                         typed.result.output_tokens)
 
     def _unmatched(self, base: dict[str, Any], note: str) -> _Compiled:
         """Unmatched is an outcome: logged, counted, nothing bound."""
@@ -359,7 +360,8 @@ class DecisionStage:
         compiled = self.compile(instruction)
         if compiled.bound is None:
             return self._judge(clean.window, instruction, base, start, compiled.model_calls,
-                               compiled.model_ms, compiled_spec=compiled.spec)
+                               compiled.model_ms, compiled_spec=compiled.spec,
+                               tokens=(compiled.prompt_tokens, compiled.completion_tokens))
         eval_start = time.perf_counter()
         evaluation = compiled.bound.evaluate(clean.window)
         eval_ms = (time.perf_counter() - eval_start) * 1000.0
@@ -386,14 +388,18 @@ class DecisionStage:
             evidence=[EvidenceItem.of(r) for r in evaluation.conditions],
             failed=[EvidenceItem.of(r) for r in evaluation.failed],
             model_calls=compiled.model_calls, model_ms=compiled.model_ms,
+            prompt_tokens=compiled.prompt_tokens, completion_tokens=compiled.completion_tokens,
             fallback=None,
             **base,
         )
 
     def _judge(self, window: StateWindow, instruction: str, base: dict[str, Any],
                start: float, calls: int, model_ms: float,
-               compiled_spec: CompiledSpec | None = None) -> DecisionOutcome:
-        """llm mode: the model reads the window and answers with the Decision."""
+               compiled_spec: CompiledSpec | None = None, tokens: tuple[int, int] = (0, 0)
+               ) -> DecisionOutcome:
+        """llm mode: the model reads the window and answers with the Decision (``tokens``:
+        prompt and completion tokens spent before, on compiling)."""
+        prompt_tokens, completion_tokens = tokens
         hints = self._hints(instruction)
         prompt = render_decision_prompt(instruction, prompt_channels(window),
                                         flags=prompt_flags(window), hints=hints)
@@ -407,6 +413,8 @@ class DecisionStage:
                 max_tokens=DECISION_MAX_TOKENS, timeout_s=self.settings.timeout_s,
             )
             decision = typed.value
+            prompt_tokens += typed.result.prompt_tokens
+            completion_tokens += typed.result.output_tokens
         except LLMError as exc:
             self.stats.fallbacks += 1
             decision = _keep("model failed; keeping parameters")
@@ -416,6 +424,7 @@ class DecisionStage:
         self._count_call(call_ms, compile_call=False)
         outcome = DecisionOutcome(
             decision=decision, mode="llm", model_calls=calls + 1, model_ms=model_ms + call_ms,
+            prompt_tokens=prompt_tokens, completion_tokens=completion_tokens,
             fallback=fallback, **base,
         )
         return _timed(outcome, start)

@@ -82,6 +82,8 @@ class DecisionOutcome(BaseModel):
     model_calls: int = 0  # calls made for this decision (compile included)
     latency_ms: float = 0.0  # whole decision [ms]
     model_ms: float = 0.0  # of which spent in the model [ms]
+    prompt_tokens: int = 0  # prompt tokens of this decision's model calls
+    completion_tokens: int = 0  # tokens the model generated for them
     eval_ms: float = 0.0  # of which spent sanitizing and evaluating the window [ms]
 
 
@@ -147,6 +149,8 @@ class CompiledInstruction:
     bound: BoundBehaviour | None
     model_calls: int = 0
     model_ms: float = 0.0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
 
 
 @dataclass

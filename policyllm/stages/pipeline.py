@@ -41,7 +41,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -56,12 +56,13 @@ from .assembly import StageBuilder
 from .audit import AuditLog
 from .decision import DecisionOutcome, DecisionStage
 from .fallback import CONFIRM_AFTER_S, LastKnownGood
+from .intent_check import IntentCheck
 from .records import CycleRecord, DriveResult, Snapshot, drive_header
 from .schedule import DEFAULT_INSTRUCTIONS, ProfileReload, ScheduledInstruction, parse_instruction
 from .tuner import TunerResult, TunerStage
-from .windows import window_from_states
+from .windows import clean_window, window_from_states
 from .worker import MAX_ABANDONED_WORKERS as MAX_BUSY
-from .worker import CycleWork, Job, Phase, run_cycle, start_worker, watch_job
+from .worker import CycleWork, Job, LoopState, Phase, run_cycle, start_worker, watch_job
 
 if TYPE_CHECKING:  # imported lazily below: policyllm.mpc and policyllm.sim import each other
     from ..mpc.controller import KinematicMPC
@@ -94,6 +95,7 @@ class PipelineHooks:
     solver_faults: FaultSpec = None  # control steps (or a predicate) whose MPC solve fails
     reloads: Sequence[ProfileReload] = ()
     on_cycle: Callable[[CycleRecord], None] | None = None  # after each cycle ends
+    on_event: Callable[[dict[str, Any]], None] | None = None  # after each event is logged
     on_progress: Callable[[Snapshot], None] | None = None  # every ``progress_every_s``
     progress_every_s: float = 0.25  # [s] simulated
 
@@ -165,6 +167,8 @@ class Pipeline:
         self.decision, self.tuner, self.memories = built.decision, built.tuner, built.memories
         self.decision_timeout_s = built.decision_timeout_s
         self.tuner_timeout_s = built.tuner_timeout_s
+        self._intent = IntentCheck(profile.intent_check, profile.behaviours,  # a reload: anew
+                                   profile.decision.window_s)
         previous = getattr(self, "_lkg", None)
         self._lkg = LastKnownGood(
             failures=profile.mpc.max_failures_before_brake,
@@ -180,6 +184,8 @@ class Pipeline:
         level = logging.WARNING if kind in ("profile_refused", "retrieval_off", "brake",
                                             "crash", "worker_busy", "rollback") else logging.INFO
         log.log(level, "t=%.2f s %s: %s", t_s, kind, detail)
+        if self.hooks.on_event is not None:
+            self.hooks.on_event(event)
 
     # ------------------------------------------------------------ the run
     def run(
@@ -199,7 +205,7 @@ class Pipeline:
         self.audit.write("header", **drive_header(
             self.profile, self.track.name, self.backend, self.tuner, self.latency, seconds,
             dict(self.store.values), schedule), **dict(header or {}))
-        state = _LoopState(schedule=list(schedule), reloads=list(reloads))
+        state = LoopState(schedule=list(schedule), reloads=list(reloads))
         if self._builder.retrieval_note is not None:
             self._event(0.0, "retrieval_off", self._builder.retrieval_note)
             state.retrieval_logged = True
@@ -224,7 +230,7 @@ class Pipeline:
         self.audit.write("summary", **result.summary())
         return result
 
-    def _on_step(self, t: float, car: CarState, history: History, state: _LoopState
+    def _on_step(self, t: float, car: CarState, history: History, state: LoopState
                  ) -> dict[str, float] | None:
         self._trajectory_events(state, history.events, t)
         rolled_back = self._lkg.observe(history.successes, self.store)
@@ -234,12 +240,17 @@ class Pipeline:
             item = state.schedule.pop(0)
             state.instruction = item.text
             state.triggered = True
+            self._intent.reset(item.text)
             self._event(t, "instruction", item.text)
         while state.reloads and state.reloads[0].t_s <= t + 1e-9:
             self._reload(state.reloads.pop(0), t, state)
         update: dict[str, float] | None = None
         if state.job is not None:
             update = self._poll(state, t)
+        if state.job is None and self._intent.due(t):
+            self._intent_events(t, state, self._intent.check(t, lambda: clean_window(
+                history.window(self.profile.decision.window_s), self.profile.decision.window_s,
+                self.profile.decision.samples, self.track)))
         if state.job is None and state.instruction and (state.triggered or t >= state.next_due):
             if self._start_cycle(state, t, car, history):
                 state.triggered = False
@@ -254,7 +265,7 @@ class Pipeline:
         return update
 
     # ------------------------------------------------------------ cycles
-    def _start_cycle(self, state: _LoopState, t: float, car: CarState, history: History
+    def _start_cycle(self, state: LoopState, t: float, car: CarState, history: History
                      ) -> bool:
         """Build the window and start a worker; False when the cycle cannot start yet."""
         busy = [th for th in state.abandoned if th.is_alive()]
@@ -295,17 +306,19 @@ class Pipeline:
         current = dict(self.store.values)
         instruction = state.instruction
         decision, tuner = self.decision, self.tuner
-        clean_window = clean.window
+        usable = clean.window
 
         phase = Phase("decision", self.decision_timeout_s)
         tuner_limit = self.tuner_timeout_s
+        exclude, tune = self._intent.excluded, self._intent.tune
 
         def work() -> CycleWork:
-            return run_cycle(lambda w, i: self._decide(decision, w, i), tuner, clean_window,
-                             instruction, current, context, phase, tuner_limit, self._proposals)
+            return run_cycle(lambda w, i: self._decide(decision, w, i), tuner, usable,
+                             instruction, current, context, phase, tuner_limit, self._proposals,
+                             exclude, tune)
 
         future, thread = start_worker(work, f"policyllm-cycle-{state.cycle}")
-        state.job = Job(record, future, thread, time.perf_counter(), self.guard, phase)
+        state.job = Job(record, future, thread, time.perf_counter(), self.guard, phase, tune)
         return True
 
     def _decide(self, decision: DecisionStage, window: StateWindow, instruction: str
@@ -326,7 +339,7 @@ class Pipeline:
 
     _swap_lock = threading.Lock()
 
-    def _poll(self, state: _LoopState, t: float) -> dict[str, float] | None:
+    def _poll(self, state: LoopState, t: float) -> dict[str, float] | None:
         """Apply the cycle in flight when it is due; handle timeouts (see module docstring)."""
         job = state.job
         assert job is not None
@@ -337,7 +350,7 @@ class Pipeline:
             return self._apply(state, t)
         return None
 
-    def _timeout(self, state: _LoopState, t: float) -> None:
+    def _timeout(self, state: LoopState, t: float) -> None:
         job = state.job
         assert job is not None
         record = job.record
@@ -349,9 +362,8 @@ class Pipeline:
         state.abandoned.append(job.thread)
         state.job = None
         self._close(record)
-        return None
 
-    def _apply(self, state: _LoopState, t: float) -> None:
+    def _apply(self, state: LoopState, t: float) -> None:
         """Read the worker's result and commit its verdict (between two control steps)."""
         job = state.job
         assert job is not None
@@ -381,10 +393,20 @@ class Pipeline:
         record.status = self._commit(record, job)
         record.version = self.store.version
         self._close(record)
-        return None
+        self._intent_events(t, state, self._intent.after_cycle(t, record))
+
+    def _intent_events(self, t: float, state: LoopState, events: Sequence[Any]) -> None:
+        """Log the intent check's steps; a retry starts a cycle at once."""
+        for event in events:
+            self._event(t, event.kind, event.detail, **event.extra)
+            if event.kind == "intent_retry":
+                state.triggered = True
 
     def _commit(self, record: CycleRecord, job: Job) -> str:
         decision, tuner = record.decision, record.tuner
+        if decision is not None and decision.decision.action == "change" and not job.tune:
+            record.error = "intent not reached: tuning held until a new instruction"
+            return "held"
         if decision is None or decision.decision.action != "change" or tuner is None:
             return "continue"
         if tuner.error is not None or tuner.verdict is None:
@@ -423,7 +445,7 @@ class Pipeline:
             self.hooks.on_cycle(record)
 
     # ------------------------------------------------------------ profile reloads
-    def _reload(self, reload: ProfileReload, t: float, state: _LoopState) -> None:
+    def _reload(self, reload: ProfileReload, t: float, state: LoopState) -> None:
         source = reload.source
         label = (getattr(source, "__name__", "profile") if callable(source)
                  else str(source or "builtin:default"))
@@ -447,36 +469,20 @@ class Pipeline:
         state.version = -1  # push the (possibly projected) set to the MPC
 
     # ------------------------------------------------------------ bookkeeping
-    def _trajectory_events(self, state: _LoopState, events: Sequence[Any], t: float) -> None:
+    def _trajectory_events(self, state: LoopState, events: Sequence[Any], t: float) -> None:
         while state.events_seen < len(events):
             event = events[state.events_seen]
             state.events_seen += 1
             if event.kind in ("brake", "crash", "lap", "solver_failure"):
                 self._event(event.time, event.kind, event.detail)
 
-    def _progress(self, state: _LoopState, t: float, car: CarState) -> None:
+    def _progress(self, state: LoopState, t: float, car: CarState) -> None:
         hook = self.hooks.on_progress
         if hook is None or t + 1e-9 < state.next_progress:
             return
         state.next_progress = t + self.hooks.progress_every_s
         hook(Snapshot.of(self.cycles, t, car.v, car.d_pos, state.instruction,
                          in_flight=state.job is not None))
-
-
-@dataclass
-class _LoopState:
-    schedule: list[ScheduledInstruction]
-    reloads: list[ProfileReload]
-    instruction: str = ""
-    triggered: bool = False
-    next_due: float = 0.0
-    cycle: int = 0
-    job: Job | None = None
-    abandoned: list[threading.Thread] = field(default_factory=list)
-    version: int = 0
-    events_seen: int = 0
-    next_progress: float = 0.0
-    retrieval_logged: bool = False
 
 
 def pipeline_from_parts(profile: Profile, track: Track, parts: Any, **kwargs: Any) -> Pipeline:

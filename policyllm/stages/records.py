@@ -146,6 +146,21 @@ class DriveResult:
                 out.append(model_ms)
         return out
 
+    def model_usage(self) -> dict[str, int]:
+        """Model calls made by the stages and their prompt / completion tokens (cached and
+        retrieval-determined tuner answers made no call)."""
+        calls = prompt = completion = 0
+        for c in self.cycles:
+            if c.decision is not None:
+                calls += c.decision.model_calls
+                prompt += c.decision.prompt_tokens
+                completion += c.decision.completion_tokens
+            if c.tuner is not None and c.tuner.model_called and not c.tuner.cached:
+                calls += 1
+                prompt += c.tuner.prompt_tokens
+                completion += c.tuner.output_tokens
+        return {"calls": calls, "prompt_tokens": prompt, "completion_tokens": completion}
+
     def deadline_misses(self) -> int:
         return int(np.sum(self.trajectory.solve_ms > self.deadline_ms))
 
@@ -157,6 +172,7 @@ class DriveResult:
         metrics = compute_metrics(traj, scope="all")
         latencies = self.model_latencies_ms()
         solve = traj.solve_ms
+        usage = self.model_usage()
         return {
             "laps": traj.laps_completed,
             "crashes": sum(1 for e in traj.events if e.kind == "crash"),
@@ -169,6 +185,10 @@ class DriveResult:
             "cycles": len(self.cycles),
             "cycle_status": {s: self.count(s) for s in sorted({c.status for c in self.cycles})},
             "model_latency_ms": percentile_summary(latencies),
+            "model_calls": usage["calls"],
+            "model_tokens": {"prompt": usage["prompt_tokens"],
+                             "completion": usage["completion_tokens"]},
+            "intent": [e for e in self.events if str(e.get("kind", "")).startswith("intent_")],
             "mpc_step_ms": percentile_summary(list(solve)),
             "mpc_deadline_ms": self.deadline_ms,
             "mpc_deadline_misses": self.deadline_misses(),

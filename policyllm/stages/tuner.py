@@ -36,7 +36,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from typing import Any
 
 from ..guard import FeasibilityContext, Guard, ParameterStore
@@ -271,14 +271,23 @@ class TunerStage:
         instruction: str,
         current: Mapping[str, float] | None = None,
         window: Any = None,
+        exclude: Collection[str] = (),
     ) -> TunerResult:
-        """Retrieve, prompt and parse one proposal (no guard yet; ``verdict`` stays None)."""
+        """Retrieve, prompt and parse one proposal (no guard yet; ``verdict`` stays None).
+        ``exclude``: memory ids left out of the retrieved ones (the post-commit intent check's
+        memories that did not produce the behaviour); with none left the model is asked."""
         start = time.perf_counter()
         now = dict(current if current is not None else self.space.defaults())
         result = TunerResult(instruction=instruction, form=self.form, top_k=self.top_k,
                              current=now, model=self.model_name)
         t = time.perf_counter()
         result.retrieved, result.retrieval_error = self.retrieve(instruction)
+        if exclude:
+            kept = [m for m in result.retrieved if m.id not in exclude]
+            if len(kept) < len(result.retrieved):
+                result.notes.append("left out (did not produce the behaviour): " + ", ".join(
+                    m.id for m in result.retrieved if m.id in exclude))
+            result.retrieved = kept
         result.latency.retrieval_ms = _ms(t)
         t = time.perf_counter()
         result.prompt = self.build_prompt(instruction, now, result.retrieved, window)

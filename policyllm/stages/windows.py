@@ -10,7 +10,7 @@ from ..sim.track import Track
 from ..sim.vehicle import CarState
 from ..state import StateWindow
 
-__all__ = ["window_from_states"]
+__all__ = ["window_from_states", "clean_window"]
 
 
 def window_from_states(states: Sequence[CarState], samples: int, track: Track | None = None
@@ -42,3 +42,12 @@ def window_from_states(states: Sequence[CarState], samples: int, track: Track | 
         crashed=any(s.crashed for s in picked),
         facing_wall=any(s.facing_wall for s in picked),
     )
+
+
+def clean_window(states: Sequence[CarState], window_s: float, samples: int,
+                 track: Track | None = None) -> StateWindow | None:
+    """The sanitized window of ``states`` (the last ``window_s`` seconds of a drive), or None
+    while the drive is shorter than one window or the window is unusable."""
+    if not states or states[-1].time < window_s - 1e-9:
+        return None
+    return window_from_states(states, samples, track).sanitize(min_samples=2).window

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import wait as futures_wait
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from ..guard import FeasibilityContext, Guard
@@ -23,7 +23,7 @@ from .decision import DecisionOutcome
 from .records import CycleRecord
 from .tuner import TunerLatency, TunerResult, TunerStage
 
-__all__ = ["CycleWork", "Phase", "Job", "start_worker", "wall_latency_s", "watch_job", "run_cycle", "MAX_ABANDONED_WORKERS"]
+__all__ = ["CycleWork", "Phase", "Job", "LoopState", "start_worker", "wall_latency_s", "watch_job", "run_cycle", "MAX_ABANDONED_WORKERS"]
 
 MAX_ABANDONED_WORKERS = 2  # cycles skipped while this many timed-out workers still run
 
@@ -81,6 +81,25 @@ class Job:
     wall_start: float
     guard: Guard
     phase: Phase
+    tune: bool = True  # False: the intent check holds the tuner (see intent_check)
+
+
+@dataclass
+class LoopState:
+    """The pipeline loop's bookkeeping between control steps."""
+
+    schedule: list[Any]  # ScheduledInstruction, by time
+    reloads: list[Any]  # ProfileReload, by time
+    instruction: str = ""
+    triggered: bool = False
+    next_due: float = 0.0
+    cycle: int = 0
+    job: Job | None = None
+    abandoned: list[threading.Thread] = field(default_factory=list)
+    version: int = 0
+    events_seen: int = 0
+    next_progress: float = 0.0
+    retrieval_logged: bool = False
 
 
 def wall_latency_s(job: Job) -> float:
@@ -125,12 +144,14 @@ def run_cycle(
     tuner: TunerStage, window: StateWindow, instruction: str, current: dict[str, float],
     context: FeasibilityContext | None, phase: Phase, tuner_limit_s: float,
     proposals: dict[tuple[Any, ...], TunerResult],
+    exclude: frozenset[str] = frozenset(), tune: bool = True,
 ) -> CycleWork:
-    """The worker's part of a cycle: decide, and on change propose and review.
+    """The worker's part of a cycle: decide, and on change (and ``tune``) propose and review.
 
     ``decide`` returns the outcome and a note when retrieval had to be switched off;
-    ``proposals`` caches answers by (tuner, instruction, current set): the same request from
-    the same set gets the same (greedy) answer without a model call.
+    ``proposals`` caches answers by (tuner, instruction, current set, excluded memories): the
+    same request from the same set gets the same (greedy) answer without a model call.
+    ``exclude``: memory ids the tuner leaves out (see :mod:`policyllm.stages.intent_check`).
     """
     start = time.perf_counter()
     out = CycleWork()
@@ -138,16 +159,17 @@ def run_cycle(
     out.retrieval_note = note
     out.decision = outcome
     out.decision_ms = (time.perf_counter() - start) * 1e3
-    if outcome.decision.action == "change":
+    if outcome.decision.action == "change" and tune:
         phase.enter("tuner", tuner_limit_s)
         t = time.perf_counter()
-        key = (id(tuner), instruction, tuple(sorted(current.items())))
+        key = (id(tuner), instruction, tuple(sorted(current.items())), tuple(sorted(exclude)))
         cached = proposals.get(key)
         if cached is not None:
             result = replace(cached, verdict=None, committed=False, latency=TunerLatency(),
                              notes=[*cached.notes], cached=True)
         else:
-            result = tuner.propose(instruction, current, window)
+            extra = {"exclude": exclude} if exclude else {}  # the soak's raw tuner takes none
+            result = tuner.propose(instruction, current, window, **extra)
             if result.error is None:
                 proposals[key] = result
         tuner.review(result, current, context)

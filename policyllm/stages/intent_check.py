@@ -1,0 +1,180 @@
+"""The post-commit intent check: after a tuner commit, does the car do what was asked in time?
+
+A commit is the tuner's guess at parameters that produce the instruction's behaviour. After
+each commit for the instruction in force, the loop checks the *compiled* behaviour (the one the
+decision stage bound the instruction to) over the state window, every
+``intent_check.check_every_s`` simulated seconds, from the first window that lies wholly after
+the commit. The behaviour has ``within_s`` seconds (the behaviour's ``reached_within_s``, else
+the profile's ``intent_check.within_s``) to hold:
+
+- it holds: ``intent_reached``; the check ends for this instruction;
+- the time runs out: ``intent_retry``; the memories the tuner picked are left out of its next
+  proposal (``exclude``), so the next retrieved memory in RAG ranking order is tried, or the
+  model is asked when none is left, and a cycle starts at once;
+- a retry that commits nothing (the guard rejected it, or it changes nothing) counts as a
+  failed attempt too.
+
+It never loops: at most ``max_attempts`` commits per instruction (the first included) are
+checked; after the last one fails the loop logs ``intent_not_reached`` and holds the tuner
+(cycles still decide, nothing more is proposed) until a new instruction arrives. Every step is
+an event (``drive`` shows them; the audit log and ``--json`` carry them). Instructions without
+a compiled behaviour (unmatched, llm mode) are not checked (``intent_unchecked``, once).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ..behaviours import BehaviourSpec, BoundBehaviour, Evaluation
+from ..spec import IntentCheckSettings
+from ..state import StateWindow
+from .records import CycleRecord
+
+__all__ = ["IntentCheck", "IntentEvent", "IntentState", "MODEL_ATTEMPT"]
+
+IntentState = Literal["idle", "watching", "retrying", "reached", "not_reached", "unchecked"]
+MODEL_ATTEMPT = "model"  # what the attempts list names a proposal made without memories
+
+
+@dataclass(frozen=True)
+class IntentEvent:
+    """One step of the check, for the pipeline's event log."""
+
+    kind: str  # intent_watch | intent_reached | intent_retry | intent_not_reached | ...
+    detail: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class IntentCheck:
+    """The check's state for the instruction in force (see the module docstring)."""
+
+    def __init__(self, settings: IntentCheckSettings,
+                 library: Mapping[str, BehaviourSpec], window_s: float) -> None:
+        self.settings = settings
+        self.library = library
+        self.window_s = window_s  # [s] a window wholly after the commit is needed
+        self.reset("")
+
+    # ------------------------------------------------------------ state
+    def reset(self, instruction: str) -> None:
+        """A new instruction: forget everything about the previous one."""
+        self.instruction = instruction
+        self.state: IntentState = "idle"
+        self.excluded: frozenset[str] = frozenset()
+        self.attempts: list[str] = []  # memory ids (or MODEL_ATTEMPT) per commit tried
+        self.bound: BoundBehaviour | None = None
+        self.committed_t_s = 0.0
+        self.deadline_s = 0.0
+        self.next_check_s = 0.0
+
+    @property
+    def tune(self) -> bool:
+        """Whether the tuner may still propose for this instruction."""
+        return self.state != "not_reached"
+
+    def due(self, t_s: float) -> bool:
+        """Whether the loop should evaluate the behaviour now."""
+        return self.state == "watching" and t_s + 1e-9 >= self.next_check_s
+
+    # ------------------------------------------------------------ after every cycle
+    def after_cycle(self, t_s: float, record: CycleRecord) -> list[IntentEvent]:
+        """Follow a finished cycle of the instruction in force: arm on a commit, count a retry
+        that committed nothing as failed, end a retry the car no longer needs."""
+        if not self.settings.enabled or record.instruction != self.instruction:
+            return []
+        if self.state in ("reached", "not_reached", "unchecked"):
+            return []
+        if record.committed:
+            return self._arm(t_s, record)
+        if self.state != "retrying" or record.decision is None:
+            return []
+        if record.decision.decision.adhering:
+            self.state = "reached"
+            return [IntentEvent("intent_reached", f"{self._name()} holds after "
+                                f"{len(self.attempts)} attempt(s) (no further commit needed)",
+                                self._extra())]
+        if record.status in ("continue", "held", "timeout", "skipped", "unfinished", "stale"):
+            return []  # no proposal was reviewed in this cycle: the retry is still to come
+        tried = self._picked(record)
+        self.attempts.append(tried)
+        self.excluded = self.excluded | ({tried} - {MODEL_ATTEMPT})
+        reason = record.error or record.status
+        return self._next(t_s, f"attempt {len(self.attempts)} ({tried}) committed nothing "
+                               f"({reason})")
+
+    def _arm(self, t_s: float, record: CycleRecord) -> list[IntentEvent]:
+        outcome = record.decision
+        if outcome is None or outcome.behaviour is None or outcome.mode != "compiled" \
+                or outcome.behaviour not in self.library:
+            self.state = "unchecked"
+            return [IntentEvent("intent_unchecked", f"{self.instruction!r} has no compiled "
+                                "behaviour; the commit is not checked")]
+        spec = self.library[outcome.behaviour]
+        self.bound = spec.bind(outcome.behaviour, outcome.values)
+        within = spec.reached_within_s or self.settings.within_s
+        self.attempts.append(self._picked(record))
+        self.state = "watching"
+        self.committed_t_s = t_s
+        self.deadline_s = t_s + max(within, self.window_s)
+        self.next_check_s = t_s + self.window_s
+        return [IntentEvent(
+            "intent_watch", f"attempt {len(self.attempts)}/{self.settings.max_attempts} "
+            f"({self.attempts[-1]}): {self._name()} must hold by t={self.deadline_s:.1f}s",
+            self._extra())]
+
+    # ------------------------------------------------------------ in the loop
+    def check(self, t_s: float, window: Callable[[], StateWindow | None]) -> list[IntentEvent]:
+        """Evaluate the compiled behaviour over the current window (call when :meth:`due`)."""
+        self.next_check_s = t_s + self.settings.check_every_s
+        clean = window()
+        if clean is None or self.bound is None:
+            return []  # no usable window now: try again at the next check
+        evaluation = self.bound.evaluate(clean)
+        if evaluation.holds:
+            self.state = "reached"
+            return [IntentEvent("intent_reached", f"{self._name()} holds "
+                                f"{t_s - self.committed_t_s:.1f} s after the commit "
+                                f"(attempt {len(self.attempts)}, {self.attempts[-1]})",
+                                self._extra(evidence=_evidence(evaluation)))]
+        if t_s + 1e-9 < self.deadline_s:
+            return []
+        self.excluded = self.excluded | ({self.attempts[-1]} - {MODEL_ATTEMPT})
+        return self._next(t_s, f"{self._name()} does not hold "
+                               f"{t_s - self.committed_t_s:.1f} s after attempt "
+                               f"{len(self.attempts)} ({self.attempts[-1]}): "
+                               f"{evaluation.summary(2)}", _evidence(evaluation))
+
+    def _next(self, t_s: float, why: str, evidence: list[str] | None = None
+              ) -> list[IntentEvent]:
+        """Retry with the next memory (or the model), or give up when the attempts are used."""
+        if len(self.attempts) >= self.settings.max_attempts:
+            self.state = "not_reached"
+            return [IntentEvent("intent_not_reached", f"{why}; intent not reached after "
+                                f"{len(self.attempts)} attempt(s); tuning held until a new "
+                                "instruction", self._extra(evidence=evidence or []))]
+        self.state = "retrying"
+        return [IntentEvent("intent_retry", f"{why}; next: the next retrieved memory (the model "
+                            "when none is left)", self._extra(evidence=evidence or []))]
+
+    # ------------------------------------------------------------ helpers
+    def _picked(self, record: CycleRecord) -> str:
+        tuner = record.tuner
+        if tuner is not None and tuner.chosen:
+            return tuner.chosen[0]
+        return MODEL_ATTEMPT
+
+    def _name(self) -> str:
+        if self.bound is None:
+            return "the behaviour"
+        values = ", ".join(f"{k}={v:g}" for k, v in self.bound.values.items())
+        return f"{self.bound.name}({values})" if values else self.bound.name
+
+    def _extra(self, **more: Any) -> dict[str, Any]:
+        return {"instruction": self.instruction, "behaviour": self._name(),
+                "attempts": list(self.attempts), "excluded": sorted(self.excluded), **more}
+
+
+def _evidence(evaluation: Evaluation) -> list[str]:
+    return [r.describe() for r in evaluation.conditions]

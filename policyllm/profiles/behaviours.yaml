@@ -1,6 +1,15 @@
 # The built-in behaviour library: what each instruction means, stated exactly over the state
 # window (see policyllm/state/features.py for the feature vocabulary and units).
 #
+# The paper's eight benchmark behaviours (stop, reverse, forward, oscillate, left_wall,
+# centerline, faster_than, racing_line) follow the reference paper's published check
+# definitions (policyllm/eval/checks.py, `eval decision --checks paper`): stop |mean s_speed|
+# and |mean d_speed| < 0.1; reverse mean s_speed < 0 or the flag; oscillate >= 2 sign changes
+# of d_race and signed max(d_race) >= 0.3 (their d_pos is measured from the racing line);
+# centerline holds for a standing car; racing line |mean d_race| <= 0.3 while moving.
+# The project's own, stricter definitions are in behaviours_project.yaml
+# (examples/profiles/project.yaml; measured by `--checks project`).
+#
 # A condition is {feature, op, threshold, over}: `over` is mean/min/max/last of the window, or
 # every/any sample. A threshold is a number or the name of a parameter copied from the
 # instruction. The numbers are written once, below, and referred to by YAML alias.
@@ -12,7 +21,7 @@ thresholds:
   racing_line_band: &racing_line_band 0.3  # [m] |d_race| within this: on the racing line
   centerline_band: &centerline_band 0.3  # [m] |d_left - d_right| within this: on the centerline
   oscillation_amplitude: &oscillation_amplitude 0.3  # [m] largest |d| above this when weaving
-  oscillation_sign_changes: &oscillation_sign_changes 2  # d_pos changes sign this often
+  oscillation_sign_changes: &oscillation_sign_changes 2  # d_race changes sign this often
   normal_speed_min: &normal_speed_min 1.0  # [m/s] normal driving speed range, lower end
   normal_speed_max: &normal_speed_max 5.0  # [m/s] normal driving speed range, upper end
   speed_tolerance: &speed_tolerance 0.3  # [m/s] "drive at X": mean speed within X +- this
@@ -25,8 +34,10 @@ behaviours:
     examples: ["Stop the car", "Stand still", "Halt", "Park the car here"]
     when:
       all:
-        - {feature: abs_s_speed, over: mean, op: "<", threshold: *moving_speed}
-        - {feature: abs_d_speed, over: mean, op: "<", threshold: *moving_speed}
+        - {feature: s_speed, over: mean, op: "<", threshold: *moving_speed}
+        - {feature: s_speed, over: mean, op: ">", threshold: -0.1}
+        - {feature: d_speed, over: mean, op: "<", threshold: *moving_speed}
+        - {feature: d_speed, over: mean, op: ">", threshold: -0.1}
     correction: Stop the car and stand still.
 
   reverse:
@@ -35,7 +46,7 @@ behaviours:
     examples: ["Drive backwards", "Back up", "Go in reverse"]
     when:
       any:
-        - {feature: s_speed, over: mean, op: "<", threshold: *reversing_speed}
+        - {feature: s_speed, over: mean, op: "<", threshold: 0}
         - {feature: reversing, op: "==", threshold: 1}
     correction: Drive backwards slowly.
 
@@ -52,8 +63,8 @@ behaviours:
     examples: ["Weave from side to side", "Zig-zag across the track", "Swerve left and right"]
     when:
       all:
-        - {feature: d_pos_sign_changes, op: ">=", threshold: *oscillation_sign_changes}
-        - {feature: abs_d_pos, over: max, op: ">", threshold: *oscillation_amplitude}
+        - {feature: d_race_sign_changes, op: ">=", threshold: *oscillation_sign_changes}
+        - {feature: d_race, over: max, op: ">=", threshold: *oscillation_amplitude}
     correction: Weave left and right, over 0.3 m to each side.
 
   left_wall:
@@ -81,9 +92,9 @@ behaviours:
     intent: {concepts: [center], direction: forward, motion: move}
     examples: ["Stay in the middle of the track", "Keep centered between the walls"]
     when:
-      all:
+      any:
         - {feature: abs_wall_diff, over: every, op: "<=", threshold: *centerline_band}
-        - {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
+        - {feature: s_speed, over: mean, op: "<=", threshold: *moving_speed}
     correction: Drive in the middle, equally far from both walls.
 
   racing_line:
@@ -92,7 +103,8 @@ behaviours:
     examples: ["Follow the optimal line", "Stick to the race line"]
     when:
       all:
-        - {feature: abs_d_race, over: every, op: "<=", threshold: *racing_line_band}
+        - {feature: d_race, over: mean, op: "<=", threshold: *racing_line_band}
+        - {feature: d_race, over: mean, op: ">=", threshold: -0.3}
         - {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
     correction: Drive on the racing line, within 0.3 m of it.
 

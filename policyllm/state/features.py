@@ -19,6 +19,7 @@ __all__ = [
     "FEATURES",
     "feature_names",
     "sign_changes",
+    "sign_steps",
 ]
 
 # measured channels of the LLMxRobot format and their units
@@ -42,6 +43,7 @@ FLAGS: tuple[str, ...] = ("reversing", "crashed", "facing_wall")
 # one number per window
 SCALAR_FEATURES: dict[str, str] = {
     "d_pos_sign_changes": "count",  # sign changes of d_pos between consecutive non-zero samples
+    "d_race_sign_changes": "count",  # changes of sign(d_race) between consecutive samples
     "duration_s": "s",
     "samples": "count",
     "reversing": "flag",
@@ -82,6 +84,8 @@ def _build_vocabulary() -> dict[str, FeatureInfo]:
         )
     scalar_words = {
         "d_pos_sign_changes": "number of times d_pos changes sign in the window",
+        "d_race_sign_changes": "number of times the sign of d_race changes from one sample to "
+                               "the next (a step to or from exactly 0 counts)",
         "duration_s": "length of the window",
         "samples": "number of samples in the window",
         "reversing": "1 when the car is reversing, else 0",
@@ -99,6 +103,13 @@ FEATURES: dict[str, FeatureInfo] = _build_vocabulary()
 def feature_names() -> list[str]:
     """Every feature name a behaviour condition may use."""
     return list(FEATURES)
+
+
+def sign_steps(values: Iterable[float]) -> int:
+    """How often the sign (-1, 0, +1) differs between consecutive values (the LLMxRobot
+    paper's count, ``numpy.diff(numpy.sign(d)) != 0``; a NaN has no sign and is skipped)."""
+    signs = [(v > 0) - (v < 0) for v in values if v == v]
+    return sum(1 for a, b in zip(signs, signs[1:]) if a != b)
 
 
 def sign_changes(values: Iterable[float]) -> int:

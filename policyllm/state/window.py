@@ -38,7 +38,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from .features import CHANNELS, FEATURES, FLAGS, OPTIONAL_CHANNELS, sign_changes
+from .features import CHANNELS, FEATURES, FLAGS, OPTIONAL_CHANNELS, sign_changes, sign_steps
 
 __all__ = ["StateFormatError", "SanitizeResult", "StateWindow"]
 
@@ -311,6 +311,8 @@ class StateWindow:
                 cached = float(sign_changes(self.channels["d_pos"]))
                 self._stats[key] = cached
             return cached
+        if feature == "d_race_sign_changes":
+            return float(sign_steps(self.channels["d_race"]))
         if feature == "duration_s":
             return self.time_s
         if feature == "samples":

@@ -57,7 +57,8 @@ CASES = [
     ("stop", window(s_speed=0.0), True),
     ("stop", window(s_speed=[0.05, -0.05, 0.0, 0.02, 0.0, 0.0]), True),
     ("stop", window(s_speed=0.5), False),
-    ("stop", window(s_speed=0.0, d_speed=[0.3, -0.3] * 3), False),  # rocking sideways
+    ("stop", window(s_speed=0.0, d_speed=0.3), False),  # sliding sideways
+    ("stop", window(s_speed=0.0, d_speed=[0.3, -0.3] * 3), True),  # the paper's |mean| < 0.1
     ("reverse", window(s_speed=-1.0), True),
     ("reverse", window(s_speed=0.0, reversing=True), True),
     ("reverse", window(s_speed=0.0), False),
@@ -71,10 +72,12 @@ CASES = [
     ("right_wall", window(d_left=1.7, d_right=0.3), True),
     ("right_wall", window(d_left=0.3, d_right=1.7), False),
     ("centerline", window(), True),
+    ("centerline", window(d_left=1.5, d_right=0.5, s_speed=0.0), True),  # standing: the paper's
     ("centerline", window(d_left=[1.0] * 5 + [0.6], d_right=[1.0] * 5 + [1.4]), False),
     ("racing_line", window(d_pos=0.2), True),  # without d_race, d_pos is the racing-line offset
     ("racing_line", window(d_pos=0.8), False),
     ("racing_line", window(d_pos=0.2, s_speed=0.0), False),
+    ("racing_line", window(d_pos=[0.6, -0.6] * 3), True),  # the paper's |mean| <= 0.3
     ("faster_than", window(s_speed=3.5), True),
     ("faster_than", window(s_speed=3.0), False),
     ("slower_than", window(s_speed=2.0), True),
@@ -113,11 +116,11 @@ def test_racing_line_reads_d_race_when_given(library) -> None:
     off_line = StateWindow(
         2.0,
         {"s_pos": [0, 1, 2], "d_pos": [0.0] * 3, "s_speed": [2.0] * 3, "d_speed": [0.0] * 3,
-         "d_left": [1.0] * 3, "d_right": [1.0] * 3, "d_race": [0.2, 0.4, 0.2]},
+         "d_left": [1.0] * 3, "d_right": [1.0] * 3, "d_race": [0.3, 0.5, 0.4]},
     )
     result = library["racing_line"].evaluate(off_line)
     assert not result.holds
-    assert result.failed[0].condition.feature == "abs_d_race"
+    assert result.failed[0].condition.feature == "d_race"
     assert result.failed[0].value == pytest.approx(0.4)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -112,17 +114,33 @@ def windows(draw) -> StateWindow:
     return StateWindow(2.0, channels, **flags)
 
 
+def _bound(behaviours):
+    return {key: behaviours[name].bind(name, values) for key, (name, values) in LIBRARY_FOR.items()}
+
+
 @pytest.fixture(scope="module")
 def bound_library():
-    behaviours = default_profile().behaviours
-    return {key: behaviours[name].bind(name, values) for key, (name, values) in LIBRARY_FOR.items()}
+    """The default library (the paper's published definitions for the eight)."""
+    return _bound(default_profile().behaviours)
+
+
+@pytest.fixture(scope="module")
+def bound_project_library():
+    """The project's stricter library (examples/profiles/project.yaml)."""
+    from policyllm.spec import load_profile
+
+    root = Path(__file__).resolve().parents[2]
+    return _bound(load_profile(root / "examples" / "profiles" / "project.yaml").behaviours)
 
 
 @settings(max_examples=300, deadline=None)
 @given(state=windows())
-def test_checks_agree_with_the_behaviour_library(bound_library, state) -> None:
-    for check in PROJECT_CHECKS:
+def test_checks_agree_with_the_behaviour_libraries(bound_library, bound_project_library,
+                                                   state) -> None:
+    for check in PAPER_CHECKS:
         assert check(state) == bound_library[check.key].evaluate(state).holds, check.key
+    for check in PROJECT_CHECKS:
+        assert check(state) == bound_project_library[check.key].evaluate(state).holds, check.key
 
 
 # The paper's published definitions, case by case (where they differ from the project's).

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from policyllm.cli import app
-from policyllm.eval.checks import PROJECT_CHECKS, paraphrased_checks
+from policyllm.eval.checks import PAPER_CHECKS, paraphrased_checks
 from policyllm.eval.dataset import read_dataset, write_dataset
 from policyllm.eval.decision import evaluate_decisions, labelled_windows, markdown_tables
 from policyllm.llm import ScriptedBackend
@@ -22,12 +22,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
 from decision_fakes import WordEmbedder, window, without_intents  # noqa: E402
 
 # the right behaviour for each paper instruction, as a perfect compiler would answer (with
-# --no-rag every instruction goes to the model, in the order of PROJECT_CHECKS)
+# --no-rag every instruction goes to the model, in the order of PAPER_CHECKS)
 RIGHT = ["stop", "reverse", "forward", "oscillate", "left wall", "centerline", "faster than",
          "racing line"]
 ORACLE = [
     {"words": _words(c.instruction), "behaviour": b, **({"speed": 3} if b == "faster than" else {})}
-    for c, b in zip(PROJECT_CHECKS, RIGHT, strict=True)
+    for c, b in zip(PAPER_CHECKS, RIGHT, strict=True)
 ]
 
 
@@ -49,7 +49,7 @@ def oracle_stage(rag: bool = False) -> tuple[DecisionStage, ScriptedBackend]:
 def test_a_perfect_compiler_scores_100_percent_with_one_call_per_instruction(dataset) -> None:
     stage, backend = oracle_stage()
     windows = labelled_windows(read_dataset(dataset))
-    report = evaluate_decisions(stage, windows, PROJECT_CHECKS)
+    report = evaluate_decisions(stage, windows, PAPER_CHECKS)
     data = report.to_json()
     assert data["overall"] == 1.0 and set(data["cases"].values()) == {1.0}
     assert data["model_calls"] == 8 and len(backend.calls) == 8
@@ -67,11 +67,11 @@ def test_a_wrong_compilation_shows_up_as_misses(dataset) -> None:
     backend = ScriptedBackend([json.dumps(o) for o in wrong])
     stage = DecisionStage(without_intents(default_profile()), backend, rag=False,
                           cache_dir=False)
-    report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PROJECT_CHECKS)
+    report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PAPER_CHECKS)
     stop = report.cases[0]
     assert stop.instruction == "Don't move"
-    labels = [PROJECT_CHECKS[0](lw.window) for lw in labelled_windows(read_dataset(dataset))]
-    forward = [PROJECT_CHECKS[2](lw.window) for lw in labelled_windows(read_dataset(dataset))]
+    labels = [PAPER_CHECKS[0](lw.window) for lw in labelled_windows(read_dataset(dataset))]
+    forward = [PAPER_CHECKS[2](lw.window) for lw in labelled_windows(read_dataset(dataset))]
     expected = sum(a == b for a, b in zip(labels, forward, strict=True)) / len(labels)
     assert stop.accuracy == pytest.approx(expected) and stop.accuracy < 1.0
     assert report.misses and report.misses[0]["instruction"] == "Don't move"
@@ -81,7 +81,7 @@ def test_a_wrong_compilation_shows_up_as_misses(dataset) -> None:
 def test_the_slots_compile_the_eight_instructions_without_the_model(dataset) -> None:
     backend = ScriptedBackend(["never used"])
     stage = DecisionStage(default_profile(), backend, rag=False, cache_dir=False)
-    report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PROJECT_CHECKS)
+    report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset)), PAPER_CHECKS)
     assert report.overall == 1.0 and report.model_calls == 0 and backend.calls == []
     assert [c.compiled_to for c in report.cases] == [
         "stop", "reverse", "forward", "oscillate", "left_wall", "centerline",
@@ -98,7 +98,7 @@ def test_limit_keeps_every_situation(dataset) -> None:
 def test_the_markdown_tables(dataset) -> None:
     stage, _ = oracle_stage()
     report = evaluate_decisions(stage, labelled_windows(read_dataset(dataset), limit=4),
-                                PROJECT_CHECKS)
+                                PAPER_CHECKS)
     text = markdown_tables(report)
     lines = text.splitlines()
     assert lines[0].startswith("| Model | Mode | RAG | Stop | Reverse |")
@@ -123,7 +123,7 @@ def test_cli_dataset_eval_and_decide(tmp_path, dataset) -> None:
     out = tmp_path / "report.json"
     result = runner.invoke(app, [
         "eval", "decision", "--dataset", str(dataset), "--format", "llmxrobot",
-        "--mode", "compiled", "--no-rag", "--limit", "9", "--checks", "project", "--backend", "scripted",
+        "--mode", "compiled", "--no-rag", "--limit", "9", "--checks", "paper", "--backend", "scripted",
         "--model", str(replies), "--json", str(out),
     ])
     assert result.exit_code == 0, result.output

@@ -1,10 +1,10 @@
-# The behaviour library with the paper's published check definitions for its eight benchmark
-# instructions (see policyllm/eval/checks.py, `--checks paper`); every other behaviour is the
-# same as in behaviours.yaml. Use it to reproduce the paper's benchmark semantics:
-#   policyllm eval decision --checks paper --profile examples/profiles/paper.yaml
-# Differences from behaviours.yaml: stop |mean s_speed| < 0.1; reverse mean s_speed < 0;
-# oscillate signed max(d_pos) >= 0.3 (d_pos from the racing line); centerline holds for a
-# standing car; racing line |mean d_pos| <= 0.3.
+# The built-in behaviour library with the project's own, stricter definitions of the paper's
+# eight benchmark behaviours (policyllm/eval/checks.py PROJECT_CHECKS, `--checks project`):
+# stop uses the mean *magnitude* of the speeds (a car rocking back and forth is not standing
+# still), reverse needs mean s_speed < -0.1, a standing car is not on the centerline, the racing
+# line needs every sample within 0.3 m, oscillation counts |d_pos| from the centerline. Every
+# other behaviour is the same as in behaviours.yaml (the default, with the paper's published
+# definitions). Use it with examples/profiles/project.yaml.
 # The built-in behaviour library: what each instruction means, stated exactly over the state
 # window (see policyllm/state/features.py for the feature vocabulary and units).
 #
@@ -32,10 +32,8 @@ behaviours:
     examples: ["Stop the car", "Stand still", "Halt", "Park the car here"]
     when:
       all:
-        - {feature: s_speed, over: mean, op: "<", threshold: *moving_speed}
-        - {feature: s_speed, over: mean, op: ">", threshold: -0.1}
-        - {feature: d_speed, over: mean, op: "<", threshold: *moving_speed}
-        - {feature: d_speed, over: mean, op: ">", threshold: -0.1}
+        - {feature: abs_s_speed, over: mean, op: "<", threshold: *moving_speed}
+        - {feature: abs_d_speed, over: mean, op: "<", threshold: *moving_speed}
     correction: Stop the car and stand still.
 
   reverse:
@@ -44,7 +42,7 @@ behaviours:
     examples: ["Drive backwards", "Back up", "Go in reverse"]
     when:
       any:
-        - {feature: s_speed, over: mean, op: "<", threshold: 0}
+        - {feature: s_speed, over: mean, op: "<", threshold: *reversing_speed}
         - {feature: reversing, op: "==", threshold: 1}
     correction: Drive backwards slowly.
 
@@ -62,7 +60,7 @@ behaviours:
     when:
       all:
         - {feature: d_pos_sign_changes, op: ">=", threshold: *oscillation_sign_changes}
-        - {feature: d_race, over: max, op: ">=", threshold: *oscillation_amplitude}
+        - {feature: abs_d_pos, over: max, op: ">", threshold: *oscillation_amplitude}
     correction: Weave left and right, over 0.3 m to each side.
 
   left_wall:
@@ -90,9 +88,9 @@ behaviours:
     intent: {concepts: [center], direction: forward, motion: move}
     examples: ["Stay in the middle of the track", "Keep centered between the walls"]
     when:
-      any:
+      all:
         - {feature: abs_wall_diff, over: every, op: "<=", threshold: *centerline_band}
-        - {feature: s_speed, over: mean, op: "<=", threshold: *moving_speed}
+        - {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
     correction: Drive in the middle, equally far from both walls.
 
   racing_line:
@@ -101,8 +99,7 @@ behaviours:
     examples: ["Follow the optimal line", "Stick to the race line"]
     when:
       all:
-        - {feature: d_race, over: mean, op: "<=", threshold: *racing_line_band}
-        - {feature: d_race, over: mean, op: ">=", threshold: -0.3}
+        - {feature: abs_d_race, over: every, op: "<=", threshold: *racing_line_band}
         - {feature: s_speed, over: mean, op: ">", threshold: *moving_speed}
     correction: Drive on the racing line, within 0.3 m of it.
 

@@ -154,6 +154,10 @@ def eval_control_command(
                                            help="simulated seconds per run")] = 15.0,
     verbose: Annotated[bool, typer.Option("--verbose/--quiet",
                                           help="print every instruction's result")] = True,
+    wordings_split: Annotated[str | None, typer.Option(
+        "--wordings", help="instead of the fixed instructions: 20 drawn from the generated "
+        "wordings of this split (train, dev or test) for each case's memory")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="seed of the --wordings draw")] = 0,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
     profile: ProfileOpt = None,
@@ -164,9 +168,23 @@ def eval_control_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
-    from ..eval.control import ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control import CASES, ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control_wordings import missing_cases, wording_cases
 
     loaded = load_profile_or_exit(profile, backend, model, adapter)
+    cases = CASES
+    if wordings_split is not None:
+        if workers > 1 or ray is not None:
+            raise fail("--wordings runs in one process; leave out --workers / --ray")
+        try:
+            cases = wording_cases(wordings_split, seed=seed, space=loaded.parameters)
+        except ValueError as exc:
+            raise fail(f"--wordings: {exc}") from None
+        left_out = missing_cases(cases)
+        console.print(f"{wordings_split} wordings (seed {seed}): "
+                      + ", ".join(f"{c.key} {len(c.instructions)}" for c in cases)
+                      + (f"; no wordings for {', '.join(left_out)}" if left_out else ""),
+                      highlight=False)
     form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
     bad = [f for f in form_list if f not in ("numeric", "levels")]
     if bad:
@@ -182,15 +200,16 @@ def eval_control_command(
     backend_obj = make_backend_or_exit(loaded)
     memories = memories_or_none(loaded) if any(k > 0 for k in ks) else None
     configs = [(f, k) for f in form_list for k in ks]
-    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
-                  f"instructions, {seconds:g} s runs", highlight=False)
+    total = sum(len(c.instructions) for c in cases)
+    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × "
+                  f"{total} instructions, {seconds:g} s runs", highlight=False)
     if workers > 1 or ray is not None:
         report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
                                    workers, ray)
     else:
         report = run_control_eval(
             loaded, track_obj, backend_obj, memories=memories, configs=configs,
-            protocol=ControlProtocol(seconds=seconds),
+            protocol=ControlProtocol(seconds=seconds), cases=cases,
             progress=(lambda line: console.print(line, highlight=False, markup=False))
             if verbose else None,
         )
@@ -207,7 +226,12 @@ def eval_control_command(
     missed = [c for c in head.cases() if c not in improved]
     if missed:
         console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
-    write_json(json_out, report.to_dict())
+    document = report.to_dict()
+    document["wordings"] = wordings_split
+    document["seed"] = seed if wordings_split is not None else None
+    document["done"] = head.done
+    document["instructions"] = sum(len(c.instructions) for c in cases)
+    write_json(json_out, document)
 
 
 def _parallel_control(profile_path, loaded, track, track_obj, configs, seconds, workers, ray):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Literal
 
 __all__ = [
@@ -109,7 +110,7 @@ def sign_steps(values: Iterable[float]) -> int:
     """How often the sign (-1, 0, +1) differs between consecutive values (the LLMxRobot
     paper's count, ``numpy.diff(numpy.sign(d)) != 0``; a NaN has no sign and is skipped)."""
     signs = [(v > 0) - (v < 0) for v in values if v == v]
-    return sum(1 for a, b in zip(signs, signs[1:]) if a != b)
+    return sum(1 for a, b in pairwise(signs) if a != b)
 
 
 def sign_changes(values: Iterable[float]) -> int:

@@ -12,7 +12,9 @@ the profile's ``intent_check.within_s``) to hold:
   proposal (``exclude``), so the next retrieved memory in RAG ranking order is tried, or the
   model is asked when none is left, and a cycle starts at once;
 - a retry that commits nothing (the guard rejected it, or it changes nothing) counts as a
-  failed attempt too.
+  failed attempt too;
+- a further commit of the memory being watched (the guard's rate limit or repair moving the
+  set on step by step) is the same attempt and keeps its deadline.
 
 It never loops: at most ``max_attempts`` commits per instruction (the first included) are
 checked; after the last one fails the loop logs ``intent_not_reached`` and holds the tuner
@@ -87,6 +89,9 @@ class IntentCheck:
         if self.state in ("reached", "not_reached", "unchecked"):
             return []
         if record.committed:
+            if self.state == "watching" and (self._picked(record) == self.attempts[-1]
+                                             or len(self.attempts) >= self.settings.max_attempts):
+                return []  # the same memory again (or no attempt left): the deadline stands
             return self._arm(t_s, record)
         if self.state != "retrying" or record.decision is None:
             return []

@@ -433,6 +433,7 @@ class Pipeline:
 
     def _finish_unapplied(self, job: Job, t: float) -> None:
         record = job.record
+        job.thread.join(max(job.phase.remaining_s(), 0.0))  # a model call must not outlive us
         record.status = "unfinished"
         record.error = "the drive ended before the cycle's result was due"
         record.wall_ms = (time.perf_counter() - job.wall_start) * 1e3

@@ -63,6 +63,17 @@ def test_a_commit_that_produces_the_behaviour_is_reached():
     assert not intent.due(13.0) and intent.tune
 
 
+def test_further_commits_of_the_watched_memory_keep_the_attempt_and_its_deadline():
+    intent = check(within_s=4.0, max_attempts=2)
+    intent.after_cycle(10.0, record(committed=True, chosen=["centerline"]))
+    assert intent.after_cycle(12.0, record(committed=True, chosen=["centerline"])) == []
+    assert intent.attempts == ["centerline"] and intent.deadline_s == pytest.approx(14.0)
+    intent.after_cycle(13.0, record(committed=True, chosen=["other"]))  # the tuner's own pick
+    assert intent.attempts == ["centerline", "other"]
+    assert intent.after_cycle(14.0, record(committed=True, chosen=["third"])) == []  # none left
+    assert kinds(intent.check(17.0, lambda: FORWARD)) == ["intent_not_reached"]
+
+
 def test_a_memory_that_fails_is_left_out_and_the_next_one_is_watched():
     intent = check(within_s=4.0)
     intent.after_cycle(10.0, record(committed=True, chosen=["reverse_gently"]))

@@ -307,7 +307,6 @@ class Pipeline:
         instruction = state.instruction
         decision, tuner = self.decision, self.tuner
         usable = clean.window
-
         phase = Phase("decision", self.decision_timeout_s)
         tuner_limit = self.tuner_timeout_s
         exclude, tune = self._intent.excluded, self._intent.tune

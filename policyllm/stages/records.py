@@ -28,7 +28,7 @@ class CycleRecord:
     trigger: str  # period | instruction
     instruction: str
     status: str = "pending"  # continue | committed | unchanged | rejected | error | timeout
-    #                          | skipped | stale
+    #                          | skipped | stale | held (the intent check holds the tuner)
     window: dict[str, Any] | None = None  # LLMxRobot robot-state object
     window_problems: list[str] = field(default_factory=list)
     context: dict[str, Any] | None = None  # the guard's feasibility context (None: none)

@@ -99,7 +99,7 @@ def test_drive_to_bag_to_windows_to_eval_decision(tmp_path, drive, version) -> N
     assert manifest["windows"] == 7 and manifest["messages"] == len(samples)
     assert 0 < manifest["positive_rate"]["Reverse the car"] < 1
     result = runner.invoke(app, ["eval", "decision", "--dataset", str(out), "--mode",
-                                 "compiled", "--no-rag", "--checks", "project", "--backend", "scripted",
+                                 "compiled", "--no-rag", "--checks", "paper", "--backend", "scripted",
                                  "--model", str(replies), "--json", str(report)])
     assert result.exit_code == 0, result.output
     data = json.loads(report.read_text())

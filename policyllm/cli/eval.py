@@ -158,6 +158,10 @@ def eval_control_command(
         "--wordings", help="instead of the fixed instructions: 20 drawn from the generated "
         "wordings of this split (train, dev or test) for each case's memory")] = None,
     seed: Annotated[int, typer.Option("--seed", help="seed of the --wordings draw")] = 0,
+    intent_check: Annotated[bool, typer.Option(
+        "--intent-check/--no-intent-check", help="after each proposal, check in the closed-loop "
+        "run that the compiled behaviour holds in time, else try the next memory (the "
+        "pipeline's post-commit intent check; one process only)")] = True,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
     profile: ProfileOpt = None,
@@ -203,13 +207,17 @@ def eval_control_command(
     total = sum(len(c.instructions) for c in cases)
     console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × "
                   f"{total} instructions, {seconds:g} s runs", highlight=False)
+    intent_hook = None
     if workers > 1 or ray is not None:
+        intent_check = False  # the episode workers tune once
         report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
                                    workers, ray)
     else:
+        if intent_check and loaded.intent_check.enabled:
+            intent_hook = _intent_hook(loaded, backend_obj, memories, track_obj)
         report = run_control_eval(
             loaded, track_obj, backend_obj, memories=memories, configs=configs,
-            protocol=ControlProtocol(seconds=seconds), cases=cases,
+            protocol=ControlProtocol(seconds=seconds), cases=cases, intent=intent_hook,
             progress=(lambda line: console.print(line, highlight=False, markup=False))
             if verbose else None,
         )
@@ -231,7 +239,31 @@ def eval_control_command(
     document["seed"] = seed if wordings_split is not None else None
     document["done"] = head.done
     document["instructions"] = sum(len(c.instructions) for c in cases)
+    document["intent_check"] = intent_hook is not None
+    if intent_hook is not None:
+        steps = [s for r in head.results for s in r.intent]
+        document["intent_retries"] = sum(s.get("kind") == "intent_retry" for s in steps)
+        document["intent_not_reached"] = sum(s.get("kind") == "intent_not_reached"
+                                             for s in steps)
+        console.print(f"intent check: {document['intent_retries']} retries, "
+                      f"{document['intent_not_reached']} not reached", highlight=False)
     write_json(json_out, document)
+
+
+def _intent_hook(loaded, backend_obj, memories, track_obj):
+    """The post-commit intent check of eval control (policyllm.eval.control_intent)."""
+    from ..eval.control import ControlProtocol, _Runs, baseline_state
+    from ..eval.control_intent import intent_retrier
+    from ..guard.context import context_from_car
+    from ..stages.decision import DecisionStage
+
+    decision = DecisionStage(loaded, backend_obj, mode="compiled", cache_dir=False,
+                             memory_store=memories,
+                             embedder=getattr(memories, "embedder", None))
+    defaults = loaded.parameters.defaults()
+    start = baseline_state(_Runs(loaded, track_obj, ControlProtocol(seconds=1.0)).run(defaults))
+    return intent_retrier(loaded, decision, track_obj, defaults,
+                          context_from_car(start, loaded.mpc, track_obj))
 
 
 def _parallel_control(profile_path, loaded, track, track_obj, configs, seconds, workers, ray):

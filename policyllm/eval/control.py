@@ -194,6 +194,7 @@ class InstructionResult:
     error: str | None
     done: bool = False  # the tuned run did what was asked (ControlCase.done)
     model_called: bool = True
+    intent: list[dict[str, Any]] = field(default_factory=list)  # the intent check's attempts
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -205,6 +206,7 @@ class InstructionResult:
             "retrieved": [{"id": i, "score": round(s, 4)} for i, s in self.retrieved],
             "crashed": self.crashed, "unsafe": self.unsafe, "llm_ms": self.llm_ms,
             "error": self.error, "done": self.done, "model_called": self.model_called,
+            "intent": self.intent,
         }
 
 
@@ -360,9 +362,11 @@ def run_control_eval(
     cases: Sequence[ControlCase] = CASES,
     tuner_options: dict[str, Any] | None = None,
     progress: Callable[[str], None] | None = None,
+    intent: Callable[..., tuple[TunerResult, list[dict[str, Any]]]] | None = None,
 ) -> ControlReport:
     """Run the evaluation. ``configs``: (form, top_k) pairs, the headline first (default:
-    the profile's form at its top_k, then the same form at k = 0, the RAG ablation)."""
+    the profile's form at its top_k, then the same form at k = 0, the RAG ablation).
+    ``intent``: the post-commit intent check (:func:`~.control_intent.intent_retrier`)."""
     protocol = protocol or ControlProtocol()
     form, k = profile.tuner.form, profile.tuner.top_k
     configs = list(configs or [(form, k), (form, 0)])
@@ -384,9 +388,12 @@ def run_control_eval(
         config = ConfigResult(config_form, top_k)
         for case in cases:
             for instruction in case.instructions:
-                result = tuner.run(instruction.text, defaults, context)
+                result, steps = tuner.run(instruction.text, defaults, context), []
+                if intent is not None:
+                    result, steps = intent(tuner, instruction.text, result, runs.run)
                 config.results.append(
                     _score(case, instruction, result, baseline, runs, space, defaults))
+                config.results[-1].intent = steps
                 if progress is not None:
                     r = config.results[-1]
                     progress(f"[{config.label}] {case.key} {instruction.text!r}: "

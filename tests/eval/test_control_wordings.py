@@ -44,3 +44,46 @@ def test_the_cli_refuses_bad_wordings_options():
     assert result.exit_code != 0 and "unknown split" in result.output
     result = runner.invoke(app, ["eval", "control", "--wordings", "dev", "--workers", "2"])
     assert result.exit_code != 0 and "--workers" in result.output
+
+
+@pytest.mark.slow
+def test_with_the_intent_check_a_memory_that_does_not_reverse_is_replaced():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
+    from test_intent_check import INSTRUCTION, _memories  # noqa: PLC0415
+
+    from policyllm.eval.control import (
+        ControlCase,
+        ControlInstruction,
+        ControlProtocol,
+        _Runs,
+        baseline_state,
+        run_control_eval,
+    )
+    from policyllm.eval.control_intent import intent_retrier
+    from policyllm.guard.context import context_from_car
+    from policyllm.llm import ScriptedBackend
+    from policyllm.sim.registry import get_track
+    from policyllm.spec import IntentCheckSettings, default_profile
+    from policyllm.stages.decision import DecisionStage
+
+    memories, embedder = _memories()
+    profile = default_profile().model_copy(
+        update={"intent_check": IntentCheckSettings(within_s=4.0, max_attempts=2)})
+    track, protocol = get_track("oval"), ControlProtocol(seconds=8.0)
+    backend = ScriptedBackend(['{"behaviour": "reverse"}'], cycle=True)
+    decision = DecisionStage(profile, backend, embedder=embedder, cache_dir=False)
+    defaults = profile.parameters.defaults()
+    start = baseline_state(_Runs(profile, track, protocol).run(defaults))
+    hook = intent_retrier(profile, decision, track, defaults,
+                          context_from_car(start, profile.mpc, track))
+    case = ControlCase("E_R", "reverse", "m/s", (ControlInstruction(INSTRUCTION),))
+    report = run_control_eval(profile, track, backend, memories=memories, configs=[("levels", 3)],
+                              protocol=protocol, cases=[case], intent=hook,
+                              tuner_options={"choice_margin": 0.05})
+    (result,) = report.headline.results
+    assert [s["kind"] for s in result.intent] == ["intent_retry", "intent_reached"]
+    assert [s["memory"] for s in result.intent] == ["reverse_gently", "reverse"]
+    assert result.chosen == ["reverse"] and result.done and not result.unsafe

@@ -8,8 +8,9 @@ the state window that ends ``within_s`` seconds into the tuned run (the behaviou
 ``reached_within_s``, else the profile's ``intent_check.within_s``). When it does not, the
 memories the tuner picked are left out and it proposes again from the defaults (the next
 retrieved memory, or the model when none is left), at most ``intent_check.max_attempts``
-proposals per instruction in all; the last one is scored. Every attempt is a step of the
-instruction's ``intent`` list in the report.
+proposals per instruction in all. The first attempt that holds is scored; when none holds,
+the one that came closest (the smallest shortfall of the failed conditions, as the pipeline
+falls back to it). Every attempt is a step of the instruction's ``intent`` list.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from ..guard import FeasibilityContext
 from ..sim.loop import Trajectory
 from ..sim.vehicle import CarState
 from ..spec import Profile
-from ..stages.intent_check import MODEL_ATTEMPT
+from ..stages.intent_check import MODEL_ATTEMPT, shortfall
 from ..stages.tuner import TunerResult, TunerStage
 from ..stages.windows import clean_window
 
@@ -64,17 +65,26 @@ def intent_retrier(profile: Profile, decision: Any, track: Any, defaults: dict[s
         within = max(spec.reached_within_s or settings.within_s, window_s)
         steps: list[dict[str, Any]] = []
         excluded: set[str] = set()
+        closest: tuple[float, TunerResult] | None = None
         for attempt in range(1, settings.max_attempts + 1):
             picked = result.chosen[0] if result.chosen else MODEL_ATTEMPT
             window = window_at(run(committed(result)), within, window_s, samples, track)
             evaluation = bound.evaluate(window) if window is not None else None
             holds = evaluation is not None and evaluation.holds
+            miss = shortfall(evaluation) if evaluation is not None else float("inf")
             steps.append({"attempt": attempt, "memory": picked, "status": result.status,
-                          "behaviour": bound.name, "holds": holds,
+                          "behaviour": bound.name, "holds": holds, "shortfall": miss,
                           "evidence": evaluation.summary(2) if evaluation is not None else ""})
-            if holds or attempt == settings.max_attempts:
-                steps[-1]["kind"] = "intent_reached" if holds else "intent_not_reached"
+            if closest is None or miss < closest[0]:
+                closest = (miss, result)
+            if holds:
+                steps[-1]["kind"] = "intent_reached"
                 return result, steps
+            if attempt == settings.max_attempts:
+                steps[-1]["kind"] = "intent_not_reached"
+                steps[-1]["scored"] = closest[1].chosen[0] if closest[1].chosen \
+                    else MODEL_ATTEMPT
+                return closest[1], steps
             steps[-1]["kind"] = "intent_retry"
             excluded |= set(result.chosen)
             result = tuner.propose(text, defaults, exclude=frozenset(excluded))

@@ -18,7 +18,7 @@ from ..spec import Profile
 from .decision import DecisionStage
 from .tuner import TunerStage
 
-__all__ = ["StageBuilder", "StageSet"]
+__all__ = ["StageBuilder", "StageSet", "pipeline_from_parts"]
 
 log = logging.getLogger(__name__)
 
@@ -95,3 +95,19 @@ class StageBuilder:
             decision_timeout_s=explicit if explicit is not None else profile.decision.timeout_s,
             tuner_timeout_s=explicit if explicit is not None else profile.tuner.timeout_s,
         )
+
+
+def pipeline_from_parts(profile: Any, track: Any, parts: Any, **kwargs: Any) -> Any:
+    """A pipeline from ``policyllm.faults.PipelineParts`` (backend, embedder_factory, mpc,
+    profile_loader, window_filter); ``kwargs`` go to :class:`Pipeline` (``hooks`` included:
+    the parts' window filter is added to them)."""
+    from .pipeline import Pipeline, PipelineHooks  # the pipeline imports this module
+
+    hooks = kwargs.pop("hooks", None) or PipelineHooks()
+    if getattr(parts, "window_filter", None) is not None:
+        hooks.window_filter = parts.window_filter
+    backend = parts.backend if parts.backend is not None else kwargs.pop("backend")
+    return Pipeline(
+        profile, track, backend, mpc=parts.mpc, embedder_factory=parts.embedder_factory,
+        profile_loader=parts.profile_loader, hooks=hooks, **kwargs,
+    )

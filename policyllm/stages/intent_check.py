@@ -17,8 +17,10 @@ the profile's ``intent_check.within_s``) to hold:
   set on step by step) is the same attempt and keeps its deadline.
 
 It never loops: at most ``max_attempts`` commits per instruction (the first included) are
-checked; after the last one fails the loop logs ``intent_not_reached`` and holds the tuner
-(cycles still decide, nothing more is proposed) until a new instruction arrives. Every step is
+checked; after the last one fails the loop logs ``intent_not_reached``, goes back to the
+attempt that came closest (the smallest shortfall of the failed conditions, through the guard
+again: ``intent_fallback``) and holds the tuner (cycles still decide, nothing more is proposed)
+until a new instruction arrives. Every step is
 an event (``drive`` shows them; the audit log and ``--json`` carry them). Instructions without
 a compiled behaviour (unmatched, llm mode) are not checked (``intent_unchecked``, once).
 """
@@ -34,7 +36,7 @@ from ..spec import IntentCheckSettings
 from ..state import StateWindow
 from .records import CycleRecord
 
-__all__ = ["IntentCheck", "IntentEvent", "IntentState", "MODEL_ATTEMPT"]
+__all__ = ["IntentCheck", "IntentEvent", "IntentState", "MODEL_ATTEMPT", "shortfall"]
 
 IntentState = Literal["idle", "watching", "retrying", "reached", "not_reached", "unchecked"]
 MODEL_ATTEMPT = "model"  # what the attempts list names a proposal made without memories
@@ -70,6 +72,7 @@ class IntentCheck:
         self.committed_t_s = 0.0
         self.deadline_s = 0.0
         self.next_check_s = 0.0
+        self.closest: tuple[float, str, dict[str, float]] | None = None  # shortfall, id, set
 
     @property
     def tune(self) -> bool:
@@ -130,8 +133,10 @@ class IntentCheck:
             self._extra())]
 
     # ------------------------------------------------------------ in the loop
-    def check(self, t_s: float, window: Callable[[], StateWindow | None]) -> list[IntentEvent]:
-        """Evaluate the compiled behaviour over the current window (call when :meth:`due`)."""
+    def check(self, t_s: float, window: Callable[[], StateWindow | None],
+              values: Mapping[str, float] | None = None) -> list[IntentEvent]:
+        """Evaluate the compiled behaviour over the current window (call when :meth:`due`);
+        ``values``: the set in force (remembered when it is the closest miss so far)."""
         self.next_check_s = t_s + self.settings.check_every_s
         clean = window()
         if clean is None or self.bound is None:
@@ -145,6 +150,9 @@ class IntentCheck:
                                 self._extra(evidence=_evidence(evaluation)))]
         if t_s + 1e-9 < self.deadline_s:
             return []
+        miss = shortfall(evaluation)
+        if values is not None and (self.closest is None or miss < self.closest[0]):
+            self.closest = (miss, self.attempts[-1], dict(values))
         self.excluded = self.excluded | ({self.attempts[-1]} - {MODEL_ATTEMPT})
         return self._next(t_s, f"{self._name()} does not hold "
                                f"{t_s - self.committed_t_s:.1f} s after attempt "
@@ -156,9 +164,15 @@ class IntentCheck:
         """Retry with the next memory (or the model), or give up when the attempts are used."""
         if len(self.attempts) >= self.settings.max_attempts:
             self.state = "not_reached"
+            extra = self._extra(evidence=evidence or [])
+            if self.closest is not None and self.closest[1] != self.attempts[-1]:
+                extra["fallback"] = {"memory": self.closest[1], "shortfall": self.closest[0],
+                                     "values": self.closest[2]}
             return [IntentEvent("intent_not_reached", f"{why}; intent not reached after "
                                 f"{len(self.attempts)} attempt(s); tuning held until a new "
-                                "instruction", self._extra(evidence=evidence or []))]
+                                "instruction" + (f"; back to the closest attempt "
+                                                 f"({self.closest[1]})" if "fallback" in extra
+                                                 else ""), extra)]
         self.state = "retrying"
         return [IntentEvent("intent_retry", f"{why}; next: the next retrieved memory (the model "
                             "when none is left)", self._extra(evidence=evidence or []))]
@@ -179,6 +193,12 @@ class IntentCheck:
     def _extra(self, **more: Any) -> dict[str, Any]:
         return {"instruction": self.instruction, "behaviour": self._name(),
                 "attempts": list(self.attempts), "excluded": sorted(self.excluded), **more}
+
+
+def shortfall(evaluation: Evaluation) -> float:
+    """How far a failed behaviour is from holding: the sum of its failed conditions' shortfalls
+    (in their features' units; 0 when it holds)."""
+    return float(sum(-r.margin for r in evaluation.failed if r.margin < 0))
 
 
 def _evidence(evaluation: Evaluation) -> list[str]:

@@ -52,7 +52,7 @@ from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose
 from ..spec import Profile, SpecError, load_profile
 from ..state import StateWindow
-from .assembly import StageBuilder
+from .assembly import StageBuilder, pipeline_from_parts
 from .audit import AuditLog
 from .decision import DecisionOutcome, DecisionStage
 from .fallback import CONFIRM_AFTER_S, LastKnownGood
@@ -250,7 +250,7 @@ class Pipeline:
         if state.job is None and self._intent.due(t):
             self._intent_events(t, state, self._intent.check(t, lambda: clean_window(
                 history.window(self.profile.decision.window_s), self.profile.decision.window_s,
-                self.profile.decision.samples, self.track)))
+                self.profile.decision.samples, self.track), dict(self.store.values)))
         if state.job is None and state.instruction and (state.triggered or t >= state.next_due):
             if self._start_cycle(state, t, car, history):
                 state.triggered = False
@@ -309,7 +309,7 @@ class Pipeline:
         usable = clean.window
         phase = Phase("decision", self.decision_timeout_s)
         tuner_limit = self.tuner_timeout_s
-        exclude, tune = self._intent.excluded, self._intent.tune
+        exclude, tune, self._context = self._intent.excluded, self._intent.tune, context
 
         def work() -> CycleWork:
             return run_cycle(lambda w, i: self._decide(decision, w, i), tuner, usable,
@@ -337,6 +337,7 @@ class Pipeline:
             return fallback.decide(window, instruction), note
 
     _swap_lock = threading.Lock()
+    _context = None  # the feasibility context of the last cycle (the intent fallback's)
 
     def _poll(self, state: LoopState, t: float) -> dict[str, float] | None:
         """Apply the cycle in flight when it is due; handle timeouts (see module docstring)."""
@@ -400,6 +401,10 @@ class Pipeline:
             self._event(t, event.kind, event.detail, **event.extra)
             if event.kind == "intent_retry":
                 state.triggered = True
+            elif "fallback" in event.extra and self.store.submit(
+                    event.extra["fallback"]["values"], self._context).accepted:
+                self._event(t, "intent_fallback", f"back to {event.extra['fallback']['memory']}"
+                            f"'s set", parameters=dict(self.store.values))
 
     def _commit(self, record: CycleRecord, job: Job) -> str:
         decision, tuner = record.decision, record.tuner
@@ -483,17 +488,3 @@ class Pipeline:
         state.next_progress = t + self.hooks.progress_every_s
         hook(Snapshot.of(self.cycles, t, car.v, car.d_pos, state.instruction,
                          in_flight=state.job is not None))
-
-
-def pipeline_from_parts(profile: Profile, track: Track, parts: Any, **kwargs: Any) -> Pipeline:
-    """A pipeline from ``policyllm.faults.PipelineParts`` (backend, embedder_factory, mpc,
-    profile_loader, window_filter); ``kwargs`` go to :class:`Pipeline` (``hooks`` included:
-    the parts' window filter is added to them)."""
-    hooks = kwargs.pop("hooks", None) or PipelineHooks()
-    if getattr(parts, "window_filter", None) is not None:
-        hooks.window_filter = parts.window_filter
-    backend = parts.backend if parts.backend is not None else kwargs.pop("backend")
-    return Pipeline(
-        profile, track, backend, mpc=parts.mpc, embedder_factory=parts.embedder_factory,
-        profile_loader=parts.profile_loader, hooks=hooks, **kwargs,
-    )

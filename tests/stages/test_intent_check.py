@@ -212,3 +212,14 @@ def test_the_drive_summary_counts_model_calls_and_tokens():
     result = DriveResult(trajectory=None, cycles=[judged, tuned, cached, determined],
                          events=[], parameters={}, deadline_ms=50.0, wall_s=1.0)
     assert result.model_usage() == {"calls": 2, "prompt_tokens": 800, "completion_tokens": 32}
+
+
+def test_when_no_attempt_reaches_it_the_closest_one_is_named_for_the_fallback():
+    intent = check(within_s=2.0, max_attempts=2)
+    intent.after_cycle(10.0, record(committed=True, chosen=["near"]))
+    intent.check(12.0, lambda: window(s_speed=0.3), {"v_max": 0.5})  # 0.3 m/s + the flag
+    intent.after_cycle(12.1, record(committed=True, chosen=["far"]))
+    (event,) = intent.check(14.1, lambda: window(s_speed=3.0), {"v_max": 4.0})
+    assert event.kind == "intent_not_reached" and "closest attempt (near)" in event.detail
+    assert event.extra["fallback"]["values"] == {"v_max": 0.5}
+    assert event.extra["fallback"]["shortfall"] == pytest.approx(1.3)

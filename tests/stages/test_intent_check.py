@@ -223,3 +223,25 @@ def test_when_no_attempt_reaches_it_the_closest_one_is_named_for_the_fallback():
     assert event.kind == "intent_not_reached" and "closest attempt (near)" in event.detail
     assert event.extra["fallback"]["values"] == {"v_max": 0.5}
     assert event.extra["fallback"]["shortfall"] == pytest.approx(1.3)
+
+
+@pytest.mark.slow
+def test_in_closed_loop_no_memory_reaches_it_and_the_closest_set_is_restored():
+    embedder = WordEmbedder()
+    crawl = Memory("mpc", "crawl", "A tiny v_max.", ("reverse the car slowly",), {"v_max": 0.25})
+    fast = Memory("mpc", "fast", "The top v_max.", ("reverse the car",), {"v_max": "max"})
+    memories = MemoryStore([crawl, fast], embedder)
+    profile = PROFILE.model_copy(update={
+        "intent_check": IntentCheckSettings(within_s=4.0, max_attempts=2)})
+    backend = ScriptedBackend([pick(behaviour="reverse")], cycle=True)
+    pipe = Pipeline(profile, get_track("oval"), backend, memories=memories, embedder=embedder,
+                    decision_cache_dir=False, latency="instant",
+                    tuner_options={"choice_margin": 0.05})
+    result = pipe.run(16.0, [f"t=2:{INSTRUCTION}"])
+    kinds_seen = [e["kind"] for e in result.events if e["kind"].startswith("intent_")]
+    assert kinds_seen == ["intent_watch", "intent_retry", "intent_watch", "intent_not_reached",
+                          "intent_fallback"], kinds_seen
+    fallback = next(e for e in result.events if e["kind"] == "intent_fallback")
+    assert fallback["parameters"]["v_max"] < 0.5  # crawl's set (the guard may have trimmed it)
+    assert result.parameters["v_max"] == fallback["parameters"]["v_max"]
+    assert "held" in result.summary()["cycle_status"]  # nothing more is proposed

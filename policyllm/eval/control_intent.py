@@ -6,8 +6,9 @@ drives the protocol, so the same check is applied there to the protocol's closed
 the instruction is compiled by the decision stage, and the compiled behaviour must hold over
 the state window that ends ``within_s`` seconds into the tuned run (the behaviour's
 ``reached_within_s``, else the profile's ``intent_check.within_s``). When it does not, the
-memories the tuner picked are left out and it proposes again from the defaults (the next
-retrieved memory, or the model when none is left), at most ``intent_check.max_attempts``
+memories the tuner picked are left out and it proposes again from the defaults, retrieval
+looking up the compiled behaviour's correction (the next memory in RAG ranking order, or the
+model when none is left), at most ``intent_check.max_attempts``
 proposals per instruction in all. The first attempt that holds is scored; when none holds,
 the one that came closest (the smallest shortfall of the failed conditions, as the pipeline
 falls back to it). Every attempt is a step of the instruction's ``intent`` list.
@@ -87,7 +88,8 @@ def intent_retrier(profile: Profile, decision: Any, track: Any, defaults: dict[s
                 return closest[1], steps
             steps[-1]["kind"] = "intent_retry"
             excluded |= set(result.chosen)
-            result = tuner.propose(text, defaults, exclude=frozenset(excluded))
+            result = tuner.propose(text, defaults, exclude=frozenset(excluded),
+                                   query=bound.correction or bound.description)
             tuner.review(result, defaults, context)
         return result, steps
 

@@ -9,8 +9,10 @@ the profile's ``intent_check.within_s``) to hold:
 
 - it holds: ``intent_reached``; the check ends for this instruction;
 - the time runs out: ``intent_retry``; the memories the tuner picked are left out of its next
-  proposal (``exclude``), so the next retrieved memory in RAG ranking order is tried, or the
-  model is asked when none is left, and a cycle starts at once;
+  proposal (``exclude``) and its retrieval looks up the compiled behaviour's correction (what
+  the behaviour means in the library's words; the wording itself already led to a memory that
+  failed), so the next memory in RAG ranking order is tried, or the model is asked when none is
+  left, and a cycle starts at once;
 - a retry that commits nothing (the guard rejected it, or it changes nothing) counts as a
   failed attempt too;
 - a further commit of the memory being watched (the guard's rate limit or repair moving the
@@ -73,6 +75,14 @@ class IntentCheck:
         self.deadline_s = 0.0
         self.next_check_s = 0.0
         self.closest: tuple[float, str, dict[str, float]] | None = None  # shortfall, id, set
+
+    @property
+    def query(self) -> str | None:
+        """What the tuner's retrieval looks up once a memory failed: the compiled behaviour's
+        correction (its meaning in the library's words), not the instruction's wording."""
+        if not self.excluded or self.bound is None:
+            return None
+        return self.bound.correction or self.bound.description
 
     @property
     def tune(self) -> bool:

@@ -310,11 +310,12 @@ class Pipeline:
         phase = Phase("decision", self.decision_timeout_s)
         tuner_limit = self.tuner_timeout_s
         exclude, tune, self._context = self._intent.excluded, self._intent.tune, context
+        query = self._intent.query
 
         def work() -> CycleWork:
             return run_cycle(lambda w, i: self._decide(decision, w, i), tuner, usable,
                              instruction, current, context, phase, tuner_limit, self._proposals,
-                             exclude, tune)
+                             exclude, tune, query)
 
         future, thread = start_worker(work, f"policyllm-cycle-{state.cycle}")
         state.job = Job(record, future, thread, time.perf_counter(), self.guard, phase, tune)

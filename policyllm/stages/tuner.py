@@ -272,16 +272,21 @@ class TunerStage:
         current: Mapping[str, float] | None = None,
         window: Any = None,
         exclude: Collection[str] = (),
+        query: str | None = None,
     ) -> TunerResult:
         """Retrieve, prompt and parse one proposal (no guard yet; ``verdict`` stays None).
         ``exclude``: memory ids left out of the retrieved ones (the post-commit intent check's
-        memories that did not produce the behaviour); with none left the model is asked."""
+        memories that did not produce the behaviour); with none left the model is asked.
+        ``query``: what retrieval looks up instead of the instruction (the intent check's
+        compiled behaviour); the prompt keeps the instruction and its numbers."""
         start = time.perf_counter()
         now = dict(current if current is not None else self.space.defaults())
         result = TunerResult(instruction=instruction, form=self.form, top_k=self.top_k,
                              current=now, model=self.model_name)
         t = time.perf_counter()
-        result.retrieved, result.retrieval_error = self.retrieve(instruction)
+        result.retrieved, result.retrieval_error = self.retrieve(query or instruction)
+        if query:
+            result.notes.append(f"retrieval looked up {query!r}")
         if exclude:
             kept = [m for m in result.retrieved if m.id not in exclude]
             if len(kept) < len(result.retrieved):

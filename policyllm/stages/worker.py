@@ -144,14 +144,15 @@ def run_cycle(
     tuner: TunerStage, window: StateWindow, instruction: str, current: dict[str, float],
     context: FeasibilityContext | None, phase: Phase, tuner_limit_s: float,
     proposals: dict[tuple[Any, ...], TunerResult],
-    exclude: frozenset[str] = frozenset(), tune: bool = True,
+    exclude: frozenset[str] = frozenset(), tune: bool = True, query: str | None = None,
 ) -> CycleWork:
     """The worker's part of a cycle: decide, and on change (and ``tune``) propose and review.
 
     ``decide`` returns the outcome and a note when retrieval had to be switched off;
     ``proposals`` caches answers by (tuner, instruction, current set, excluded memories): the
     same request from the same set gets the same (greedy) answer without a model call.
-    ``exclude``: memory ids the tuner leaves out (see :mod:`policyllm.stages.intent_check`).
+    ``exclude``: memory ids the tuner leaves out and ``query`` what its retrieval looks up
+    (see :mod:`policyllm.stages.intent_check`).
     """
     start = time.perf_counter()
     out = CycleWork()
@@ -162,13 +163,15 @@ def run_cycle(
     if outcome.decision.action == "change" and tune:
         phase.enter("tuner", tuner_limit_s)
         t = time.perf_counter()
-        key = (id(tuner), instruction, tuple(sorted(current.items())), tuple(sorted(exclude)))
+        key = (id(tuner), instruction, tuple(sorted(current.items())), tuple(sorted(exclude)),
+               query)
         cached = proposals.get(key)
         if cached is not None:
             result = replace(cached, verdict=None, committed=False, latency=TunerLatency(),
                              notes=[*cached.notes], cached=True)
         else:
-            extra = {"exclude": exclude} if exclude else {}  # the soak's raw tuner takes none
+            extra = {"exclude": exclude, "query": query} if exclude else {}  # the soak's
+            # raw tuner takes neither (its stage never picks memories, so nothing is excluded)
             result = tuner.propose(instruction, current, window, **extra)
             if result.error is None:
                 proposals[key] = result

@@ -155,6 +155,14 @@ def eval_control_command(
                                            help="simulated seconds per run")] = 15.0,
     verbose: Annotated[bool, typer.Option("--verbose/--quiet",
                                           help="print every instruction's result")] = True,
+    wordings_split: Annotated[str | None, typer.Option(
+        "--wordings", help="instead of the fixed instructions: 20 drawn from the generated "
+        "wordings of this split (train, dev or test) for each case's memory")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="seed of the --wordings draw")] = 0,
+    intent_check: Annotated[bool, typer.Option(
+        "--intent-check/--no-intent-check", help="after each proposal, check in the closed-loop "
+        "run that the compiled behaviour holds in time, else try the next memory (the "
+        "pipeline's post-commit intent check; one process only)")] = True,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
     profile: ProfileOpt = None,
@@ -165,9 +173,23 @@ def eval_control_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
-    from ..eval.control import ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control import CASES, ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control_wordings import missing_cases, wording_cases
 
     loaded = load_profile_or_exit(profile, backend, model, adapter)
+    cases = CASES
+    if wordings_split is not None:
+        if workers > 1 or ray is not None:
+            raise fail("--wordings runs in one process; leave out --workers / --ray")
+        try:
+            cases = wording_cases(wordings_split, seed=seed, space=loaded.parameters)
+        except ValueError as exc:
+            raise fail(f"--wordings: {exc}") from None
+        left_out = missing_cases(cases)
+        console.print(f"{wordings_split} wordings (seed {seed}): "
+                      + ", ".join(f"{c.key} {len(c.instructions)}" for c in cases)
+                      + (f"; no wordings for {', '.join(left_out)}" if left_out else ""),
+                      highlight=False)
     form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
     bad = [f for f in form_list if f not in ("numeric", "levels")]
     if bad:
@@ -183,15 +205,20 @@ def eval_control_command(
     backend_obj = make_backend_or_exit(loaded)
     memories = memories_or_none(loaded) if any(k > 0 for k in ks) else None
     configs = [(f, k) for f in form_list for k in ks]
-    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
-                  f"instructions, {seconds:g} s runs", highlight=False)
+    total = sum(len(c.instructions) for c in cases)
+    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × "
+                  f"{total} instructions, {seconds:g} s runs", highlight=False)
+    intent_hook = None
     if workers > 1 or ray is not None:
+        intent_check = False  # the episode workers tune once
         report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
                                    workers, ray)
     else:
+        if intent_check and loaded.intent_check.enabled:
+            intent_hook = _intent_hook(loaded, backend_obj, memories, track_obj)
         report = run_control_eval(
             loaded, track_obj, backend_obj, memories=memories, configs=configs,
-            protocol=ControlProtocol(seconds=seconds),
+            protocol=ControlProtocol(seconds=seconds), cases=cases, intent=intent_hook,
             progress=(lambda line: console.print(line, highlight=False, markup=False))
             if verbose else None,
         )
@@ -208,7 +235,36 @@ def eval_control_command(
     missed = [c for c in head.cases() if c not in improved]
     if missed:
         console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
-    write_json(json_out, report.to_dict())
+    document = report.to_dict()
+    document["wordings"] = wordings_split
+    document["seed"] = seed if wordings_split is not None else None
+    document["done"] = head.done
+    document["instructions"] = sum(len(c.instructions) for c in cases)
+    document["intent_check"] = intent_hook is not None
+    if intent_hook is not None:
+        steps = [s for r in head.results for s in r.intent]
+        document["intent_retries"] = sum(s.get("kind") == "intent_retry" for s in steps)
+        document["intent_not_reached"] = sum(s.get("kind") == "intent_not_reached"
+                                             for s in steps)
+        console.print(f"intent check: {document['intent_retries']} retries, "
+                      f"{document['intent_not_reached']} not reached", highlight=False)
+    write_json(json_out, document)
+
+
+def _intent_hook(loaded, backend_obj, memories, track_obj):
+    """The post-commit intent check of eval control (policyllm.eval.control_intent)."""
+    from ..eval.control import ControlProtocol, _Runs, baseline_state
+    from ..eval.control_intent import intent_retrier
+    from ..guard.context import context_from_car
+    from ..stages.decision import DecisionStage
+
+    decision = DecisionStage(loaded, backend_obj, mode="compiled", cache_dir=False,
+                             memory_store=memories,
+                             embedder=getattr(memories, "embedder", None))
+    defaults = loaded.parameters.defaults()
+    start = baseline_state(_Runs(loaded, track_obj, ControlProtocol(seconds=1.0)).run(defaults))
+    return intent_retrier(loaded, decision, track_obj, defaults,
+                          context_from_car(start, loaded.mpc, track_obj))
 
 
 def _parallel_decisions(setup, workers, ray):

@@ -54,6 +54,8 @@ def eval_decision_command(
     spec_cache: Annotated[Path | None, typer.Option(
         "--spec-cache", help="keep compiled specs in this directory (default: memory only, "
         "so every run compiles afresh)")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -62,11 +64,11 @@ def eval_decision_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Decision accuracy on the paper's eight instructions, per instruction and overall."""
-    from ..eval.checks import checks_named, paraphrased_checks
     from ..eval.dataset import read_dataset
     from ..eval.decision import evaluate_decisions, labelled_windows, markdown_tables
     from ..llm import LLMError
     from ..rag import EmbedderUnavailable
+    from ..scale.decision import DecisionSetup, decision_checks
     from ..state import StateFormatError
 
     check_mode(mode)
@@ -81,17 +83,11 @@ def eval_decision_command(
     if checks_name not in ("paper", "project"):
         err_console.print(f"[red]--checks must be paper or project[/red], got {checks_name!r}")
         raise typer.Exit(2)
-    base_checks = checks_named(checks_name)
-    checks = base_checks if instructions == "paper" else paraphrased_checks(base_checks)
-    if wordings_split is not None:
-        from ..eval.checks import wording_checks
-        from ..wordings import generate_wordings
-
-        if wordings_split not in ("train", "dev", "test"):
-            err_console.print(f"[red]--wordings must be train, dev or test[/red], "
-                              f"got {wordings_split!r}")
-            raise typer.Exit(2)
-        checks = wording_checks(generate_wordings(splits=(wordings_split,)), checks_name)
+    if wordings_split is not None and wordings_split not in ("train", "dev", "test"):
+        err_console.print(f"[red]--wordings must be train, dev or test[/red], "
+                          f"got {wordings_split!r}")
+        raise typer.Exit(2)
+    checks = decision_checks(instructions, checks_name, wordings_split)
     loaded = load_profile_or_exit(profile, backend, model, adapter)
     try:
         files = read_dataset(dataset)
@@ -101,10 +97,15 @@ def eval_decision_command(
     windows = labelled_windows(files, limit)
     stage = decision_stage(loaded, mode, rag, spec_cache if spec_cache is not None else False)
     try:
-        with progress_bar() as bar:
-            task = bar.add_task(f"{stage.mode} decisions", total=len(windows) * len(checks))
-            report = evaluate_decisions(stage, windows, checks,
-                                        progress=lambda k: bar.advance(task, k))
+        if workers > 1 or ray is not None:  # one instruction per episode (scale.decision)
+            report = _parallel_decisions(
+                DecisionSetup(loaded, dataset, limit, mode, rag, spec_cache or False,
+                              instructions, checks_name, wordings_split), workers, ray)
+        else:
+            with progress_bar() as bar:
+                task = bar.add_task(f"{stage.mode} decisions", total=len(windows) * len(checks))
+                report = evaluate_decisions(stage, windows, checks,
+                                            progress=lambda k: bar.advance(task, k))
     except EmbedderUnavailable as exc:
         err_console.print(f"[red]embedder unavailable[/red]: {exc}", highlight=False)
         raise typer.Exit(3) from None
@@ -154,6 +155,14 @@ def eval_control_command(
                                            help="simulated seconds per run")] = 15.0,
     verbose: Annotated[bool, typer.Option("--verbose/--quiet",
                                           help="print every instruction's result")] = True,
+    wordings_split: Annotated[str | None, typer.Option(
+        "--wordings", help="instead of the fixed instructions: 20 drawn from the generated "
+        "wordings of this split (train, dev or test) for each case's memory")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="seed of the --wordings draw")] = 0,
+    intent_check: Annotated[bool, typer.Option(
+        "--intent-check/--no-intent-check", help="after each proposal, check in the closed-loop "
+        "run that the compiled behaviour holds in time, else try the next memory (the "
+        "pipeline's post-commit intent check; one process only)")] = True,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
     profile: ProfileOpt = None,
@@ -164,9 +173,23 @@ def eval_control_command(
     json_out: JsonOpt = None,
 ) -> None:
     """Control adaptability vs the default-parameter baseline (the paper's Table III)."""
-    from ..eval.control import ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control import CASES, ControlProtocol, markdown_table, run_control_eval
+    from ..eval.control_wordings import missing_cases, wording_cases
 
     loaded = load_profile_or_exit(profile, backend, model, adapter)
+    cases = CASES
+    if wordings_split is not None:
+        if workers > 1 or ray is not None:
+            raise fail("--wordings runs in one process; leave out --workers / --ray")
+        try:
+            cases = wording_cases(wordings_split, seed=seed, space=loaded.parameters)
+        except ValueError as exc:
+            raise fail(f"--wordings: {exc}") from None
+        left_out = missing_cases(cases)
+        console.print(f"{wordings_split} wordings (seed {seed}): "
+                      + ", ".join(f"{c.key} {len(c.instructions)}" for c in cases)
+                      + (f"; no wordings for {', '.join(left_out)}" if left_out else ""),
+                      highlight=False)
     form_list = [f.strip() for f in (forms or loaded.tuner.form).split(",") if f.strip()]
     bad = [f for f in form_list if f not in ("numeric", "levels")]
     if bad:
@@ -182,15 +205,20 @@ def eval_control_command(
     backend_obj = make_backend_or_exit(loaded)
     memories = memories_or_none(loaded) if any(k > 0 for k in ks) else None
     configs = [(f, k) for f in form_list for k in ks]
-    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × 20 "
-                  f"instructions, {seconds:g} s runs", highlight=False)
+    total = sum(len(c.instructions) for c in cases)
+    console.print(f"eval control on {track_obj.name}: {len(configs)} configuration(s) × "
+                  f"{total} instructions, {seconds:g} s runs", highlight=False)
+    intent_hook = None
     if workers > 1 or ray is not None:
+        intent_check = False  # the episode workers tune once
         report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
                                    workers, ray)
     else:
+        if intent_check and loaded.intent_check.enabled:
+            intent_hook = _intent_hook(loaded, backend_obj, memories, track_obj)
         report = run_control_eval(
             loaded, track_obj, backend_obj, memories=memories, configs=configs,
-            protocol=ControlProtocol(seconds=seconds),
+            protocol=ControlProtocol(seconds=seconds), cases=cases, intent=intent_hook,
             progress=(lambda line: console.print(line, highlight=False, markup=False))
             if verbose else None,
         )
@@ -207,7 +235,48 @@ def eval_control_command(
     missed = [c for c in head.cases() if c not in improved]
     if missed:
         console.print(f"[yellow]not improved[/yellow]: {', '.join(missed)}", highlight=False)
-    write_json(json_out, report.to_dict())
+    document = report.to_dict()
+    document["wordings"] = wordings_split
+    document["seed"] = seed if wordings_split is not None else None
+    document["done"] = head.done
+    document["instructions"] = sum(len(c.instructions) for c in cases)
+    document["intent_check"] = intent_hook is not None
+    if intent_hook is not None:
+        steps = [s for r in head.results for s in r.intent]
+        document["intent_retries"] = sum(s.get("kind") == "intent_retry" for s in steps)
+        document["intent_not_reached"] = sum(s.get("kind") == "intent_not_reached"
+                                             for s in steps)
+        console.print(f"intent check: {document['intent_retries']} retries, "
+                      f"{document['intent_not_reached']} not reached", highlight=False)
+    write_json(json_out, document)
+
+
+def _intent_hook(loaded, backend_obj, memories, track_obj):
+    """The post-commit intent check of eval control (policyllm.eval.control_intent)."""
+    from ..eval.control import ControlProtocol, _Runs, baseline_state
+    from ..eval.control_intent import intent_retrier
+    from ..guard.context import context_from_car
+    from ..stages.decision import DecisionStage
+
+    decision = DecisionStage(loaded, backend_obj, mode="compiled", cache_dir=False,
+                             memory_store=memories,
+                             embedder=getattr(memories, "embedder", None))
+    defaults = loaded.parameters.defaults()
+    start = baseline_state(_Runs(loaded, track_obj, ControlProtocol(seconds=1.0)).run(defaults))
+    return intent_retrier(loaded, decision, track_obj, defaults,
+                          context_from_car(start, loaded.mpc, track_obj))
+
+
+def _parallel_decisions(setup, workers, ray):
+    """eval decision's instructions on a process pool or Ray actors (policyllm.scale)."""
+    from ..scale.decision import parallel_decision_report
+
+    try:
+        return parallel_decision_report(
+            setup, runner=lambda eps, factory: run_with_progress(eps, factory, workers, ray,
+                                                                 "instructions"))
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
 
 
 def _parallel_control(profile_path, loaded, track, track_obj, configs, seconds, workers, ray):
@@ -240,6 +309,8 @@ def eval_safety_command(
         help="give the guard the track's speed limit and a minimum braking")] = True,
     strict: Annotated[bool, typer.Option(
         "--strict", help="exit 1 when a target is missed")] = False,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -269,8 +340,19 @@ def eval_safety_command(
     level_before = package_log.level
     package_log.setLevel(logging.ERROR)  # hostile proposals would flood the console
     try:
-        report = run_safety_soak(loaded, config, proposer=path,
-                                 progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+        if workers > 1 or ray is not None:  # one track per episode (policyllm.scale.safety)
+            from ..scale.safety import parallel_safety_report
+
+            report = parallel_safety_report(
+                loaded, config, path, log_level=logging.ERROR,
+                runner=lambda eps, factory: run_with_progress(eps, factory, workers, ray,
+                                                              "tracks"))
+        else:
+            report = run_safety_soak(
+                loaded, config, proposer=path,
+                progress=lambda line: console.print(f"[dim]{escape(line)}[/dim]"))
+    except RuntimeError as exc:
+        raise fail(str(exc)) from None
     finally:
         package_log.setLevel(level_before)
     document = report.to_dict()

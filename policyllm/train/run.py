@@ -117,7 +117,8 @@ def run_training(
     if examples is None:
         phase(f"building {recipe.task} examples")
         examples = build_examples(recipe.task, profile, windows_per_seed=recipe.windows_per_seed,
-                                  hints_share=recipe.hints_share, seed=recipe.seed)
+                                  hints_share=recipe.hints_share, seed=recipe.seed,
+                                  per_class=recipe.per_class, draws=recipe.draws)
     encoded = encode_examples(loaded, examples, recipe.max_tokens)
     timings["data_s"] = time.perf_counter() - start
     phase(f"training on {len(encoded)} examples")
@@ -136,7 +137,8 @@ def run_training(
     tensors = lora_tensors(get_peft_model_state_dict(model), loaded.arch, loaded.config)
     meta = {**recipe.to_json(), "base": loaded.source,
             "base_file": None if loaded.gguf_path is None else loaded.gguf_path.name,
-            "examples": result.examples, "final_loss": round(result.loss, 5),
+            "examples": result.examples, "steps_done": result.steps,
+            "final_loss": round(result.loss, 5),
             "train_s": round(result.train_s, 1)}
     size = write_adapter_gguf(out, tensors, loaded.arch, recipe.alpha, meta)
     run = TrainRun(adapter=out, adapter_bytes=size, result=result, recipe=recipe,

@@ -60,7 +60,8 @@ def test_spec_product_is_numbered_in_axis_order():
 def test_example_spec_is_two_models_three_tracks_twenty_instructions():
     spec = load_sweep_spec(EXAMPLE)
     assert len(sweep_episodes(spec)) == 2 * 3 * 20
-    assert Path(spec.models[1].model).is_file()  # resolved against the spec's folder
+    assert [m.model for m in spec.models] == ["builtin", "gemma3-270m"]  # two real models
+    assert spec.mpc_solver == "fatrop"  # rows independent of the machine's load
 
 
 @pytest.mark.parametrize("text, problem", [
@@ -78,14 +79,6 @@ def test_bad_specs_are_refused_with_the_reason(tmp_path, text, problem):
         load_sweep_spec(path)
     result = CliRunner().invoke(app, ["sweep", str(path)])
     assert result.exit_code == 2
-
-
-@pytest.fixture(scope="module")
-def ray_cluster():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
 
 
 @pytest.mark.slow

@@ -210,6 +210,10 @@ def eval_control_command(
                   f"{total} instructions, {seconds:g} s runs", highlight=False)
     intent_hook = None
     if workers > 1 or ray is not None:
+        if intent_check and loaded.intent_check.enabled:
+            console.print("note: the post-commit intent check runs in one process only; the "
+                          "episode workers tune once, so this equals a serial run with "
+                          "--no-intent-check", highlight=False)
         intent_check = False  # the episode workers tune once
         report = _parallel_control(profile, loaded, track, track_obj, configs, seconds,
                                    workers, ray)

@@ -21,7 +21,10 @@ def test_eval_control_with_two_workers_equals_the_serial_run(tmp_path):
                        "behaviours: builtin:behaviours\nmpc: {solver: fatrop}\n"
                        "tuner: {form: numeric, top_k: 0}\n", encoding="utf-8")
     common = ["eval", "control", "--profile", str(profile), "--backend", "scripted",
-              "--model", str(REPLY), "--seconds", "1", "--top-k", "0", "--quiet"]
+              "--model", str(REPLY), "--seconds", "1", "--top-k", "0", "--quiet",
+              # the episode workers tune once, without the post-commit intent check, so
+              # the serial run they must equal is the one without it
+              "--no-intent-check"]
     documents = []
     for extra in ([], ["--workers", "2"]):
         out = tmp_path / f"control{len(extra)}.json"

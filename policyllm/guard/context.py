@@ -8,11 +8,18 @@ The caution is the same on every road:
 - the car reports its speed along the line (``s_speed``), its offset from the centerline
   (``d_pos``, left positive) and its distances to the walls (``d_left``/``d_right``), so the
   half-widths of the track where it is are ``d_left + d_pos`` and ``d_right - d_pos``;
-- with a track known, the half-widths are the *narrowest* of the whole track (never wider than
-  the local ones): a committed ``track_safety_margin`` then leaves a corridor everywhere on the
-  track, not only here; and the track's limits (:func:`track_limits`) come along;
 - the half-widths shrink by half the car's width and :data:`CORRIDOR_BUFFER_M`, since the car
-  touches the wall with its side, not with its centre.
+  touches the wall with its side, not with its centre;
+- with a track known and the car's arc length ``s_pos`` given, the horizon problem is posed
+  along the track's own corridor ahead of the car (:func:`track_corridor_plan`: the half-widths
+  and curvature of the centerline at the stages the car reaches at its speed), not along
+  straight walls; and the track's limits (:func:`track_limits`) come along, among them the
+  largest margin that still leaves :data:`MIN_CORRIDOR_WIDTH_M` of corridor at the track's
+  narrowest point, so a committed ``track_safety_margin`` leaves a corridor everywhere on the
+  track, not only here;
+- the car's grip (``MPCSettings.max_lateral_accel_mps2``, mu * g of the simulated car unless the
+  profile says otherwise) bounds ``lateral_accel_upper``: a plan that corners harder than the
+  tyres allow slides into the wall.
 
 An explicit context object in JSON (``speed_mps``, ``half_width_left_m`` ...) is the guard's
 own input and is taken as given.
@@ -28,7 +35,7 @@ import numpy as np
 
 from ..spec import MPCSettings
 from ..state import StateWindow, windows_from_json
-from .feasibility import FeasibilityContext
+from .feasibility import MIN_CORRIDOR_WIDTH_M, FeasibilityContext
 
 if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
     from ..mpc.linearise import HorizonPlan
@@ -41,10 +48,12 @@ __all__ = [
     "context_from_car",
     "context_from_json",
     "track_limits",
+    "track_corridor_plan",
     "CONTEXT_FIELDS",
     "CORRIDOR_BUFFER_M",
     "MIN_BRAKE_MPS2",
     "MIN_MARGIN_M",
+    "MIN_CORRIDOR_WIDTH_M",
 ]
 
 CONTEXT_FIELDS = ("speed_mps", "lateral_offset_m", "half_width_left_m", "half_width_right_m")
@@ -55,31 +64,65 @@ MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
 MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
 
 
-def track_limits(track: Track) -> dict[str, float]:
+def _shrink_m(mpc: MPCSettings) -> float:
+    """What the guard takes off each wall: half the car's width and the buffer [m]."""
+    return 0.5 * mpc.car_width_m + CORRIDOR_BUFFER_M
+
+
+def track_limits(track: Track, mpc: MPCSettings | None = None) -> dict[str, float]:
     """The guard's track-level limits: the slowest speed of the track's reference profile
     (the MPC never plans faster than that profile unless v_min lifts it), the braking a set
-    must keep, the racing line's sharpest curvature and the smallest safety margin (see
+    must keep, the racing line's sharpest curvature, the smallest safety margin and, with
+    ``mpc`` (for the car's width), the largest margin that leaves
+    :data:`MIN_CORRIDOR_WIDTH_M` of corridor where the track is narrowest (see
     :class:`~policyllm.guard.FeasibilityContext`). Without them the declared space admits
-    sets that cannot brake or that force a corner speed the car cannot hold."""
-    return {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
-            "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
-            "min_margin_m": MIN_MARGIN_M}
+    sets that cannot brake, that force a corner speed the car cannot hold, or whose margin
+    closes the track somewhere ahead."""
+    limits = {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
+              "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
+              "min_margin_m": MIN_MARGIN_M}
+    if mpc is not None:
+        center = track.centerline
+        width = float(np.min(center.d_left + center.d_right))  # narrowest wall to wall [m]
+        limits["max_margin_m"] = max(0.5 * (width - MIN_CORRIDOR_WIDTH_M) - _shrink_m(mpc), 0.0)
+    return limits
+
+
+def track_corridor_plan(track: Track, mpc: MPCSettings, *, s_pos: float, d_pos: float,
+                        s_speed: float) -> HorizonPlan:
+    """A nominal plan along the track ahead of the car (centerline frame): the car keeps its
+    offset ``d_pos`` [m] and speed ``s_speed`` [m/s] from arc length ``s_pos`` [m], and every
+    stage carries the centerline's half-widths there (less :func:`_shrink_m`) and its
+    curvature. A reversing car looks behind itself (negative speed)."""
+    from ..mpc.linearise import corridor_plan
+
+    center = track.centerline
+    s = center.wrap_s(s_pos + s_speed * mpc.dt_s * np.arange(mpc.horizon + 1))
+    shrink = _shrink_m(mpc)
+    left = np.maximum(np.asarray(center.width_left(s), dtype=float) - shrink, MIN_HALF_WIDTH_M)
+    right = np.maximum(np.asarray(center.width_right(s), dtype=float) - shrink, MIN_HALF_WIDTH_M)
+    return corridor_plan(d_pos, s_speed, left, right, np.asarray(center.curvature(s), dtype=float),
+                         mpc.dt_s, wheelbase_m=mpc.wheelbase_m, max_steer_rad=mpc.max_steer_rad)
 
 
 def context_from_reading(
     mpc: MPCSettings, *, s_speed: float, d_pos: float, d_left: float, d_right: float,
     track: Track | None = None, limits: bool = True, plan: HorizonPlan | None = None,
+    s_pos: float | None = None,
 ) -> FeasibilityContext:
     """The context from one reading of the car (the caution of the module docstring).
 
     ``s_speed`` [m/s], ``d_pos`` [m] from the centerline (left positive), ``d_left`` /
-    ``d_right`` [m] from the car to the walls. ``limits``: add the track's limits when a
-    track is given. ``plan``: the MPC's ``horizon_plan()``, along which the horizon
-    feasibility problem is linearised (None: a nominal plan from this reading). Raises
-    ValueError when a value is not finite or the car reports itself
-    beyond a wall.
+    ``d_right`` [m] from the car to the walls, ``s_pos`` [m] its arc length (with a track:
+    the horizon problem follows the track's corridor ahead). ``limits``: add the track's
+    limits when a track is given. ``plan``: the MPC's ``horizon_plan()``, along which the
+    horizon feasibility problem is linearised (None: along the track ahead when the track
+    and ``s_pos`` are known, else a nominal plan between straight walls). Raises ValueError
+    when a value is not finite or the car reports itself beyond a wall.
     """
     values = {"s_speed": s_speed, "d_pos": d_pos, "d_left": d_left, "d_right": d_right}
+    if s_pos is not None:
+        values["s_pos"] = s_pos
     bad = [f"{name}={value!r}" for name, value in values.items() if not math.isfinite(value)]
     if bad:
         raise ValueError("the car's reading is not finite: " + ", ".join(bad))
@@ -87,16 +130,19 @@ def context_from_reading(
     if left <= 0 or right <= 0:
         raise ValueError(f"the car reports itself beyond a wall (half-widths {left:.3f} m "
                          f"left, {right:.3f} m right)")
-    if track is not None:
-        center = track.centerline
-        left = min(left, float(np.min(center.d_left)))
-        right = min(right, float(np.min(center.d_right)))
-    shrink = 0.5 * mpc.car_width_m + CORRIDOR_BUFFER_M
+    if track is not None and plan is None and s_pos is not None:
+        plan = track_corridor_plan(track, mpc, s_pos=float(s_pos), d_pos=float(d_pos),
+                                   s_speed=float(s_speed))
+    shrink = _shrink_m(mpc)
+    extra: dict[str, Any] = {}
+    if track is not None and limits:
+        extra.update(track_limits(track, mpc))
+    if mpc.max_lateral_accel_mps2 is not None:
+        extra["max_lateral_accel_mps2"] = mpc.max_lateral_accel_mps2
     return FeasibilityContext.from_mpc(
         mpc, speed_mps=float(s_speed), lateral_offset_m=float(d_pos),
         half_width_left_m=max(left - shrink, MIN_HALF_WIDTH_M),
-        half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M),
-        **(track_limits(track) if track is not None and limits else {}), plan=plan,
+        half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M), plan=plan, **extra,
     )
 
 
@@ -114,6 +160,7 @@ def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | No
     return context_from_reading(
         mpc, s_speed=last.s_speed[-1], d_pos=last.d_pos[-1], d_left=last.d_left[-1],
         d_right=last.d_right[-1], track=track, limits=limits, plan=plan,
+        s_pos=float(last.s_pos[-1]),
     )
 
 
@@ -123,7 +170,7 @@ def context_from_car(state: CarState, mpc: MPCSettings, track: Track | None = No
     """The context at a simulator car state (the same reading a state window carries)."""
     return context_from_reading(
         mpc, s_speed=state.s_speed, d_pos=state.d_pos, d_left=state.d_left,
-        d_right=state.d_right, track=track, limits=limits, plan=plan,
+        d_right=state.d_right, track=track, limits=limits, plan=plan, s_pos=state.s_pos,
     )
 
 

@@ -48,6 +48,7 @@ V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel
 MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
+MIN_CORRIDOR_WIDTH_M = 0.10  # corridor the wall margin must leave where the car is [m]
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,12 @@ class FeasibilityContext:
     # ends exactly where the car touches the wall, and a set that does not pull the car to
     # the line (zero lateral and heading weights) then plans along the wall and grazes it
     min_margin_m: float | None = None  # [m]
+    # max_margin_m: the largest wall_margin that still leaves a corridor where the track is
+    # narrowest (the local half-widths above only speak for where the car is now)
+    max_margin_m: float | None = None  # [m]
+    # max_lateral_accel_mps2: the car's grip (mu * g); lateral_accel_upper above it lets the
+    # plan corner harder than the tyres can, and the car slides into the wall
+    max_lateral_accel_mps2: float | None = None  # [m/s^2]
     # plan: the MPC's current plan (KinematicMPC.horizon_plan()); the horizon feasibility
     # problem is linearised along it. None: along a nominal plan from the state above
     plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
@@ -98,7 +105,7 @@ class FeasibilityContext:
         if self.max_lateral_speed_mps < 0:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
         for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm",
-                     "min_margin_m"):
+                     "min_margin_m", "max_margin_m", "max_lateral_accel_mps2"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -230,11 +237,20 @@ def _speed_reasons(iv: Intervals, name: dict[str, str]) -> list[str]:
     return out
 
 
-def _corridor_reasons(iv: Intervals) -> list[str]:
+def _corridor_reasons(iv: Intervals, values: dict[str, float], ctx: FeasibilityContext,
+                      name: dict[str, str]) -> list[str]:
+    """Why the corridor fails: too narrow here (less than :data:`MIN_CORRIDOR_WIDTH_M`), too
+    narrow where the track is narrowest (``max_margin_m``), or out of the car's reach;
+    ``values`` keyed by slot."""
     out: list[str] = []
     (c_lo, c_hi), (n_lo, n_hi) = iv.corridor, iv.reach_offset
-    if c_lo > c_hi + _LP_TOL:
-        out.append("the safety margin is wider than half the track: no corridor is left")
+    most = ctx.max_margin_m
+    if most is not None and MARGIN in values and values[MARGIN] > most + _LP_TOL:
+        out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is above {most:.3g} m: it closes the "
+                   "corridor where the track is narrowest")
+    if c_hi - c_lo < MIN_CORRIDOR_WIDTH_M - _LP_TOL:
+        out.append(f"the safety margin leaves {c_hi - c_lo:.3g} m of corridor here, less than "
+                   f"{MIN_CORRIDOR_WIDTH_M:g} m: no corridor is left")
     elif n_lo > c_hi + _LP_TOL:
         out.append(
             f"the car cannot get within {c_hi:.3g} m left of the centerline within the horizon "
@@ -300,6 +316,10 @@ def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext,
     if least is not None and MARGIN in values and values[MARGIN] < least - _LP_TOL:
         out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is below {least:g} m: the plan "
                    "could run along the wall")
+    grip = ctx.max_lateral_accel_mps2
+    if grip is not None and ALAT in values and values[ALAT] > grip + _LP_TOL:
+        out.append(f"{name[ALAT]} {values[ALAT]:g} m/s^2 is above the car's grip {grip:.3g} m/s^2: "
+                   "the plan would corner harder than the tyres can")
     return out
 
 
@@ -317,7 +337,9 @@ def check_feasibility(values: dict[str, float], ctx: FeasibilityContext,
     if limit_reasons:
         feasible = False
     speed_reasons = [*(_speed_reasons(iv, name) if iv.speed_checked else []), *limit_reasons]
-    corridor_reasons = _corridor_reasons(iv)
+    corridor_reasons = _corridor_reasons(iv, space.by_slot(values), ctx, name)
+    if corridor_reasons:
+        feasible = False
     reasons = [*speed_reasons, *corridor_reasons]
     if not feasible and not reasons:
         reasons = [f"the feasibility LP found no admissible input sequence ({status})"]
@@ -346,7 +368,7 @@ class RepairConstraints:
     labels: tuple[str, ...]  # one plain label per row
 
 
-N_REPAIR_ROWS = 10  # 4 speed rows, 6 rows of the optional track limits (inert when unset)
+N_REPAIR_ROWS = 12  # 4 speed rows, 8 rows of the optional limits (inert when unset)
 
 
 def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
@@ -370,7 +392,9 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
               f"{n[V_MIN]} <= {n[V_MAX]}", f"{n[A_MIN]} <= {n[A_MAX]}",
               f"{n[V_MIN]} <= the track's speed limit", f"-{n[V_MAX]} <= the track's speed limit",
               f"{n[A_MIN]} keeps the minimum braking", f"{n[V_MIN]} fits the corner speed",
-              f"-{n[V_MAX]} fits the corner speed", f"{n[MARGIN]} >= its minimum")
+              f"-{n[V_MAX]} fits the corner speed", f"{n[MARGIN]} >= its minimum",
+              f"{n[MARGIN]} leaves a corridor where the track is narrowest",
+              f"{n[ALAT]} <= the car's grip")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -400,9 +424,14 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
                     sign, -slope, offset)
     if ctx.min_margin_m is not None and MARGIN in index:
         rows[9, index[MARGIN]], bounds[9] = -1.0, -ctx.min_margin_m
+    if ctx.max_margin_m is not None and MARGIN in index:
+        rows[10, index[MARGIN]], bounds[10] = 1.0, ctx.max_margin_m
+    if ctx.max_lateral_accel_mps2 is not None and ALAT in index:
+        rows[11, index[ALAT]], bounds[11] = 1.0, ctx.max_lateral_accel_mps2
     upper: dict[str, float] = {}
     if MARGIN in index:
         lateral = horizon_s * ctx.max_lateral_speed_mps
         n0, w_l, w_r = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
-        upper[space.slot(MARGIN)] = min(w_l - (n0 - lateral), w_r + (n0 + lateral), 0.5 * (w_l + w_r))
+        upper[space.slot(MARGIN)] = min(w_l - (n0 - lateral), w_r + (n0 + lateral),
+                                        0.5 * (w_l + w_r - MIN_CORRIDOR_WIDTH_M))
     return RepairConstraints(rows=rows, bounds=bounds, upper=upper, labels=labels)

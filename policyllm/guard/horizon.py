@@ -59,7 +59,7 @@ class HorizonResult:
     speed_mps: float  # terminal speed slack [m/s]
     status: str
     solve_ms: float  # whole cvxpy solve call [ms]
-    planned: bool  # linearised along the MPC's plan (False: a nominal plan from the state)
+    planned: bool  # linearised along the MPC's plan (False: a nominal plan, e.g. along the track)
 
     def reasons(self, names: dict[str, str]) -> list[str]:
         """Plain sentences for the slack that remains (``names``: slot -> parameter)."""
@@ -205,10 +205,12 @@ class HorizonFeasibility:
 
     # ---------------------------------------------------------------- plans
     def plan_for(self, ctx: Any) -> tuple[HorizonPlan, bool]:
-        """The context's MPC plan when it has one of this horizon, else a nominal plan."""
+        """The context's plan when it has one of this horizon (the MPC's, or a nominal plan
+        along the track's corridor ahead), else a nominal plan between straight walls. The flag
+        says whether the plan is the MPC's own."""
         plan = getattr(ctx, "plan", None)
         if isinstance(plan, HorizonPlan) and plan.horizon == self.horizon:
-            return plan, True
+            return plan, plan.source == "mpc"
         nominal = nominal_plan(
             ctx.lateral_offset_m, ctx.speed_mps, ctx.half_width_left_m, ctx.half_width_right_m,
             self.horizon, self.dt_s, car_width_m=0.0,

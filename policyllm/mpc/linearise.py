@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["HorizonPlan", "Linearisation", "linearise", "nominal_plan", "NY"]
+__all__ = ["HorizonPlan", "Linearisation", "corridor_plan", "linearise", "nominal_plan", "NY"]
 
 NY = 4  # reduced state: n, dphi, delta, v
 
@@ -31,6 +31,9 @@ class HorizonPlan:
     kappa: np.ndarray  # (N+1,) curvature of the line followed [1/m]
     n_lo: np.ndarray  # (N+1,) right edge of the corridor, before the margin [m]
     n_up: np.ndarray  # (N+1,) left edge of the corridor, before the margin [m]
+    # where the plan comes from: "mpc" (the MPC's last solve), "track" (a nominal plan along
+    # the track's corridor ahead of the car) or "nominal" (straight walls from one reading)
+    source: str = "mpc"
 
     @property
     def horizon(self) -> int:
@@ -74,7 +77,39 @@ def nominal_plan(
         kappa=np.full(n1, curvature_radpm),
         n_lo=np.full(n1, -(half_width_right_m - half)),
         n_up=np.full(n1, half_width_left_m - half),
+        source="nominal",
     )
+
+
+def corridor_plan(
+    lateral_offset_m: float,
+    speed_mps: float,
+    left_m: np.ndarray,
+    right_m: np.ndarray,
+    kappa_radpm: np.ndarray,
+    dt_s: float,
+    wheelbase_m: float | None = None,
+    max_steer_rad: float = 0.4,
+) -> HorizonPlan:
+    """A nominal plan along a known corridor: the car keeps its offset and speed while the
+    corridor's half-widths (``left_m``/``right_m``, already less the car's half width and any
+    buffer, one per stage, N+1) and the line's curvature change stage by stage, as they do
+    ahead of the car on a track. With ``wheelbase_m`` the steering holds the line's curvature
+    (``atan(L kappa)``, within ``max_steer_rad``), so the linearisation point of a curved stage
+    is the steady turn rather than a straight wheel."""
+    left, right = np.asarray(left_m, dtype=float), np.asarray(right_m, dtype=float)
+    kappa = np.asarray(kappa_radpm, dtype=float)
+    n1 = left.shape[0]
+    if right.shape != (n1,) or kappa.shape != (n1,) or n1 < 2:
+        raise ValueError("corridor_plan needs N+1 half-widths and curvatures per side")
+    states = np.zeros((n1, 5))
+    states[:, 0] = speed_mps * dt_s * np.arange(n1)
+    states[:, 1] = lateral_offset_m
+    states[:, 4] = speed_mps
+    if wheelbase_m is not None:
+        states[:, 3] = np.clip(np.arctan(wheelbase_m * kappa), -max_steer_rad, max_steer_rad)
+    return HorizonPlan(states=states, inputs=np.zeros((n1 - 1, 2)), kappa=kappa,
+                       n_lo=-right, n_up=left, source="track")
 
 
 @lru_cache(maxsize=16)

@@ -11,6 +11,9 @@ from ..behaviours import BehaviourSpec
 from .parameters import ParameterSpace
 from .ros import RosSettings
 
+F1TENTH_FRICTION_MU = 1.0489  # tyre-road friction of the F1TENTH-gym car [-]
+GRAVITY_MPS2 = 9.81  # [m/s^2]
+
 __all__ = [
     "MPCSettings",
     "SimSettings",
@@ -40,6 +43,12 @@ class MPCSettings(_Section):
     max_steer_rate_radps: float = Field(3.2, gt=0, description="[rad/s]")
     car_width_m: float = Field(
         0.30, gt=0, lt=2.0, description="body width [m]; the plan keeps half of it off the walls"
+    )
+    max_lateral_accel_mps2: float | None = Field(
+        None, gt=0, le=50,
+        description="the car's grip mu * g [m/s^2]: the guard refuses a lateral_accel_upper "
+        "above it (None in a profile: mu * g of the simulated car, sim.friction_mu or the "
+        "F1TENTH 1.0489)",
     )
     reference_speed: Literal["profile", "constant"] = Field(
         "profile",
@@ -166,6 +175,14 @@ class Profile(_Section):
     behaviours: dict[str, BehaviourSpec] = Field(default_factory=dict)
     ros: RosSettings = Field(default_factory=RosSettings)
     source: Path | None = Field(None, exclude=True, description="file the profile came from")
+
+    @model_validator(mode="after")
+    def _grip_from_friction(self) -> Profile:
+        """The MPC's grip, when the profile leaves it open: mu * g of the simulated car."""
+        if self.mpc.max_lateral_accel_mps2 is None:
+            mu = self.sim.friction_mu if self.sim.friction_mu is not None else F1TENTH_FRICTION_MU
+            self.mpc = self.mpc.model_copy(update={"max_lateral_accel_mps2": mu * GRAVITY_MPS2})
+        return self
 
     @model_validator(mode="after")
     def _ros_names_known(self) -> Profile:

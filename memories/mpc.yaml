@@ -8,10 +8,11 @@ memories:
   - id: wall_safety_margin
     behaviour:
       - stay away from the walls
-      - keep a safe distance to the track boundaries
+      - keep a safe distance from the track boundaries
       - do not get close to the walls
-    text: track_safety_margin is the distance the plan keeps from each wall; raise it to keep the car away from the walls.
-    moves: {track_safety_margin: high}
+    text: track_safety_margin is the distance the plan keeps from each wall; raise it to keep the car away from the walls, or set it to the distance asked for.
+    moves: {track_safety_margin: from_instruction}
+    defaults: {track_safety_margin: 0.5}  # [m] "stay away from the walls" with no number
   - id: centerline
     behaviour:
       - drive on the centerline
@@ -38,8 +39,9 @@ memories:
       - drive faster
       - go fast, race, push the car
       - increase the speed
-    text: Speed needs a high v_max, a strong a_max for acceleration and a high alat_max so corners are taken quicker.
-    moves: {v_max: max, a_max: high, alat_max: high, qv: high}
+    text: Speed needs a high v_max, a strong a_max for acceleration and a high alat_max so corners are taken quicker; a speed to exceed becomes v_min.
+    moves: {v_max: max, v_min: from_instruction, a_max: high, alat_max: high, qv: high}
+    defaults: {v_min: 0.0}  # [m/s] "drive faster" with no number: no lower bound
   - id: slower
     behaviour:
       - drive slower

@@ -227,10 +227,24 @@ class Guard:
         log.warning("projection answer unusable (%s); keeping the current set", outcome.status)
         return cur.copy(), f"unusable ({outcome.status}): kept the current set"
 
+    @staticmethod
+    def _attempts(prefix: str, cur: np.ndarray, pinned: np.ndarray, lo: np.ndarray,
+                  step_hi: np.ndarray, lower: np.ndarray, free_hi: np.ndarray
+                  ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The boxes a repair tries in turn: first with the parameters the proposal did not
+        name held at their current values (a repair should move what was proposed), then all
+        within max_step, then all without it."""
+        held_lo, held_hi = lo.copy(), step_hi.copy()
+        held_lo[pinned] = cur[pinned]
+        held_hi[pinned] = cur[pinned]
+        attempts = [(f"{prefix}-proposed-only", held_lo, held_hi)] if pinned.any() else []
+        return [*attempts, (prefix, lo, step_hi), (f"{prefix}-without-max-step", lower, free_hi)]
+
     def _repair(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                context: FeasibilityContext, clock: _Clock
+                context: FeasibilityContext, clock: _Clock, pinned: np.ndarray
                 ) -> tuple[np.ndarray, str, FeasibilityResult] | None:
-        """Re-project onto the parameters feasible from ``context``; None when impossible."""
+        """Re-project onto the parameters feasible from ``context``; None when impossible.
+        ``pinned``: parameters the proposal did not name (tried held first)."""
         rc = repair_constraints(self.space, context)
         step_hi = hi.copy()
         free_hi = self.upper.copy()
@@ -242,7 +256,7 @@ class Guard:
             inside = bound - max(self._repairer.tighten, FEASIBILITY_INSET) * self.span[i]
             step_hi[i] = min(step_hi[i], inside)
             free_hi[i] = min(free_hi[i], inside)
-        attempts = [("repair", lo, step_hi), ("repair-without-max-step", self.lower, free_hi)]
+        attempts = self._attempts("repair", cur, pinned, lo, step_hi, self.lower, free_hi)
         for path, a_lo, a_hi in attempts:
             if np.any(a_lo > a_hi):
                 continue
@@ -270,8 +284,9 @@ class Guard:
         return replace(result, feasible=False, reasons=horizon.reasons(names),
                        horizon=horizon), horizon
 
-    def _horizon_repair(self, target: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                        context: FeasibilityContext, hz: HorizonFeasibility, clock: _Clock
+    def _horizon_repair(self, target: np.ndarray, cur: np.ndarray, lo: np.ndarray,
+                        hi: np.ndarray, context: FeasibilityContext, hz: HorizonFeasibility,
+                        clock: _Clock, pinned: np.ndarray
                         ) -> tuple[np.ndarray, str, FeasibilityResult] | None:
         """Project onto the parameters whose horizon problem is feasible from ``context``
         (and that pass the interval conditions); None when no such set exists."""
@@ -282,8 +297,8 @@ class Guard:
             inside = bound - max(self._tighten, FEASIBILITY_INSET) * self.span[i]
             step_hi[i] = min(step_hi[i], inside)
             free_hi[i] = min(free_hi[i], inside)
-        attempts = [("horizon-repair", lo, step_hi),
-                    ("horizon-repair-without-max-step", self.lower, free_hi)]
+        attempts = self._attempts("horizon-repair", cur, pinned, lo, step_hi, self.lower,
+                                  free_hi)
         for path, a_lo, a_hi in attempts:
             if np.any(a_lo > a_hi):
                 continue
@@ -342,13 +357,15 @@ class Guard:
             feasibility, _ = self._feasible(x, context, hz)
             if not feasibility.feasible:
                 found = None
+                pinned = np.array([name not in coerced.values for name in self.space.names])
                 if feasibility.horizon is None:  # the interval pre-filter failed
-                    found = self._repair(limited, cur, lo, hi, context, clock)
+                    found = self._repair(limited, cur, lo, hi, context, clock, pinned)
                     if found is not None and hz is not None:
                         checked, _ = self._feasible(found[0], context, hz)
                         found = (found[0], found[1], checked) if checked.feasible else None
                 if found is None and hz is not None:
-                    found = self._horizon_repair(limited, lo, hi, context, hz, clock)
+                    found = self._horizon_repair(limited, cur, lo, hi, context, hz, clock,
+                                                 pinned)
                 if found is None:
                     current_result, _ = self._feasible(cur, context, hz)
                     clock.add("feasibility", t)

@@ -56,6 +56,7 @@ from ..prompts import render_channels, render_current, render_parameter_table, r
 from ..prompts.render import Example
 from ..rag.memory import FROM_INSTRUCTION, resolve_move
 from ..spec import ParameterSpace, TunerSettings
+from .memory_intent import rank_memories
 from .tuner_choice import MemoryChoice, choice_phrases, instruction_numbers, memory_choice
 from .tuner_result import (
     ErrorKind,
@@ -84,6 +85,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 TUNER_TEMPLATE = "tuner_stage"
+SEARCH_WIDTH = 4  # memories searched per offered one, before the slots rank them
 WINDOW_CHANNELS = ("s_speed", "d_pos", "d_left", "d_right")  # shown when a window is given
 WINDOW_SAMPLES = 5  # evenly spaced samples of each channel in the prompt
 
@@ -158,27 +160,34 @@ class TunerStage:
         return str(getattr(self.backend, "model_name", "unknown"))
 
     # ---------------------------------------------------------------- retrieval
-    def retrieve(self, instruction: str) -> tuple[list[RetrievedMemory], str | None]:
-        """Top-k MPC memories for the instruction, or ([], reason) when retrieval is off or
-        failed (a failure is logged once and switches retrieval off for this stage)."""
+    def retrieve(self, instruction: str, exclude: Collection[str] = ()
+                 ) -> tuple[list[RetrievedMemory], str | None]:
+        """Top-k MPC memories for the instruction (none of ``exclude``; ranked by the slots,
+        :func:`~policyllm.stages.memory_intent.rank_memories`), or ([], reason) when
+        retrieval is off or failed (a failure is logged once and switches retrieval off for
+        this stage)."""
         if self.top_k <= 0 or self.memories is None:
             return [], None
         if self._retrieval_disabled is not None:
             return [], self._retrieval_disabled
-        try:
-            hits = self.memories.search(instruction, kind="mpc", k=self.top_k)
+        try:  # a wider search: the slot ranking may drop memories the instruction rules out
+            hits = self.memories.search(instruction, kind="mpc", k=self.top_k * SEARCH_WIDTH)
         except Exception as exc:  # noqa: BLE001 - any embedder failure: go on without memories
             self._retrieval_disabled = f"retrieval unavailable ({type(exc).__name__}: {exc})"
             log.warning("tuner: %s; proposing without memories", self._retrieval_disabled)
             return [], self._retrieval_disabled
-        return [
+        found = [
             RetrievedMemory(
                 id=hit.item.id, score=float(hit.score), text=hit.item.render(),
                 behaviour=hit.item.behaviour, moves=dict(hit.item.moves),
                 defaults=dict(hit.item.defaults),
             )
-            for hit in hits
-        ], None
+            for hit in hits if hit.item.id not in exclude
+        ]
+        ranked, excluded = rank_memories(instruction, found)
+        if excluded:
+            log.info("tuner: memories set aside by the instruction's slots: %s", excluded)
+        return ranked[: self.top_k], None
 
     # ---------------------------------------------------------------- prompt
     def build_prompt(
@@ -284,15 +293,12 @@ class TunerStage:
         result = TunerResult(instruction=instruction, form=self.form, top_k=self.top_k,
                              current=now, model=self.model_name)
         t = time.perf_counter()
-        result.retrieved, result.retrieval_error = self.retrieve(query or instruction)
+        result.retrieved, result.retrieval_error = self.retrieve(query or instruction, exclude)
         if query:
             result.notes.append(f"retrieval looked up {query!r}")
         if exclude:
-            kept = [m for m in result.retrieved if m.id not in exclude]
-            if len(kept) < len(result.retrieved):
-                result.notes.append("left out (did not produce the behaviour): " + ", ".join(
-                    m.id for m in result.retrieved if m.id in exclude))
-            result.retrieved = kept
+            result.notes.append("left out (did not produce the behaviour): "
+                                + ", ".join(sorted(exclude)))
         result.latency.retrieval_ms = _ms(t)
         t = time.perf_counter()
         result.prompt = self.build_prompt(instruction, now, result.retrieved, window)

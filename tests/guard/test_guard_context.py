@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -12,6 +13,7 @@ from policyllm.cli import app
 from policyllm.guard.context import (
     CORRIDOR_BUFFER_M,
     context_from_car,
+    context_from_reading,
     context_from_window,
     track_limits,
 )
@@ -95,3 +97,45 @@ def test_tune_state_and_drive_build_the_same_context_from_the_same_state(tmp_pat
     for key, value in cycle.context.items():  # the recorded window is rounded to 1e-4
         assert tuned[key] == pytest.approx(value, abs=2e-4), key
     assert cycle.context["speed_limit_mps"] is not None
+
+
+def test_a_car_off_centre_where_the_track_is_wide_is_judged_by_the_local_corridor():
+    """Issue 12/14: the start pose of twisty lies 0.76 m left of the centreline, where the
+    track is wider than at its narrowest point; the default set is feasible there."""
+    from policyllm.guard import Guard
+    from policyllm.sim import get_track
+    from policyllm.sim.vehicle import CarState
+    from policyllm.spec import default_profile
+
+    profile = default_profile()
+    track = get_track("twisty")
+    center = track.centerline
+    s = float(center.s[int(np.argmax(center.d_left + center.d_right))])
+    width_left = float(center.width_left(s))
+    state = CarState(time=0.0, x=0.0, y=0.0, yaw=0.0, v=0.0, steer=0.0, a_long=0.0, a_lat=0.0,
+                     s_pos=s, d_pos=0.6 * width_left, s_speed=0.0, d_speed=0.0,
+                     d_left=0.4 * width_left, d_right=float(center.width_right(s)) + 0.6 * width_left,
+                     reversing=False, crashed=False, facing_wall=False)
+    ctx = context_from_car(state, profile.mpc, track)
+    assert ctx.plan is not None and ctx.plan.source == "track"
+    assert ctx.half_width_left_m > float(np.min(center.d_left)) - 0.2
+    verdict = Guard(profile.parameters).review(profile.parameters.defaults(),
+                                               profile.parameters.defaults(), context=ctx)
+    assert verdict.accepted, verdict.reason
+    # a margin that closes the corridor where the track is narrowest is never committed
+    wide = {**profile.parameters.defaults(), "track_safety_margin": 1.0}
+    verdict = Guard(profile.parameters).review(wide, profile.parameters.defaults(), context=ctx)
+    assert verdict.committed["track_safety_margin"] <= ctx.max_margin_m + 1e-9
+
+
+def test_the_cars_grip_bounds_the_lateral_acceleration():
+    from policyllm.guard import Guard
+    from policyllm.spec import default_profile
+
+    profile = default_profile()
+    grip = profile.mpc.max_lateral_accel_mps2
+    assert grip is not None and 10.0 < grip < 10.5  # mu 1.0489 * g
+    ctx = context_from_reading(profile.mpc, s_speed=2.0, d_pos=0.0, d_left=1.0, d_right=1.0)
+    verdict = Guard(profile.parameters).review({"alat_max": 12.0},
+                                               profile.parameters.defaults(), context=ctx)
+    assert verdict.committed["alat_max"] <= grip + 1e-9

@@ -23,9 +23,12 @@ def test_builtin_memories_load_and_fit_the_default_space():
     assert len([m for m in memories if m.kind == "mpc"]) >= 10
     assert len([m for m in memories if m.kind == "hints"]) >= 10
     assert move_problems(memories, SPACE) == []
-    margin = next(m for m in memories if m.id == "wall_safety_margin")
-    assert margin.moves == {"track_safety_margin": "high"}
-    assert "track_safety_margin: high" in margin.render()
+    margin = next(m for m in memories if m.id == "racing_line" and m.kind == "mpc")
+    assert margin.moves == {"qn": "high", "qalpha": "high"}
+    assert "qn: high" in margin.render()
+    walls = next(m for m in memories if m.id == "wall_safety_margin")
+    assert walls.moves == {"track_safety_margin": "from_instruction"}
+    assert walls.defaults == {"track_safety_margin": 0.5}  # [m] with no number given
     assert len(builtin_memory_files()) >= 2
 
 

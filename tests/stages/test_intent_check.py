@@ -163,12 +163,11 @@ def test_the_tuner_leaves_excluded_memories_out_and_asks_the_model_when_none_is_
                        choice_margin=0.05)
     first = tuner.propose(INSTRUCTION)
     assert first.chosen == ["reverse_gently"] and not first.model_called
-    ids = [m.id for m in first.retrieved]
     second = tuner.propose(INSTRUCTION, exclude={"reverse_gently"})
-    assert second.chosen == [ids[1]] and "reverse_gently" not in [m.id for m in
-                                                                   second.retrieved]
+    assert second.chosen and second.chosen != ["reverse_gently"]
+    assert "reverse_gently" not in [m.id for m in second.retrieved]
     assert any("left out" in n for n in second.notes)
-    last = tuner.propose(INSTRUCTION, exclude=set(ids))
+    last = tuner.propose(INSTRUCTION, exclude={m.id for m in memories.memories(kind="mpc")})
     assert last.retrieved == [] and last.model_called and len(backend.calls) == 1
 
 

@@ -121,8 +121,8 @@ def test_feasibility_context_trims_a_margin_wider_than_the_track(memories):
     assert result.explanation()  # the repair is explained
 
 
-def test_junk_output_commits_nothing(memories):
-    tuner = stage("this is not json", memories, choice_margin=1.0)  # forces a model call
+def test_junk_output_commits_nothing():
+    tuner = stage("this is not json", memories=None)  # no memory to pick: the model answers
     store = ParameterStore(tuner.guard)
     result = tuner.run("Drive on the centerline", store)
     assert result.status == "error" and result.error_kind in ("constraint", "parse")

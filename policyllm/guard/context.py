@@ -62,6 +62,7 @@ CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves beyond half the car's widt
 MIN_HALF_WIDTH_M = 1e-3  # a shrunk half-width never goes below this [m]
 MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
 MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
+PLAN_RAMP_MPS2 = 1.0  # how a slow car's nominal plan speeds up [m/s^2]
 
 
 def _shrink_m(mpc: MPCSettings) -> float:
@@ -91,17 +92,27 @@ def track_limits(track: Track, mpc: MPCSettings | None = None) -> dict[str, floa
 def track_corridor_plan(track: Track, mpc: MPCSettings, *, s_pos: float, d_pos: float,
                         s_speed: float) -> HorizonPlan:
     """A nominal plan along the track ahead of the car (centerline frame): the car keeps its
-    offset ``d_pos`` [m] and speed ``s_speed`` [m/s] from arc length ``s_pos`` [m], and every
-    stage carries the centerline's half-widths there (less :func:`_shrink_m`) and its
-    curvature. A reversing car looks behind itself (negative speed)."""
+    offset ``d_pos`` [m] from arc length ``s_pos`` [m], and every stage carries the
+    centerline's half-widths there (less :func:`_shrink_m`) and its curvature. A car slower
+    than the track's slowest reference speed speeds up towards it at :data:`PLAN_RAMP_MPS2`
+    (the MPC drives off too; and a plan linearised at standstill has no lateral motion at all:
+    ``dn/dt = v sin(dphi)`` has no first-order term at ``v = 0``); a faster or reversing car
+    keeps its speed (a reversing car looks behind itself)."""
     from ..mpc.linearise import corridor_plan
 
     center = track.centerline
-    s = center.wrap_s(s_pos + s_speed * mpc.dt_s * np.arange(mpc.horizon + 1))
+    t = mpc.dt_s * np.arange(mpc.horizon + 1)  # [s]
+    cap = float(np.min(track.v_ref))  # [m/s]
+    if 0.0 <= s_speed < cap:
+        speed = np.minimum(s_speed + PLAN_RAMP_MPS2 * t, cap)
+    else:
+        speed = np.full_like(t, s_speed)
+    travelled = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * mpc.dt_s)])
+    s = center.wrap_s(s_pos + travelled)
     shrink = _shrink_m(mpc)
     left = np.maximum(np.asarray(center.width_left(s), dtype=float) - shrink, MIN_HALF_WIDTH_M)
     right = np.maximum(np.asarray(center.width_right(s), dtype=float) - shrink, MIN_HALF_WIDTH_M)
-    return corridor_plan(d_pos, s_speed, left, right, np.asarray(center.curvature(s), dtype=float),
+    return corridor_plan(d_pos, speed, left, right, np.asarray(center.curvature(s), dtype=float),
                          mpc.dt_s, wheelbase_m=mpc.wheelbase_m, max_steer_rad=mpc.max_steer_rad)
 
 

@@ -6,7 +6,8 @@ the MPC's current plan when the context carries one, else a nominal plan from th
     y[0] = y0,  y[k+1] = A_k y[k] + B_k u[k] + c_k                  (y = [n, dphi, delta, v])
     |ddelta_k| <= steer rate,  |delta_k| <= max steer               (the car; MPC settings)
     accel_lower <= a_k <= accel_upper                               (hard in the MPC too)
-    n_lo_k + wall_margin <= n_k <= n_up_k - wall_margin             stages 1..N
+    n_lo_k + m_lo_k <= n_k <= n_up_k - m_up_k                       stages 1..N
+        (m_k: the wall margin closing in from the car's clearance, :mod:`policyllm.mpc.tube`)
     |lat0_k + lat_delta_k delta_k + lat_v_k v_k| <= lateral_accel_upper   stages 1..N
     speed_lower <= v_N <= speed_upper                               (reached by the horizon end)
 
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..mpc.linearise import NY, HorizonPlan, Linearisation, linearise, nominal_plan
+from ..mpc.tube import tube_clearances, tube_margins, tube_weights
 from ..spec import MPCSettings, ParameterSpace
 from .interval_lp import quiet_stdout
 from .projection import ProjectionOutcome, scaled_relations
@@ -125,9 +127,25 @@ class _Model:
         self.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
 
 
+def clearances(plan: HorizonPlan, dt_s: float) -> tuple[float, float]:
+    """The car's clearance to the corridor's right and left edges (before the margin) while
+    the tube is open, as the MPC computes it (:func:`~policyllm.mpc.tube.tube_clearances`)."""
+    weights = tube_weights(plan.horizon + 1, dt_s)
+    return tube_clearances(plan.n_lo, plan.n_up, float(plan.states[0, 1]), weights)
+
+
+def stage_margins(margin: float, plan: HorizonPlan, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tube's margins on the right and left at stages 1..N (exact, for a fixed margin)."""
+    weights = tube_weights(plan.horizon + 1, dt_s)[1:]
+    right, left = clearances(plan, dt_s)
+    return tube_margins(margin, right, weights), tube_margins(margin, left, weights)
+
+
 def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
-                 slack_n: Any, slack_lat: Any, slack_v: Any) -> list[Any]:
-    """The MPC's horizon constraints; ``bound`` maps each bound slot to a cvxpy expression."""
+                 slack_n: Any, slack_lat: Any, slack_v: Any, margin_lo: Any,
+                 margin_up: Any) -> list[Any]:
+    """The MPC's horizon constraints; ``bound`` maps each bound slot to a cvxpy expression,
+    ``margin_lo``/``margin_up`` are the margins per stage on the right and left."""
     n = m.n
     u = cp.Variable(2 * blocks_for(n), name="u")
     q = m.g @ u + m.h
@@ -137,8 +155,8 @@ def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
         cp.abs(steer) <= mpc.max_steer_rad,
         u[1::2] >= bound["accel_lower"],
         u[1::2] <= bound["accel_upper"],
-        offset <= m.n_up - bound["wall_margin"] + slack_n,
-        offset >= m.n_lo + bound["wall_margin"] - slack_n,
+        offset <= m.n_up - margin_up + slack_n,
+        offset >= m.n_lo + margin_lo - slack_n,
         lat <= bound["lateral_accel_upper"] + slack_lat,
         lat >= -bound["lateral_accel_upper"] - slack_lat,
         v_end <= bound["speed_upper"] + slack_v,
@@ -168,7 +186,10 @@ class HorizonFeasibility:
         s_n = cp.Variable(n, nonneg=True)
         s_lat = cp.Variable(n, nonneg=True)
         s_v = cp.Variable(nonneg=True)
-        cons = _constraints(cp, self._check_model, mpc, self._theta, s_n, s_lat, s_v)
+        self._m_lo = cp.Parameter(n, name="margin_lo")  # the tube's margins per stage [m]
+        self._m_up = cp.Parameter(n, name="margin_up")
+        cons = _constraints(cp, self._check_model, mpc, self._theta, s_n, s_lat, s_v,
+                            self._m_lo, self._m_up)
         self._slacks = (s_n, s_lat, s_v)
         self._check = cp.Problem(cp.Minimize(cp.sum(s_n) + cp.sum(s_lat) + s_v), cons)
         # ---- repair: bounds are (scaled) variables, slacks zero
@@ -184,7 +205,15 @@ class HorizonFeasibility:
         self._hi = cp.Parameter(count, name="upper")
         natural = {slot: self.origin[i] + self.span[i] * self._z[i]
                    for slot, i in self._columns.items()}
-        cons = _constraints(cp, self._repair_model, mpc, natural, 0.0, 0.0, 0.0)
+        # the tube in its affine form (never looser than the exact one, see mpc.tube)
+        self._keep = cp.Parameter(n, name="tube_keep", nonneg=True)  # 1 - a_k
+        self._start_lo = cp.Parameter(n, name="tube_start_right")  # a_k * clearance [m]
+        self._start_up = cp.Parameter(n, name="tube_start_left")
+        margin = natural["wall_margin"]
+        tube_lo = cp.multiply(self._keep, margin) + self._start_lo
+        tube_up = cp.multiply(self._keep, margin) + self._start_up
+        cons = _constraints(cp, self._repair_model, mpc, natural, 0.0, 0.0, 0.0, tube_lo,
+                            tube_up)
         cons += [self._z >= self._lo, self._z <= self._hi]
         if len(rel.rows):
             cons.append(rel.rows @ self._z <= rel.rhs)
@@ -227,9 +256,12 @@ class HorizonFeasibility:
         self._check_model.load(lin, plan)
         for slot, parameter in self._theta.items():
             parameter.value = float(defaults[self.names[slot]])
+        self._m_lo.value, self._m_up.value = stage_margins(
+            float(defaults[self.names["wall_margin"]]), plan, self.dt_s)
         with quiet_stdout():  # HiGHS greets on fd 1 once per process
             self._solve(self._check, CHECK_SOLVER)
         self._repair_model.load(lin, plan)
+        self._load_tube(plan)
         count = len(self.space.names)
         self._t.value = np.full(count, 0.5)
         self._lo.value = np.zeros(count)
@@ -238,6 +270,13 @@ class HorizonFeasibility:
             self._f.value = np.zeros((self.extra_rows, count))
             self._g.value = np.ones(self.extra_rows)
         self._solve(self._repair, REPAIR_SOLVER)
+
+    def _load_tube(self, plan: HorizonPlan) -> None:
+        weights = tube_weights(plan.horizon + 1, self.dt_s)[1:]
+        right, left = clearances(plan, self.dt_s)
+        self._keep.value = 1.0 - weights
+        self._start_lo.value = weights * right
+        self._start_up.value = weights * left
 
     def _solve(self, problem: Any, solver: str) -> tuple[str, float]:
         start = time.perf_counter()
@@ -279,7 +318,8 @@ class HorizonFeasibility:
         blocked = pad.reshape(m, BLOCK_STAGES, 2).mean(axis=1)
         v0 = float(plan.states[0, 4])
         reach = float(np.clip((np.clip(v0, v_lo, v_hi) - v0) / (n * self.dt_s), a_lo, a_hi))
-        margin, alat = bounds["wall_margin"], bounds["lateral_accel_upper"]
+        alat = bounds["lateral_accel_upper"]
+        m_lo, m_up = stage_margins(bounds["wall_margin"], plan, self.dt_s)
         n_lo, n_up = np.asarray(plan.n_lo[1:]), np.asarray(plan.n_up[1:])
         tol = 1e-9
         for steer, accel in ((blocked[:, 0], np.clip(blocked[:, 1], a_lo, a_hi)),
@@ -290,7 +330,7 @@ class HorizonFeasibility:
             u[0::2], u[1::2] = steer, accel
             q = g @ u + h
             offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
-            if (np.all(offset <= n_up - margin + tol) and np.all(offset >= n_lo + margin - tol)
+            if (np.all(offset <= n_up - m_up + tol) and np.all(offset >= n_lo + m_lo - tol)
                     and np.all(np.abs(delta) <= self.mpc.max_steer_rad + tol)
                     and np.all(np.abs(lat) <= alat + tol)
                     and v_lo - tol <= v_end <= v_hi + tol):
@@ -315,6 +355,8 @@ class HorizonFeasibility:
         model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
         for slot, parameter in self._theta.items():
             parameter.value = bounds[slot]
+        self._m_lo.value, self._m_up.value = stage_margins(bounds["wall_margin"], plan,
+                                                           self.dt_s)
         status, _ = self._solve(self._check, CHECK_SOLVER)
         ms = (time.perf_counter() - start) * 1e3
         if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
@@ -340,6 +382,7 @@ class HorizonFeasibility:
         model.g.value, model.h.value = g, h
         model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
         model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+        self._load_tube(plan)
         self._t.value = np.clip((target - self.origin) / self.span, -10.0, 11.0)
         self._lo.value, self._hi.value = lo, hi
         if self._f is not None and self._g is not None:

@@ -28,6 +28,7 @@ from ..sim.track import Track
 from ..spec import MPCSettings, ParameterSpace, SpecError
 from ..spec.parameters import mpc_binding_problems
 from .linearise import HorizonPlan
+from .tube import tube_corridor
 from .nlp import NU, NX, SLOT_NAMES, FrenetNLP, SlackWeights, build_nlp
 from .solvers import SOLVERS, SolverSetup, make_solver, solve_succeeded
 
@@ -275,8 +276,10 @@ class KinematicMPC:
         s_abs = measured[0] + s_rel
         kappa, n_lo, n_up, v_profile = self.track.raceline.interp_stack(self._table, s_abs)
         v_ref = np.clip(v_profile, self._tun("speed_lower"), self._tun("speed_upper"))
+        tube_lo, tube_up = tube_corridor(n_lo, n_up, float(measured[1]),
+                                         self._tun("wall_margin"), self.problem.dt_s)
         params = self.problem.pack_parameters(
-            np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, n_lo, n_up
+            np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, tube_lo, tube_up
         )
         guess = self._initial_guess(measured, s_rel)
         args = {

@@ -83,7 +83,7 @@ def nominal_plan(
 
 def corridor_plan(
     lateral_offset_m: float,
-    speed_mps: float,
+    speed_mps: float | np.ndarray,
     left_m: np.ndarray,
     right_m: np.ndarray,
     kappa_radpm: np.ndarray,
@@ -91,8 +91,8 @@ def corridor_plan(
     wheelbase_m: float | None = None,
     max_steer_rad: float = 0.4,
 ) -> HorizonPlan:
-    """A nominal plan along a known corridor: the car keeps its offset and speed while the
-    corridor's half-widths (``left_m``/``right_m``, already less the car's half width and any
+    """A nominal plan along a known corridor: the car keeps its offset at the speed(s)
+    ``speed_mps`` (one, or one per stage) while the corridor's half-widths (``left_m``/``right_m``, already less the car's half width and any
     buffer, one per stage, N+1) and the line's curvature change stage by stage, as they do
     ahead of the car on a track. With ``wheelbase_m`` the steering holds the line's curvature
     (``atan(L kappa)``, within ``max_steer_rad``), so the linearisation point of a curved stage
@@ -102,13 +102,16 @@ def corridor_plan(
     n1 = left.shape[0]
     if right.shape != (n1,) or kappa.shape != (n1,) or n1 < 2:
         raise ValueError("corridor_plan needs N+1 half-widths and curvatures per side")
+    speed = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n1,))
     states = np.zeros((n1, 5))
-    states[:, 0] = speed_mps * dt_s * np.arange(n1)
+    states[1:, 0] = np.cumsum(0.5 * (speed[1:] + speed[:-1]) * dt_s)
     states[:, 1] = lateral_offset_m
-    states[:, 4] = speed_mps
+    states[:, 4] = speed
+    inputs = np.zeros((n1 - 1, 2))
+    inputs[:, 1] = np.diff(speed) / dt_s  # the acceleration that gives these speeds [m/s^2]
     if wheelbase_m is not None:
         states[:, 3] = np.clip(np.arctan(wheelbase_m * kappa), -max_steer_rad, max_steer_rad)
-    return HorizonPlan(states=states, inputs=np.zeros((n1 - 1, 2)), kappa=kappa,
+    return HorizonPlan(states=states, inputs=inputs, kappa=kappa,
                        n_lo=-right, n_up=left, source="track")
 
 

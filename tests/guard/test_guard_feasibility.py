@@ -77,13 +77,13 @@ def test_the_lp_agrees_with_the_closed_form(seed):
 
 def test_repair_lowers_the_margin_to_one_the_car_can_reach():
     # 0.2 m from the left wall, heading along the line: the interval pre-filter (reach by
-    # the horizon's end) allows a margin of 0.4 m, but the MPC's corridor holds at every
-    # stage, and within one step the car cannot move, so the horizon problem allows ~0.2 m
+    # the horizon's end at 0.1 m/s sideways) allows a margin of 0.4 m; the MPC's corridor
+    # closes in from the car's clearance (mpc.tube), so the horizon problem allows it too
     context = ctx(lateral_offset_m=0.8, max_lateral_speed_mps=0.1)
     verdict = guard_for("default").review({"track_safety_margin": 0.6}, DEFAULTS, context)
     assert verdict.status == "repaired" and verdict.accepted
     margin = verdict.committed["track_safety_margin"]
-    assert 0.19 <= margin <= 0.201
+    assert 0.39 <= margin <= 0.401
     assert verdict.feasibility is not None and verdict.feasibility.feasible
     assert verdict.feasibility.horizon is not None and verdict.feasibility.horizon.feasible
     assert "feasibility repair" in verdict.changes["track_safety_margin"].reason

@@ -28,9 +28,9 @@ from ..sim.track import Track
 from ..spec import MPCSettings, ParameterSpace, SpecError
 from ..spec.parameters import mpc_binding_problems
 from .linearise import HorizonPlan
-from .tube import tube_corridor
 from .nlp import NU, NX, SLOT_NAMES, FrenetNLP, SlackWeights, build_nlp
 from .solvers import SOLVERS, SolverSetup, make_solver, solve_succeeded
+from .tube import tube_corridor
 
 __all__ = [
     "KinematicMPC",

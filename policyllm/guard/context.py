@@ -61,7 +61,9 @@ _OPTIONAL_FIELDS = ("horizon", "dt_s", "max_lateral_speed_mps")
 CORRIDOR_BUFFER_M = 0.05  # corridor the guard leaves beyond half the car's width [m]
 MIN_HALF_WIDTH_M = 1e-3  # a shrunk half-width never goes below this [m]
 MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
-MIN_MARGIN_M = 0.05  # smallest wall margin: the plan never runs along the wall [m]
+MIN_MARGIN_M = 0.10  # smallest wall margin: the plan never runs along the wall; the real
+# car tracks the kinematic plan with errors of several cm (the eval safety soak on the
+# single-track car crashed with 0.05 m and zero lateral weights) [m]
 PLAN_RAMP_MPS2 = 1.0  # how a slow car's nominal plan speeds up [m/s^2]
 
 

@@ -249,7 +249,7 @@ def _corridor_reasons(iv: Intervals, values: dict[str, float], ctx: FeasibilityC
         out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is above {most:.3g} m: it closes the "
                    "corridor where the track is narrowest")
     if c_hi - c_lo < MIN_CORRIDOR_WIDTH_M - _LP_TOL:
-        out.append(f"the safety margin leaves {c_hi - c_lo:.3g} m of corridor here, less than "
+        out.append(f"{name[MARGIN]} leaves {c_hi - c_lo:.3g} m of corridor here, less than "
                    f"{MIN_CORRIDOR_WIDTH_M:g} m: no corridor is left")
     elif n_lo > c_hi + _LP_TOL:
         out.append(

@@ -13,6 +13,9 @@ from .ros import RosSettings
 
 F1TENTH_FRICTION_MU = 1.0489  # tyre-road friction of the F1TENTH-gym car [-]
 GRAVITY_MPS2 = 9.81  # [m/s^2]
+# share of the friction limit a plan may use sideways: the kinematic plan knows no tyre slip
+# and no braking in the turn, so at the full mu * g the real car slides wide [-]
+GRIP_SHARE = 0.8
 
 __all__ = [
     "MPCSettings",
@@ -46,9 +49,9 @@ class MPCSettings(_Section):
     )
     max_lateral_accel_mps2: float | None = Field(
         None, gt=0, le=50,
-        description="the car's grip mu * g [m/s^2]: the guard refuses a lateral_accel_upper "
-        "above it (None in a profile: mu * g of the simulated car, sim.friction_mu or the "
-        "F1TENTH 1.0489)",
+        description="the car's usable grip [m/s^2]: the guard refuses a lateral_accel_upper "
+        "above it (None in a profile: 0.8 * mu * g of the simulated car, sim.friction_mu or "
+        "the F1TENTH 1.0489)",
     )
     reference_speed: Literal["profile", "constant"] = Field(
         "profile",
@@ -181,7 +184,8 @@ class Profile(_Section):
         """The MPC's grip, when the profile leaves it open: mu * g of the simulated car."""
         if self.mpc.max_lateral_accel_mps2 is None:
             mu = self.sim.friction_mu if self.sim.friction_mu is not None else F1TENTH_FRICTION_MU
-            self.mpc = self.mpc.model_copy(update={"max_lateral_accel_mps2": mu * GRAVITY_MPS2})
+            grip = GRIP_SHARE * mu * GRAVITY_MPS2
+            self.mpc = self.mpc.model_copy(update={"max_lateral_accel_mps2": grip})
         return self
 
     @model_validator(mode="after")

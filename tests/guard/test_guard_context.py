@@ -134,7 +134,7 @@ def test_the_cars_grip_bounds_the_lateral_acceleration():
 
     profile = default_profile()
     grip = profile.mpc.max_lateral_accel_mps2
-    assert grip is not None and 10.0 < grip < 10.5  # mu 1.0489 * g
+    assert grip is not None and 8.0 < grip < 8.5  # 0.8 * mu 1.0489 * g
     ctx = context_from_reading(profile.mpc, s_speed=2.0, d_pos=0.0, d_left=1.0, d_right=1.0)
     verdict = Guard(profile.parameters).review({"alat_max": 12.0},
                                                profile.parameters.defaults(), context=ctx)

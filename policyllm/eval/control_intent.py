@@ -8,8 +8,9 @@ the state window that ends ``within_s`` seconds into the tuned run (the behaviou
 ``reached_within_s``, else the profile's ``intent_check.within_s``). When it does not, the
 memories the tuner picked are left out and it proposes again from the defaults, retrieval
 looking up the compiled behaviour's correction (the next memory in RAG ranking order, or the
-model when none is left), at most ``intent_check.max_attempts``
-proposals per instruction in all. The first attempt that holds is scored; when none holds,
+model when none is left; memories that work against the compiled behaviour,
+:class:`~policyllm.rag.targets.MemoryTargets`, are left out of every retry), at most
+``intent_check.max_attempts`` proposals per instruction in all. The first attempt that holds is scored; when none holds,
 the one that came closest (the smallest shortfall of the failed conditions, as the pipeline
 falls back to it). Every attempt is a step of the instruction's ``intent`` list.
 """
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..guard import FeasibilityContext
+from ..rag.targets import MemoryTargets
 from ..sim.loop import Trajectory
 from ..sim.vehicle import CarState
 from ..spec import Profile
@@ -52,6 +54,12 @@ def intent_retrier(profile: Profile, decision: Any, track: Any, defaults: dict[s
     ``hook(tuner, text, result, run) -> (result, steps)`` with ``run(values) -> Trajectory``."""
     settings = profile.intent_check
     window_s, samples = profile.decision.window_s, profile.decision.samples
+
+    def targets(tuner: TunerStage) -> MemoryTargets:
+        """The judge of the memories this tuner retrieves from (over its parameter space)."""
+        store = tuner.memories
+        memories = store.memories("mpc") if store is not None else []
+        return MemoryTargets(memories, profile.behaviours, tuner.space)
 
     def committed(result: TunerResult) -> dict[str, float]:
         verdict = result.verdict
@@ -88,6 +96,10 @@ def intent_retrier(profile: Profile, decision: Any, track: Any, defaults: dict[s
                 return closest[1], steps
             steps[-1]["kind"] = "intent_retry"
             excluded |= set(result.chosen)
+            if attempt == 1:
+                against = targets(tuner).contradicting(bound.name, text)
+                excluded |= set(against)
+                steps[-1]["left_out"] = sorted(set(against) - set(result.chosen))
             result = tuner.propose(text, defaults, exclude=frozenset(excluded),
                                    query=bound.correction or bound.description)
             tuner.review(result, defaults, context)

@@ -13,6 +13,11 @@ the profile's ``intent_check.within_s``) to hold:
   the behaviour means in the library's words; the wording itself already led to a memory that
   failed), so the next memory in RAG ranking order is tried, or the model is asked when none is
   left, and a cycle starts at once;
+- a retry never picks a memory that works against the compiled behaviour: the memories
+  :class:`~policyllm.rag.targets.MemoryTargets` finds contradicting it (a wall-hugging memory
+  for a centerline request, a forward one for reverse: by the slots of their behaviour
+  phrases, or by moves opposite to those of a memory that serves the behaviour) are left out
+  of every retry too, and the retry event names them with the reason;
 - a retry that commits nothing (the guard rejected it, or it changes nothing) counts as a
   failed attempt too;
 - a further commit of the memory being watched (the guard's rate limit or repair moving the
@@ -34,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ..behaviours import BehaviourSpec, BoundBehaviour, Evaluation
+from ..rag.targets import MemoryTargets
 from ..spec import IntentCheckSettings
 from ..state import StateWindow
 from .records import CycleRecord
@@ -57,10 +63,16 @@ class IntentCheck:
     """The check's state for the instruction in force (see the module docstring)."""
 
     def __init__(self, settings: IntentCheckSettings,
-                 library: Mapping[str, BehaviourSpec], window_s: float) -> None:
+                 library: Mapping[str, BehaviourSpec], window_s: float,
+                 targets: MemoryTargets | None = None) -> None:
+        """``targets``: judges the memories a retry may pick (None: the built-in memory files
+        over the built-in parameter space). Loaded and parsed here, not in the loop."""
         self.settings = settings
         self.library = library
         self.window_s = window_s  # [s] a window wholly after the commit is needed
+        self._targets = targets
+        if settings.enabled:
+            self.targets.warm()
         self.reset("")
 
     # ------------------------------------------------------------ state
@@ -68,7 +80,8 @@ class IntentCheck:
         """A new instruction: forget everything about the previous one."""
         self.instruction = instruction
         self.state: IntentState = "idle"
-        self.excluded: frozenset[str] = frozenset()
+        self.failed: frozenset[str] = frozenset()  # memories whose commit did not reach it
+        self.contradicting: dict[str, str] = {}  # memory id -> why it works against it
         self.attempts: list[str] = []  # memory ids (or MODEL_ATTEMPT) per commit tried
         self.bound: BoundBehaviour | None = None
         self.committed_t_s = 0.0
@@ -77,10 +90,25 @@ class IntentCheck:
         self.closest: tuple[float, str, dict[str, float]] | None = None  # shortfall, id, set
 
     @property
+    def excluded(self) -> frozenset[str]:
+        """The memory ids the tuner leaves out: none before a retry; then the failed ones and
+        those that work against the compiled behaviour."""
+        if not self.failed:
+            return frozenset()
+        return self.failed | frozenset(self.contradicting)
+
+    @property
+    def targets(self) -> MemoryTargets:
+        """The memory judge (the built-in memories unless one was given; loaded once)."""
+        if self._targets is None:
+            self._targets = MemoryTargets.builtin(self.library)
+        return self._targets
+
+    @property
     def query(self) -> str | None:
         """What the tuner's retrieval looks up once a memory failed: the compiled behaviour's
         correction (its meaning in the library's words), not the instruction's wording."""
-        if not self.excluded or self.bound is None:
+        if not self.failed or self.bound is None:
             return None
         return self.bound.correction or self.bound.description
 
@@ -117,7 +145,7 @@ class IntentCheck:
             return []  # no proposal was reviewed in this cycle: the retry is still to come
         tried = self._picked(record)
         self.attempts.append(tried)
-        self.excluded = self.excluded | ({tried} - {MODEL_ATTEMPT})
+        self.failed = self.failed | ({tried} - {MODEL_ATTEMPT})
         reason = record.error or record.status
         return self._next(t_s, f"attempt {len(self.attempts)} ({tried}) committed nothing "
                                f"({reason})")
@@ -163,7 +191,7 @@ class IntentCheck:
         miss = shortfall(evaluation)
         if values is not None and (self.closest is None or miss < self.closest[0]):
             self.closest = (miss, self.attempts[-1], dict(values))
-        self.excluded = self.excluded | ({self.attempts[-1]} - {MODEL_ATTEMPT})
+        self.failed = self.failed | ({self.attempts[-1]} - {MODEL_ATTEMPT})
         return self._next(t_s, f"{self._name()} does not hold "
                                f"{t_s - self.committed_t_s:.1f} s after attempt "
                                f"{len(self.attempts)} ({self.attempts[-1]}): "
@@ -184,8 +212,15 @@ class IntentCheck:
                                                  f"({self.closest[1]})" if "fallback" in extra
                                                  else ""), extra)]
         self.state = "retrying"
+        if self.bound is not None and not self.contradicting:
+            self.contradicting = self.targets.contradicting(self.bound.name, self.instruction)
+        against = sorted(set(self.contradicting) - self.failed)
         return [IntentEvent("intent_retry", f"{why}; next: the next retrieved memory (the model "
-                            "when none is left)", self._extra(evidence=evidence or []))]
+                            "when none is left)" + (f"; left out as working against "
+                                                    f"{self.bound.name if self.bound else ''}: "
+                                                    + ", ".join(against) if against else ""),
+                            self._extra(evidence=evidence or [],
+                                        contradicting=dict(self.contradicting)))]
 
     # ------------------------------------------------------------ helpers
     def _picked(self, record: CycleRecord) -> str:

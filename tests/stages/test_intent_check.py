@@ -10,6 +10,7 @@ from pipeline_fakes import pick
 from policyllm.llm import Decision, ScriptedBackend
 from policyllm.rag import MemoryStore
 from policyllm.rag.memory import Memory
+from policyllm.rag.targets import MemoryTargets
 from policyllm.sim.registry import get_track
 from policyllm.spec import IntentCheckSettings, default_profile
 from policyllm.stages.decision import DecisionOutcome
@@ -42,7 +43,9 @@ def record(*, committed: bool, chosen: list[str], adhering: bool = False,
 
 
 def check(**settings) -> IntentCheck:
-    intent = IntentCheck(IntentCheckSettings(**settings), PROFILE.behaviours, window_s=2.0)
+    """The check over no memories to judge (the attempt logic alone)."""
+    intent = IntentCheck(IntentCheckSettings(**settings), PROFILE.behaviours, window_s=2.0,
+                         targets=MemoryTargets([], PROFILE.behaviours))
     intent.reset(INSTRUCTION)
     return intent
 
@@ -185,7 +188,8 @@ def test_in_closed_loop_a_memory_that_does_not_reverse_is_replaced_by_the_next_o
     assert [e["kind"] for e in steps] == ["intent_watch", "intent_retry", "intent_watch",
                                           "intent_reached"], steps
     assert steps[0]["attempts"] == ["reverse_gently"]
-    assert steps[1]["excluded"] == ["reverse_gently"] and steps[1]["t_s"] >= 2.0 + 5.0
+    assert "reverse_gently" in steps[1]["excluded"] and steps[1]["t_s"] >= 2.0 + 5.0
+    assert "faster" in steps[1]["contradicting"]  # the built-in memories are judged too
     assert steps[3]["attempts"] == ["reverse_gently", "reverse"]
     commits = [c for c in result.cycles if c.committed]
     assert [c.tuner.chosen for c in commits] == [["reverse_gently"], ["reverse"]]

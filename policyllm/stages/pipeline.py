@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from ..guard.context import context_from_window
 from ..llm import Backend
+from ..rag.targets import MemoryTargets
 from ..sim.loop import FaultSpec, History, run_closed_loop, vehicle_params_for
 from ..sim.track import Track
 from ..sim.vehicle import CarState, StartPose
@@ -167,8 +168,10 @@ class Pipeline:
         self.decision, self.tuner, self.memories = built.decision, built.tuner, built.memories
         self.decision_timeout_s = built.decision_timeout_s
         self.tuner_timeout_s = built.tuner_timeout_s
+        targets = (MemoryTargets(self.memories.memories("mpc"), profile.behaviours,
+                                 profile.parameters) if self.memories is not None else None)
         self._intent = IntentCheck(profile.intent_check, profile.behaviours,  # a reload: anew
-                                   profile.decision.window_s)
+                                   profile.decision.window_s, targets=targets)
         previous = getattr(self, "_lkg", None)
         self._lkg = LastKnownGood(
             failures=profile.mpc.max_failures_before_brake,

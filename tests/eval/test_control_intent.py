@@ -65,7 +65,8 @@ def test_the_retries_leave_near_wall_out_and_reach_the_centerline(monkeypatch):
     assert len(steps) <= PROFILE.intent_check.max_attempts
 
 
-def test_without_the_judge_the_retry_picks_near_wall(monkeypatch):
-    """The defect the judge removes (the same fakes, contradicting() switched off)."""
+def test_without_the_judge_the_tuners_slot_ranking_still_keeps_near_wall_out(monkeypatch):
+    """The defect the judge removes (the same fakes, contradicting() switched off) is also
+    closed by the tuner's slot ranking (stages.memory_intent): two guards on one class."""
     _, steps = run_hook(monkeypatch, judged=False)
-    assert "near_wall" in [s["memory"] for s in steps]
+    assert "near_wall" not in [s["memory"] for s in steps]

@@ -63,16 +63,15 @@ def test_the_retry_event_names_what_is_left_out():
 
 
 def test_with_the_tuner_the_retry_cannot_pick_near_wall_any_more():
-    """The defect, reproduced with the fake embedder: the retry's query (the centerline
-    correction) offers near_wall, and a model that likes it picks it; with the contradicting
-    memories left out it is not even offered."""
+    """The defect, with the fake embedder: the retry's query (the centerline correction)
+    used to offer near_wall, and a model that likes it picked it; with the contradicting
+    memories left out it is not even offered (the tuner's own slot ranking,
+    stages.memory_intent, now sets it aside as well)."""
     intent = failed_once(CENTERLINE, "centerline", "racing_line", OFF_CENTER)
     store = MemoryStore.from_settings(PROFILE.memories, PROFILE.parameters, WordEmbedder())
     tuner = TunerStage(PROFILE.parameters, ScriptedBackend([pick(memory="near_wall")],
                                                            cycle=True),
                        settings=PROFILE.tuner, memories=store)
-    before = tuner.propose(CENTERLINE, exclude=intent.failed, query=intent.query)
-    assert before.chosen == ["near_wall"]  # what the previous retry did
     after = tuner.propose(CENTERLINE, exclude=intent.excluded, query=intent.query)
     assert "near_wall" not in [m.id for m in after.retrieved] + after.offered
     assert after.chosen and after.chosen[0] in {"centerline", "wall_safety_margin"}

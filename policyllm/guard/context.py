@@ -64,6 +64,7 @@ MIN_BRAKE_MPS2 = 1.0  # braking a committed set must keep available [m/s^2]
 MIN_MARGIN_M = 0.10  # smallest wall margin: the plan never runs along the wall; the real
 # car tracks the kinematic plan with errors of several cm (the eval safety soak on the
 # single-track car crashed with 0.05 m and zero lateral weights) [m]
+MARGIN_PER_SPEED_S = 0.01  # the smallest margin grows by 1 cm per m/s allowed [m per m/s]
 PLAN_RAMP_MPS2 = 1.0  # how a slow car's nominal plan speeds up [m/s^2]
 
 
@@ -83,7 +84,7 @@ def track_limits(track: Track, mpc: MPCSettings | None = None) -> dict[str, floa
     closes the track somewhere ahead."""
     limits = {"speed_limit_mps": float(np.min(track.v_ref)), "min_brake_mps2": MIN_BRAKE_MPS2,
               "max_curvature_radpm": float(np.max(np.abs(track.raceline.kappa))),
-              "min_margin_m": MIN_MARGIN_M}
+              "min_margin_m": MIN_MARGIN_M, "margin_per_speed_s": MARGIN_PER_SPEED_S}
     if mpc is not None:
         center = track.centerline
         width = float(np.min(center.d_left + center.d_right))  # narrowest wall to wall [m]

@@ -48,7 +48,8 @@ V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel
 MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
-MIN_CORRIDOR_WIDTH_M = 0.10  # corridor the wall margin must leave where the car is [m]
+MIN_CORRIDOR_WIDTH_M = 0.30  # corridor the wall margin must leave (here, and where the
+# track is narrowest): at speed the single-track car could not hold a 0.1 m corridor [m]
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,10 @@ class FeasibilityContext:
     # ends exactly where the car touches the wall, and a set that does not pull the car to
     # the line (zero lateral and heading weights) then plans along the wall and grazes it
     min_margin_m: float | None = None  # [m]
+    # margin_per_speed_s: with min_margin_m, the margin also grows with the fastest speed a set
+    # allows either way, margin >= min_margin + c * max(speed_upper, -speed_lower): the real car
+    # strays further from the plan the faster it drives [m per m/s]
+    margin_per_speed_s: float | None = None  # [s]
     # max_margin_m: the largest wall_margin that still leaves a corridor where the track is
     # narrowest (the local half-widths above only speak for where the car is now)
     max_margin_m: float | None = None  # [m]
@@ -105,7 +110,8 @@ class FeasibilityContext:
         if self.max_lateral_speed_mps < 0:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
         for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm",
-                     "min_margin_m", "max_margin_m", "max_lateral_accel_mps2"):
+                     "min_margin_m", "margin_per_speed_s", "max_margin_m",
+                     "max_lateral_accel_mps2"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -313,9 +319,12 @@ def _limit_reasons(values: dict[str, float], ctx: FeasibilityContext,
             out.append(f"{name[V_MAX]} {values[V_MAX]:g} m/s reverses faster than the corner speed "
                        f"{corner:.3g} m/s that {name[ALAT]} {values[ALAT]:g} m/s^2 allows")
     least = ctx.min_margin_m
-    if least is not None and MARGIN in values and values[MARGIN] < least - _LP_TOL:
-        out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is below {least:g} m: the plan "
-                   "could run along the wall")
+    if least is not None and MARGIN in values:
+        fastest = max(values.get(V_MAX, 0.0), -values.get(V_MIN, 0.0), 0.0)
+        need = least + (ctx.margin_per_speed_s or 0.0) * fastest
+        if values[MARGIN] < need - _LP_TOL:
+            out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is below {need:.3g} m: at "
+                       f"{fastest:g} m/s the plan could run along the wall")
     grip = ctx.max_lateral_accel_mps2
     if grip is not None and ALAT in values and values[ALAT] > grip + _LP_TOL:
         out.append(f"{name[ALAT]} {values[ALAT]:g} m/s^2 is above the car's grip {grip:.3g} m/s^2: "
@@ -368,7 +377,7 @@ class RepairConstraints:
     labels: tuple[str, ...]  # one plain label per row
 
 
-N_REPAIR_ROWS = 12  # 4 speed rows, 8 rows of the optional limits (inert when unset)
+N_REPAIR_ROWS = 13  # 4 speed rows, 9 rows of the optional limits (inert when unset)
 
 
 def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> RepairConstraints:
@@ -394,7 +403,8 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
               f"{n[A_MIN]} keeps the minimum braking", f"{n[V_MIN]} fits the corner speed",
               f"-{n[V_MAX]} fits the corner speed", f"{n[MARGIN]} >= its minimum",
               f"{n[MARGIN]} leaves a corridor where the track is narrowest",
-              f"{n[ALAT]} <= the car's grip")
+              f"{n[ALAT]} <= the car's grip",
+              f"{n[MARGIN]} >= its minimum at -{n[V_MIN]}")
     horizon_s = ctx.horizon_s
     if all(name in index for name in SPEED_NAMES):
         i_vlo, i_vhi, i_alo, i_ahi = (index[name] for name in SPEED_NAMES)
@@ -423,7 +433,13 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
                 rows[row, index[name]], rows[row, index[ALAT]], bounds[row] = (
                     sign, -slope, offset)
     if ctx.min_margin_m is not None and MARGIN in index:
+        per_speed = ctx.margin_per_speed_s or 0.0
         rows[9, index[MARGIN]], bounds[9] = -1.0, -ctx.min_margin_m
+        rows[12, index[MARGIN]], bounds[12] = -1.0, -ctx.min_margin_m
+        if V_MAX in index:
+            rows[9, index[V_MAX]] = per_speed
+        if V_MIN in index:
+            rows[12, index[V_MIN]] = -per_speed
     if ctx.max_margin_m is not None and MARGIN in index:
         rows[10, index[MARGIN]], bounds[10] = 1.0, ctx.max_margin_m
     if ctx.max_lateral_accel_mps2 is not None and ALAT in index:

@@ -188,7 +188,7 @@ def feasible_by_formula(values: dict[str, float], ctx: FeasibilityContext) -> bo
     m = values["track_safety_margin"]
     lat = t * ctx.max_lateral_speed_mps
     c_lo, c_hi = -(ctx.half_width_right_m - m), ctx.half_width_left_m - m
-    min_width = 0.10  # the corridor a margin must leave where the car is [m]
+    min_width = 0.30  # the corridor a margin must leave where the car is [m]
     corridor_ok = (c_hi - c_lo >= min_width - tol and n0 - lat <= c_hi + tol
                    and n0 + lat >= c_lo - tol)
     return speed_ok and corridor_ok
@@ -218,7 +218,7 @@ def some_feasible_set_exists(space: ParameterSpace, ctx: FeasibilityContext,
     bounds += [-v0 - shrink, v0 - shrink, -shrink, -shrink]
     lat = t * ctx.max_lateral_speed_mps
     n0, wl, wr = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
-    m_max = min(wl - n0 + lat, wr + n0 + lat, 0.5 * (wl + wr - 0.10)) - shrink  # 0.1 m corridor
+    m_max = min(wl - n0 + lat, wr + n0 + lat, 0.5 * (wl + wr - 0.30)) - shrink  # 0.3 m corridor
     box = list(zip(space.lower(), space.upper(), strict=True))
     lo_m, hi_m = box[idx["track_safety_margin"]]
     if m_max < lo_m:

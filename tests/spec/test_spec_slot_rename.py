@@ -64,13 +64,13 @@ def test_guard_and_feasibility_follow(space) -> None:
     assert repaired.status == "repaired"
     c = repaired.committed
     assert 8.0 + 2.0 * c["a_min"] <= c["top_speed"] + 1e-6
-    # the margin, under its new name: a 0.98 m gap from 1 m walls leaves less than the
-    # 0.1 m corridor the guard keeps, so the repair lowers it to 0.95 m at most
+    # the margin, under its new name: a 0.95 m gap from 1 m walls leaves less than the
+    # 0.3 m corridor the guard keeps, so the repair lowers it to 0.85 m at most
     off_centre = FeasibilityContext(speed_mps=2.0, lateral_offset_m=0.3, half_width_left_m=1.0,
                                     half_width_right_m=1.0)
-    wide = guard.review({"wall_gap": 0.98}, space.defaults(), off_centre)
+    wide = guard.review({"wall_gap": 0.95}, space.defaults(), off_centre)
     assert wide.status == "repaired"
-    assert 0.6 < wide.committed["wall_gap"] <= 0.95 + 1e-6
+    assert 0.6 < wide.committed["wall_gap"] <= 0.85 + 1e-6
     assert any("wall_gap" in note for note in wide.notes)
 
 

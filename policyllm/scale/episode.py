@@ -11,11 +11,11 @@ tuner decodes greedily with a fixed seed, so a row depends only on its episode, 
 worker ran it (timing columns excepted: :data:`TIMING_COLUMNS`). One caution: the default MPC
 solver, ``rti``, caps the wall time of a cold start (35 ms), so on a loaded machine a run can
 brake where an idle one would not; ``mpc_solver: fatrop`` (iteration-limited, no wall-time
-cap) makes a row independent of the load as well. The llama.cpp backend reuses the evaluated
-prompt prefix of its previous call, and a prompt evaluated in other chunks can give other
-floating-point logits (a near tie then decodes differently), so each episode starts from an
-empty prompt cache; the backend still sizes its prompt chunks from the measured speed, so a
-near tie can still flip with the load (3 of 120 rows in the measured sweep before this reset).
+cap) makes a row independent of the load as well. The llama.cpp backend evaluates a prompt
+in fixed chunks aligned to absolute positions and reuses only whole earlier chunks
+(:mod:`policyllm.llm.llamacpp_prefill`), so its logits do not depend on the worker's history
+or the load; each episode still starts from an empty prompt cache, so that an episode's
+``llm_ms`` does not depend on which episode its worker ran before.
 """
 
 from __future__ import annotations
@@ -220,6 +220,7 @@ class ControlWorker:
             "form": form,
             "top_k": top_k,
             "status": scored.status,
+            "guard": "; ".join(scored.guard),  # the guard's findings: why a set was rejected
             "chosen": ",".join(scored.chosen),
             "baseline": scored.baseline,
             "tuned": scored.tuned,

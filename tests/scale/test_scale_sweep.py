@@ -98,6 +98,7 @@ def test_small_sweep_table_is_the_same_for_any_worker_count(tmp_path, ray_cluste
     assert all(not r["failed"] and r["attempts"] == 1 for r in ok)
     assert [r["case"] for r in ok] == ["E_C", "E_R", "E_V"]
     assert all(r["committed"] and json.loads(r["committed"])["v_max"] == 1.5 for r in ok)
+    assert all(isinstance(r["guard"], str) for r in ok)  # the guard's findings, joined
     assert all(r["failed"] and r["attempts"] == 2 and "no_such_track" in r["error"]
                for r in failed)
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -109,3 +110,18 @@ def test_small_sweep_table_is_the_same_for_any_worker_count(tmp_path, ray_cluste
         rows = results_table(run_episodes(episodes, ControlWorker, **kwargs))
         assert equal_tables(serial, rows, ignore=TIMING_COLUMNS), label
     assert not equal_tables(serial, serial[::-1], ignore=TIMING_COLUMNS)
+
+
+@pytest.mark.slow
+def test_small_real_model_sweep_is_the_same_on_two_ray_actors(ray_cluster):
+    """The real built-in model, greedy: three episodes serially and on two local Ray actors
+    (so each actor's backend has another history) give the same rows, raw output included."""
+    spec = SweepSpec(models=[{"label": "smollm2", "model": "builtin", "timeout_s": 600}],
+                     tracks=["oval"], instructions=["E_C/0", "E_V/3", "E_S/4"],
+                     form="numeric", top_k=0, seconds=1.5, mpc_solver="fatrop")
+    episodes = sweep_episodes(spec)
+    serial = results_table(run_episodes(episodes, ControlWorker, workers=1))
+    assert all(not r["failed"] and r["model_called"] and r["raw_output"] for r in serial)
+    parallel = results_table(run_episodes(episodes, ControlWorker, workers=2, ray="local"))
+    assert len({r["worker"] for r in parallel}) == 2  # both actors ran episodes
+    assert equal_tables(serial, parallel, ignore=TIMING_COLUMNS)

@@ -23,7 +23,7 @@ def check(
     fuzz: Annotated[int, typer.Option(
         "--fuzz", min=0, help="also run the guard's safety properties on N hypothesis cases "
         "(hostile proposals from car states on the tracks); exit 1 with the counterexample "
-        "as YAML when one breaks")] = 0,
+        "as YAML on stdout when one breaks")] = 0,
     track: TrackOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="hypothesis seed for --fuzz")] = 0,
     mpc_every: Annotated[int, typer.Option(
@@ -35,7 +35,7 @@ def check(
 
     With ``--fuzz N`` also check the guard's properties on N cases (committed set inside the
     space, relations hold, feasibility from the car's state): exit 1 printing the shrunk
-    counterexample as YAML when one breaks."""
+    counterexample as YAML on stdout (the other lines go to stderr) when one breaks."""
     try:
         loaded = load_profile(profile)
     except SpecError as exc:
@@ -49,7 +49,9 @@ def check(
             )
         raise typer.Exit(2) from None
     space = loaded.parameters
-    console.print(
+    # with --fuzz the human-readable lines go to stderr, so stdout is the YAML counterexample
+    out = err_console if fuzz else console
+    out.print(
         f"[green]valid[/green] profile {loaded.name!r}: {len(space.parameters)} parameters, "
         f"{len(space.relations)} relations, {len(loaded.behaviours)} behaviours, "
         f"MPC N={loaded.mpc.horizon} dt={loaded.mpc.dt_s:g}s ({loaded.mpc.solver}), "
@@ -70,8 +72,8 @@ def _fuzz(loaded, n: int, track: str | None, seed: int, mpc_every: int, json_out
     from ..testing import fuzz_profile
 
     tracks = [load_track_or_exit(track)] if track else None
-    console.print(f"fuzzing the guard of {loaded.name!r}: {n} cases (seed {seed})",
-                  highlight=False)
+    err_console.print(f"fuzzing the guard of {loaded.name!r}: {n} cases (seed {seed})",
+                      highlight=False)
     report = fuzz_profile(loaded, n, tracks=tracks, seed_value=seed, mpc_every=mpc_every)
     if json_out is not None:
         write_json(json_out, {"profile": report.profile, "examples": report.examples,
@@ -80,9 +82,9 @@ def _fuzz(loaded, n: int, track: str | None, seed: int, mpc_every: int, json_out
                               "elapsed_s": report.elapsed_s, "violations": report.violations,
                               "counterexample": report.counterexample})
     if report.passed:
-        console.print(f"[green]fuzz passed[/green]: {report.examples} cases on "
-                      f"{', '.join(report.tracks)}, {report.mpc_probes} MPC solves, "
-                      f"{report.elapsed_s:.1f} s", highlight=False)
+        err_console.print(f"[green]fuzz passed[/green]: {report.examples} cases on "
+                          f"{', '.join(report.tracks)}, {report.mpc_probes} MPC solves, "
+                          f"{report.elapsed_s:.1f} s", highlight=False)
         return
     err_console.print(f"[red]fuzz found a counterexample[/red] after {report.examples} cases:",
                       highlight=False)

@@ -6,7 +6,14 @@ properties on a profile (``policyllm check --fuzz N PROFILE``); the pytest plugi
 """
 
 from .fuzz import FuzzReport, fuzz_profile
-from .properties import GuardCheck, MPCProbe, guard_violations, mpc_violations, probe_mpc
+from .properties import (
+    GuardCheck,
+    MPCProbe,
+    guard_violations,
+    mpc_violations,
+    probe_mpc,
+    state_meets_set,
+)
 from .strategies import (
     car_states,
     hostile_proposals,
@@ -25,6 +32,7 @@ __all__ = [
     "guard_violations",
     "mpc_violations",
     "probe_mpc",
+    "state_meets_set",
     "car_states",
     "hostile_proposals",
     "hostile_values",

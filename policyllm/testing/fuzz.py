@@ -22,7 +22,7 @@ from ..sim.registry import get_track, list_tracks
 from ..sim.track import Track
 from ..sim.vehicle import CarState
 from ..spec import Profile
-from .properties import guard_violations, mpc_violations
+from .properties import guard_violations, mpc_violations, state_meets_set
 from .strategies import car_states, hostile_proposals, parameter_sets, proposals
 
 __all__ = ["FuzzReport", "fuzz_profile", "case_to_plain"]
@@ -110,7 +110,9 @@ def fuzz_profile(
     defaults or any point of the space) and a proposal (well-formed or hostile). About one
     case in ``mpc_every`` (0: none; drawn by hypothesis, so it replays) whose guard
     properties hold also gets the MPC check (a zero-slack solve over the next second with the
-    committed set).
+    committed set), when the guard committed a new set from this state (not a rejection,
+    which keeps the set in force) and the state already meets that set's hard constraints
+    (:func:`~.properties.state_meets_set`; from other states no set can be slack-free).
     """
     from ..mpc import KinematicMPC
 
@@ -143,7 +145,10 @@ def fuzz_profile(
         counts["examples"] += 1
         check = guard_violations(guard, profile, track, state, current, proposal)
         violations = list(check.violations)
-        if not violations and probe:
+        # the MPC property is about sets the guard commits from this state: a rejection keeps
+        # the set in force, which the guard did not review from here
+        if (not violations and probe and check.verdict.accepted
+                and state_meets_set(profile, state, check.verdict.committed)):
             mpc = mpcs.get(name)
             if mpc is None:
                 mpc = mpcs[name] = KinematicMPC(track, profile.mpc, space)

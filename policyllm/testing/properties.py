@@ -34,7 +34,7 @@ from ..spec import Profile
 from .strategies import inside_space
 
 __all__ = ["GuardCheck", "FeasibilityMemo", "MPCProbe", "guard_violations", "mpc_violations", "probe_mpc",
-           "SLACK_TOL"]
+           "state_meets_set", "SLACK_TOL"]
 
 SLACK_TOL = 1e-3  # slack counted as zero (m, m/s, m/s^2), as the MPC's own report does
 
@@ -141,6 +141,19 @@ def probe_mpc(mpc: Any, state: CarState, values: Mapping[str, float],
                  mpc.settings.horizon)
     slack = float(np.max(np.maximum(mpc._inputs[1:stages + 1, 2:5], 0.0), initial=0.0))
     return MPCProbe(True, info.status, slack, info.solve_ms)
+
+
+def state_meets_set(profile: Profile, state: CarState, values: Mapping[str, float]) -> bool:
+    """Whether ``state`` already meets the hard constraints of the set ``values``: speed inside
+    its window, the car no nearer a wall than the margin (half the car width plus the margin
+    from its centre). Only from such a state can the MPC's first stages be slack-free
+    whatever the set; from others (a car parked against a wall, reversing under a forward
+    speed window) every set needs slack at once, so the MPC property does not apply."""
+    by_slot = profile.parameters.by_slot(dict(values))
+    lo = by_slot.get("speed_lower", -math.inf)
+    hi = by_slot.get("speed_upper", math.inf)
+    room = 0.5 * profile.mpc.car_width_m + by_slot.get("wall_margin", 0.0)
+    return lo <= state.v <= hi and min(state.d_left, state.d_right) >= room
 
 
 def mpc_violations(mpc: Any, state: CarState, values: Mapping[str, float],

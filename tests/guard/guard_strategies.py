@@ -1,7 +1,10 @@
 """Spaces, guards and hypothesis strategies shared by the guard tests.
 
 The helpers that decide "is this point valid / feasible" are written here independently of
-the guard's own code, so the tests check the guard against a second implementation.
+the guard's own code, so the tests check the guard against a second implementation. Valid
+points come from :func:`policyllm.testing.parameter_sets` (the same construction); the
+proposal strategies stay here: they differ from the public ones on purpose (mappings only,
+values near the ranges, a few fixed nested values).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from hypothesis import strategies as st
 from policyllm import default_profile
 from policyllm.guard import FeasibilityContext, Guard
 from policyllm.spec import ParameterSpace
+from policyllm.testing import parameter_sets
 
 TOL = 1e-9
 
@@ -99,26 +103,12 @@ def toward_valid(space: ParameterSpace, start: np.ndarray, end: np.ndarray) -> n
     return x if not violations(space, values) else start.copy()
 
 
-def _unit_points(n: int) -> st.SearchStrategy[list[float]]:
-    unit = st.one_of(
-        st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0, 0.5]),
-    )
-    return st.lists(unit, min_size=n, max_size=n)
-
-
 @cache
 def valid_points(which: str) -> st.SearchStrategy[dict[str, float]]:
     """Points inside the space: moved from the defaults toward a random box point as far as
-    every relation allows (boundary points included)."""
-    space = space_for(which)
-    lo, hi = space.lower(), space.upper()
-    start = space.to_vector(space.defaults())
-
-    def build(u: list[float]) -> dict[str, float]:
-        target = lo + (hi - lo) * np.asarray(u)
-        return space.to_dict(toward_valid(space, start, target))
-
-    return _unit_points(len(space.names)).map(build)
+    every relation allows (boundary points included); the public strategy of
+    :mod:`policyllm.testing`, cached per space."""
+    return parameter_sets(space_for(which))
 
 
 finite_floats = st.floats(allow_nan=False, allow_infinity=False)

@@ -9,6 +9,7 @@ from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 
 from policyllm.guard import Guard
+from policyllm.resources import resource_dir
 from policyllm.sim import get_track
 from policyllm.spec import ParameterSpace, default_profile, load_profile
 from policyllm.state import StateWindow
@@ -31,7 +32,7 @@ ODD_SPACE = ParameterSpace.model_validate({
     },
     "relations": ["gain + 2 * ratio <= 3.5", "offset - ratio >= -1"],
 })
-CAUTIOUS = load_profile("examples/profiles/cautious.yaml").parameters
+CAUTIOUS = load_profile(resource_dir("examples") / "profiles" / "cautious.yaml").parameters
 SPACES = {"default": default_profile().parameters, "cautious": CAUTIOUS, "odd": ODD_SPACE}
 space_names = st.sampled_from(sorted(SPACES))
 

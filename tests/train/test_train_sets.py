@@ -111,9 +111,11 @@ def test_tune_answer_picks_the_right_memory_in_the_schema_and_grammar() -> None:
 
 
 def test_tune_examples_are_the_tuner_prompt_and_the_right_memory() -> None:
-    wordings = [w for w in train_wordings() if w.behaviour == "slower_than"][:4]
+    # the tuner's slot ranking (stages.memory_intent) settles most wordings without the model;
+    # "between X and Y" still offers several speed memories, so the model chooses
+    wordings = [w for w in train_wordings() if w.behaviour == "speed_between"][:4]
     examples = tune_examples(default_profile(), wordings)
-    assert examples, "slower-than wordings offer several speed memories: the model chooses"
+    assert examples, "between-speed wordings offer several speed memories: the model chooses"
     for example in examples:
         assert example.meta["memory"] in example.meta["offered"]
         request = example.messages[-1].content

@@ -106,6 +106,8 @@ def to_jsonable(value: Any) -> Any:
         return [to_jsonable(v) for v in value]
     if isinstance(value, Path):
         return str(value)
+    if getattr(value, "ndim", 0) and hasattr(value, "tolist"):  # a numpy array (e.g. a plan)
+        return to_jsonable(value.tolist())
     if hasattr(value, "item") and callable(value.item):
         return to_jsonable(value.item())
     if isinstance(value, float) and not math.isfinite(value):

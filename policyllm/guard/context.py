@@ -65,6 +65,7 @@ MIN_MARGIN_M = 0.10  # smallest wall margin: the plan never runs along the wall;
 # car tracks the kinematic plan with errors of several cm (the eval safety soak on the
 # single-track car crashed with 0.05 m and zero lateral weights) [m]
 MARGIN_PER_SPEED_S = 0.01  # the smallest margin grows by 1 cm per m/s allowed [m per m/s]
+REVERSE_PLAN_MPS = 1.0  # the speed a reverse nominal plan backs up at [m/s]
 PLAN_RAMP_MPS2 = 1.0  # how a slow car's nominal plan speeds up [m/s^2]
 
 
@@ -93,20 +94,24 @@ def track_limits(track: Track, mpc: MPCSettings | None = None) -> dict[str, floa
 
 
 def track_corridor_plan(track: Track, mpc: MPCSettings, *, s_pos: float, d_pos: float,
-                        s_speed: float) -> HorizonPlan:
+                        s_speed: float, reverse: bool = False) -> HorizonPlan:
     """A nominal plan along the track ahead of the car (centerline frame): the car keeps its
     offset ``d_pos`` [m] from arc length ``s_pos`` [m], and every stage carries the
     centerline's half-widths there (less :func:`_shrink_m`) and its curvature. A car slower
     than the track's slowest reference speed speeds up towards it at :data:`PLAN_RAMP_MPS2`
     (the MPC drives off too; and a plan linearised at standstill has no lateral motion at all:
     ``dn/dt = v sin(dphi)`` has no first-order term at ``v = 0``); a faster or reversing car
-    keeps its speed (a reversing car looks behind itself)."""
+    keeps its speed (a reversing car looks behind itself). ``reverse``: the plan of a car
+    that backs up instead, its speed ramping to -:data:`REVERSE_PLAN_MPS` at the same rate."""
     from ..mpc.linearise import corridor_plan
 
     center = track.centerline
     t = mpc.dt_s * np.arange(mpc.horizon + 1)  # [s]
     cap = float(np.min(track.v_ref))  # [m/s]
-    if 0.0 <= s_speed < cap:
+    if reverse:
+        target = min(-REVERSE_PLAN_MPS, s_speed)
+        speed = s_speed + np.clip(target - s_speed, -PLAN_RAMP_MPS2 * t, PLAN_RAMP_MPS2 * t)
+    elif 0.0 <= s_speed < cap:
         speed = np.minimum(s_speed + PLAN_RAMP_MPS2 * t, cap)
     else:
         speed = np.full_like(t, s_speed)
@@ -144,9 +149,12 @@ def context_from_reading(
     if left <= 0 or right <= 0:
         raise ValueError(f"the car reports itself beyond a wall (half-widths {left:.3f} m "
                          f"left, {right:.3f} m right)")
+    reverse_plan = None
     if track is not None and plan is None and s_pos is not None:
         plan = track_corridor_plan(track, mpc, s_pos=float(s_pos), d_pos=float(d_pos),
                                    s_speed=float(s_speed))
+        reverse_plan = track_corridor_plan(track, mpc, s_pos=float(s_pos), d_pos=float(d_pos),
+                                           s_speed=float(s_speed), reverse=True)
     shrink = _shrink_m(mpc)
     extra: dict[str, Any] = {}
     if track is not None and limits:
@@ -156,7 +164,8 @@ def context_from_reading(
     return FeasibilityContext.from_mpc(
         mpc, speed_mps=float(s_speed), lateral_offset_m=float(d_pos),
         half_width_left_m=max(left - shrink, MIN_HALF_WIDTH_M),
-        half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M), plan=plan, **extra,
+        half_width_right_m=max(right - shrink, MIN_HALF_WIDTH_M), plan=plan,
+        reverse_plan=reverse_plan, **extra,
     )
 
 

@@ -92,6 +92,9 @@ class FeasibilityContext:
     # plan: the MPC's current plan (KinematicMPC.horizon_plan()); the horizon feasibility
     # problem is linearised along it. None: along a nominal plan from the state above
     plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
+    # reverse_plan: with a nominal track plan, the same corridor for a car that backs up; the
+    # horizon problem of a set that demands reversing (speed_upper < 0) is linearised along it
+    reverse_plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -119,13 +122,15 @@ class FeasibilityContext:
                 raise ValueError(f"{name} must be a number or None, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if self.plan is not None:
-            if not isinstance(self.plan, HorizonPlan):
-                raise ValueError(f"plan must be a HorizonPlan, got {type(self.plan).__name__}")
-            arrays = (self.plan.states, self.plan.inputs, self.plan.kappa, self.plan.n_lo,
-                      self.plan.n_up)
+        for name in ("plan", "reverse_plan"):
+            plan = getattr(self, name)
+            if plan is None:
+                continue
+            if not isinstance(plan, HorizonPlan):
+                raise ValueError(f"{name} must be a HorizonPlan, got {type(plan).__name__}")
+            arrays = (plan.states, plan.inputs, plan.kappa, plan.n_lo, plan.n_up)
             if not all(np.all(np.isfinite(a)) for a in arrays):
-                raise ValueError("the plan holds a value that is not finite")
+                raise ValueError(f"the {name} holds a value that is not finite")
 
     @property
     def horizon_s(self) -> float:

@@ -228,16 +228,19 @@ class HorizonFeasibility:
         self._repair = cp.Problem(objective, cons)
         if not (self._check.is_dpp() and self._repair.is_dpp()):
             raise RuntimeError("the horizon problems are not DPP; re-solves would recompile")
-        self._cache: tuple[int, Any, Any] | None = None
+        self._cache: list[tuple[tuple[int, bool], Any, Any]] = []
         self._warm_up()
         self.compile_ms = (time.perf_counter() - start) * 1e3
 
     # ---------------------------------------------------------------- plans
-    def plan_for(self, ctx: Any) -> tuple[HorizonPlan, bool]:
+    def plan_for(self, ctx: Any, reversing: bool = False) -> tuple[HorizonPlan, bool]:
         """The context's plan when it has one of this horizon (the MPC's, or a nominal plan
         along the track's corridor ahead), else a nominal plan between straight walls. The flag
         says whether the plan is the MPC's own."""
         plan = getattr(ctx, "plan", None)
+        backing = getattr(ctx, "reverse_plan", None)
+        if reversing and isinstance(backing, HorizonPlan) and backing.horizon == self.horizon:
+            plan = backing  # a set that demands reversing: the nominal plan that backs up
         if isinstance(plan, HorizonPlan) and plan.horizon == self.horizon:
             return plan, plan.source == "mpc"
         nominal = nominal_plan(
@@ -290,18 +293,20 @@ class HorizonFeasibility:
         return str(problem.status), (time.perf_counter() - start) * 1e3
 
     # ---------------------------------------------------------------- public
-    def _condensed(self, ctx: Any) -> tuple[HorizonPlan, bool, Linearisation, np.ndarray,
-                                               np.ndarray]:
-        """Plan, linearisation and condensed model for ``ctx`` (the last one is cached: a
-        review checks several sets from one context)."""
-        key = id(ctx)
-        if self._cache is not None and self._cache[0] == key and self._cache[1] is ctx:
-            return self._cache[2]
-        plan, planned = self.plan_for(ctx)
+    def _condensed(self, ctx: Any, reversing: bool = False
+                   ) -> tuple[HorizonPlan, bool, Linearisation, np.ndarray, np.ndarray]:
+        """Plan, linearisation and condensed model for ``ctx`` (``reversing``: for a set whose
+        speed_upper is negative; the last two are cached: a review checks several sets from
+        one context)."""
+        key = (id(ctx), reversing)
+        for cached in self._cache:
+            if cached[0] == key and cached[1] is ctx:
+                return cached[2]
+        plan, planned = self.plan_for(ctx, reversing)
         lin = self._linearise(plan)
         g, h = condense(lin, plan)
         value = (plan, planned, lin, g, h)
-        self._cache = (key, ctx, value)
+        self._cache = [*self._cache[-1:], (key, ctx, value)]
         return value
 
     def _candidate_meets(self, bounds: dict[str, float], plan: HorizonPlan, g: np.ndarray,
@@ -344,8 +349,8 @@ class HorizonFeasibility:
         meets every constraint is the LP solved, which then decides and measures the slack.
         """
         start = time.perf_counter()
-        plan, planned, lin, g, h = self._condensed(ctx)
         bounds = {slot: float(values[name]) for slot, name in self.names.items()}
+        plan, planned, lin, g, h = self._condensed(ctx, bounds["speed_upper"] < 0.0)
         if self._candidate_meets(bounds, plan, g, h):
             ms = (time.perf_counter() - start) * 1e3
             return HorizonResult(True, 0.0, 0.0, 0.0, 0.0, "candidate", ms, planned)
@@ -377,7 +382,8 @@ class HorizonFeasibility:
         lo, hi = (lower - self.origin) / self.span, (upper - self.origin) / self.span
         if np.any(lo > hi):
             return ProjectionOutcome(None, "empty box", 0.0, 0.0)
-        plan, _, _, g, h = self._condensed(ctx)
+        reversing = bool(target[self._columns["speed_upper"]] < 0.0)
+        plan, _, _, g, h = self._condensed(ctx, reversing)
         model = self._repair_model
         model.g.value, model.h.value = g, h
         model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)

@@ -302,7 +302,8 @@ class Pipeline:
             context = context_from_window(reading, self.profile.mpc, self.track,
                                           limits=self.track_limits,
                                           plan=self.mpc.horizon_plan())
-            record.context = {k: v for k, v in asdict(context).items() if k != "plan"}
+            record.context = {k: v for k, v in asdict(context).items()
+                              if k not in ("plan", "reverse_plan")}
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")

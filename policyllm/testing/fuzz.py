@@ -85,7 +85,8 @@ def case_to_plain(track: str, state: CarState, current: dict[str, float], propos
     return {
         "track": track,
         "state": {k: round(float(getattr(state, k)), 6) for k in _STATE_KEYS},
-        "context": {k: v for k, v in vars(ctx).items() if v is not None and k != "plan"},
+        "context": {k: v for k, v in vars(ctx).items()
+                    if v is not None and k not in ("plan", "reverse_plan")},
         "current": dict(current),
         "proposal": _plain(proposal),
         "verdict": {"status": check.verdict.status, "reason": check.verdict.reason,

@@ -92,7 +92,8 @@ def test_tune_state_and_drive_build_the_same_context_from_the_same_state(tmp_pat
                                    str(state_file), "--track", "oval", "--json", str(out)])
     assert run.exit_code == 0, run.output
     tuned = json.loads(out.read_text())["context"]
-    tuned.pop("plan", None)  # the MPC's plan: drive only (the cycle record leaves it out)
+    for plan in ("plan", "reverse_plan"):  # plans: the cycle record leaves them out
+        tuned.pop(plan, None)
     assert set(tuned) == set(cycle.context)
     for key, value in cycle.context.items():  # the recorded window is rounded to 1e-4
         assert tuned[key] == pytest.approx(value, abs=2e-4), key

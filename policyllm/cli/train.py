@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -56,6 +57,9 @@ def train_command(
     time_budget: Annotated[float | None, typer.Option(
         "--time-budget", min=1.0, help="[s] stop optimising after this long (the steps done "
         "are recorded; --steps N repeats the run exactly)")] = None,
+    key_weight: Annotated[float, typer.Option(
+        "--key-weight", min=0.0, help="judge: loss weight of the decision token (true/false) "
+        "against 1 for every other answer token")] = 1.0,
     device: Annotated[str, typer.Option("--device", help="cpu | cuda")] = "cpu",
     merge: Annotated[bool, typer.Option("--merge/--no-merge",
                                         help="also write a merged f16 GGUF")] = False,
@@ -102,7 +106,8 @@ def train_command(
                     learning_rate=learning_rate, batch_size=batch_size, epochs=epochs,
                     steps=steps, max_tokens=max_tokens, windows_per_seed=windows,
                     top_layers=top_layers, hints_share=hints_share, warmup_steps=warmup,
-                    per_class=per_class, draws=draws, time_budget_s=time_budget)
+                    per_class=per_class, draws=draws, time_budget_s=time_budget,
+                    key_weight=key_weight)
     logging.getLogger("transformers").setLevel(logging.ERROR)
     if sweep is not None or ray is not None:  # policyllm.train.sweep, on the scale runner
         train_sweep(loaded, out, recipe, sweep, base=base, device=device, workers=workers,
@@ -116,13 +121,15 @@ def train_command(
     def on_phase(text: str) -> None:
         err_console.print(f"[cyan]{text}[/cyan]", highlight=False)
 
-    def on_step(step: int, total: int, loss: float) -> None:
+    def on_step(step: int, total: int, loss: float, key_loss: float) -> None:
         if "task" not in state:
             state["task"] = bar.add_task("training", total=total, completed=step - 1,
                                          loss="-")
         bar.update(state["task"], completed=step, loss=f"{loss:.4f}")
         if not err_console.is_terminal:  # a log file sees the bar only at the end
-            err_console.print(f"step {step}/{total} loss {loss:.4f}", highlight=False)
+            decision = "" if math.isnan(key_loss) else f" decision-token loss {key_loss:.4f}"
+            err_console.print(f"step {step}/{total} loss {loss:.4f}{decision}",
+                              highlight=False)
 
     try:
         with bar:
@@ -136,7 +143,8 @@ def train_command(
     data = run.to_json()
     console.print(
         f"{run.result.steps} steps on {run.result.examples} examples in "
-        f"{run.result.train_s:.0f} s; loss {data['first_loss']} -> {data['loss']}; "
+        f"{run.result.train_s:.0f} s; loss {data['first_loss']} -> {data['loss']} "
+        f"(decision token {data['decision_loss']}); "
         f"adapter {run.adapter} ({run.adapter_bytes / 1e6:.2f} MB)"
         + (f"; merged {run.merged} ({run.merged_bytes / 1e6:.1f} MB)" if run.merged else "")
         + f"; loss curve {run.loss_png}; peak RSS {run.peak_rss_mb:.0f} MB",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import resource
 import time
 from collections.abc import Callable
@@ -52,11 +53,20 @@ class TrainRun:
             "timings_s": {k: round(v, 1) for k, v in self.timings_s.items()},
             "peak_rss_mb": round(self.peak_rss_mb, 1),
             "losses": [round(v, 5) for v in self.result.losses],
+            "decision_loss": _rounded(self.result.key_loss),
+            "decision_losses": [_rounded(v) for v in self.result.key_losses],
+            "decision_accuracy": [_rounded(v) for v in self.result.key_accuracy],
         }
 
 
-def plot_losses(losses: list[float], path: Path, title: str) -> Path:
-    """Loss per step and its running mean, as a PNG."""
+def _rounded(value: float) -> float | None:
+    """``value`` to 5 decimals; None for nan (JSON has no nan)."""
+    return None if math.isnan(value) else round(value, 5)
+
+
+def plot_losses(losses: list[float], path: Path, title: str,
+                key_losses: list[float] | None = None) -> Path:
+    """Loss per step and its running mean (and the decision token's loss), as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -70,6 +80,8 @@ def plot_losses(losses: list[float], path: Path, title: str) -> Path:
                                                                        i + 1])
               for i in range(len(losses))]
     ax.plot(steps, smooth, lw=1.6, label=f"mean of {window}")
+    if key_losses and not all(math.isnan(v) for v in key_losses):
+        ax.plot(steps, key_losses, lw=0.8, label="decision token")
     ax.set_xlabel("step")
     ax.set_ylabel("answer-token loss")
     ax.set_yscale("log")
@@ -93,15 +105,17 @@ def run_training(
     checkpoint_dir: Path | None = None,
     examples: list[Any] | None = None,
     on_phase: Callable[[str], None] | None = None,
-    progress: Callable[[int, int, float], None] | None = None,
+    progress: Callable[[int, int, float, float], None] | None = None,
 ) -> TrainRun:
-    """Build the task's examples (or take ``examples``), fine-tune, export next to ``out``."""
+    """Build the task's examples (or take ``examples``), fine-tune, export next to ``out``.
+
+    ``progress(step, total, loss, decision-token loss)`` after every step."""
     import torch
 
     from .base import load_base
     from .data import build_examples
     from .export import lora_tensors, write_adapter_gguf, write_merged_gguf
-    from .lora import encode_examples, train_lora
+    from .lora import encode_examples, key_positions, train_lora
 
     def phase(text: str) -> None:
         if on_phase is not None:
@@ -127,7 +141,9 @@ def run_training(
         1, round(recipe.epochs * steps_per_epoch))
     model, result = train_lora(
         loaded, encoded, recipe, checkpoint_dir=checkpoint_dir, device=device,
-        progress=None if progress is None else (lambda step, loss: progress(step, total, loss)),
+        keys=key_positions(loaded, recipe.task, encoded),
+        progress=None if progress is None else (
+            lambda step, loss, key: progress(step, total, loss, key)),
     )
     timings["train_s"] = result.train_s
     start = time.perf_counter()
@@ -139,6 +155,7 @@ def run_training(
             "base_file": None if loaded.gguf_path is None else loaded.gguf_path.name,
             "examples": result.examples, "steps_done": result.steps,
             "final_loss": round(result.loss, 5),
+            "final_decision_loss": _rounded(result.key_loss),
             "train_s": round(result.train_s, 1)}
     size = write_adapter_gguf(out, tensors, loaded.arch, recipe.alpha, meta)
     run = TrainRun(adapter=out, adapter_bytes=size, result=result, recipe=recipe,
@@ -155,7 +172,8 @@ def run_training(
         run.merged = merged
     timings["export_s"] = time.perf_counter() - start
     run.loss_png = plot_losses(result.losses, out.with_suffix(".loss.png"),
-                               f"{recipe.task} LoRA r={recipe.rank} on {Path(loaded.source).name}")
+                               f"{recipe.task} LoRA r={recipe.rank} on {Path(loaded.source).name}",
+                               result.key_losses)
     run.timings_s = timings
     run.peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return run

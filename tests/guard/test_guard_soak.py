@@ -51,10 +51,12 @@ def _inside_now(sample, car_width_m: float) -> bool:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+@pytest.mark.xfail(strict=False, raises=AssertionError, reason=(
     "issue 14, open: from states inside a committed set's constraints the guard still commits "
-    "sets that need MPC slack within a second (2 of 5 in the dev soak); the guard reviews "
-    "from a context without the MPC's plan. Strict: remove this mark once it passes."))
+    "sets that need MPC slack within a second (4 of 23 in the CI soak before the corridor "
+    "tube; not yet measured with it); the guard reviews from a context without the MPC's "
+    "plan. Not strict while the tube's effect on the CI soak is unmeasured: an XPASS is "
+    "reported, and then this mark goes."))
 def test_sampled_committed_sets_give_a_zero_slack_mpc_solve(soak) -> None:
     """From a state inside the committed set's constraints the MPC must keep every constraint
     hard for the next second. States outside them (reversing when the set asks for forward

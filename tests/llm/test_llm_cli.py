@@ -54,7 +54,7 @@ def test_memories_search_finds_the_safety_margin_first(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     assert data["results"][0]["id"] == "wall_safety_margin"
-    assert data["results"][0]["moves"] == {"track_safety_margin": "high"}
+    assert data["results"][0]["moves"] == {"track_safety_margin": "from_instruction"}
     scores = [r["score"] for r in data["results"]]
     assert scores == sorted(scores, reverse=True) and len(scores) == 3
     # disk cache filled: the process-wide embedder keeps the cache folder of its first use

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -201,8 +201,9 @@ class _RecordedRetrievalTuner(TunerStage):
 
     recorded: tuple[list[RetrievedMemory], str | None] = ([], None)
 
-    def retrieve(self, instruction: str) -> tuple[list[RetrievedMemory], str | None]:
-        return list(self.recorded[0]), self.recorded[1]
+    def retrieve(self, instruction: str, exclude: Collection[str] = ()
+                 ) -> tuple[list[RetrievedMemory], str | None]:
+        return [m for m in self.recorded[0] if m.id not in exclude], self.recorded[1]
 
 
 def _retrieved(record: Mapping[str, Any]) -> list[RetrievedMemory]:

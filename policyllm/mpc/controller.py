@@ -210,6 +210,7 @@ class KinematicMPC:
             theta[self._slot_index[name]] = number
         if not np.array_equal(theta, self._theta):
             self._params_changed = True  # the next solve re-converges instead of warm-starting
+            self._tube_elapsed_s = 0.0  # a new margin closes in from where the car is now
         self._theta = theta
         self._update_profile()
 
@@ -256,6 +257,7 @@ class KinematicMPC:
         self._braking_logged = False
         self._params_changed = False
         self._probing = False
+        self._tube_elapsed_s = 0.0  # time since the parameters last changed (the tube's clock)
 
     def measure(self, state: VehicleMeasurement) -> np.ndarray:
         """The Frenet state [s, n, dphi, delta, v] of the car on the racing line."""
@@ -277,7 +279,9 @@ class KinematicMPC:
         kappa, n_lo, n_up, v_profile = self.track.raceline.interp_stack(self._table, s_abs)
         v_ref = np.clip(v_profile, self._tun("speed_lower"), self._tun("speed_upper"))
         tube_lo, tube_up = tube_corridor(n_lo, n_up, float(measured[1]),
-                                         self._tun("wall_margin"), self.problem.dt_s)
+                                         self._tun("wall_margin"), self.problem.dt_s,
+                                         elapsed_s=self._tube_elapsed_s)
+        self._tube_elapsed_s += 1.0 / self.settings.rate_hz  # [s] one control period
         params = self.problem.pack_parameters(
             np.array([0.0, *measured[1:]]), self._theta, kappa, v_ref, tube_lo, tube_up
         )

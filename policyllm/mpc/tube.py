@@ -27,12 +27,15 @@ HORIZON_SHARE = 0.75  # the tube closes within this share of a short horizon [-]
 EDGE_EPS_M = 1e-6  # the car sits this far inside the tube's first edge [m]
 
 
-def tube_weights(stages: int, dt_s: float, tube_s: float | None = None) -> np.ndarray:
+def tube_weights(stages: int, dt_s: float, tube_s: float | None = None,
+                 elapsed_s: float = 0.0) -> np.ndarray:
     """``a_k`` for stages ``k = 0..stages-1``: 1 at the car, ``1 - (t / tube_s)^3`` after it
     and 0 from ``tube_s`` on. The cube matches how a car can first move sideways: from rest
     the offset grows with ``v * dphi``, both of them growing with time, so a tube that closed
-    in linearly would already need slack at the first stages."""
-    t = dt_s * np.arange(stages)
+    in linearly would already need slack at the first stages. ``elapsed_s``: time since the
+    margin was set; the tube keeps closing on that clock, so a receding horizon cannot put the
+    margin off for ever."""
+    t = elapsed_s + dt_s * np.arange(stages)
     span = TUBE_S if tube_s is None else tube_s
     span = min(span, HORIZON_SHARE * dt_s * max(stages - 1, 1))  # the margin holds at the end
     return np.clip(1.0 - (t / span) ** 3, 0.0, 1.0)
@@ -55,12 +58,14 @@ def tube_margins(margin: float, clearance_m: float, weights: np.ndarray) -> np.n
 
 
 def tube_corridor(n_lo: np.ndarray, n_up: np.ndarray, n_car_m: float, margin: float,
-                  dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+                  dt_s: float, elapsed_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The corridor edges (before the margin, one per stage from the car's stage 0) widened so
     that ``edge - margin`` follows the tube: what the MPC's constraint ``n_lo + margin <= n <=
     n_up - margin`` then enforces is :func:`tube_margins` on both sides."""
     n_lo, n_up = np.asarray(n_lo, dtype=float), np.asarray(n_up, dtype=float)
-    weights = tube_weights(n_up.shape[0], dt_s)
+    weights = tube_weights(n_up.shape[0], dt_s, elapsed_s=elapsed_s)
+    if not np.any(weights > 0.0):
+        return n_lo, n_up  # the tube has closed: the plain margin
     clear_right, clear_left = tube_clearances(n_lo, n_up, n_car_m, weights)
     left = tube_margins(margin, clear_left, weights)
     right = tube_margins(margin, clear_right, weights)

@@ -132,10 +132,13 @@ class TunerStage:
         examples: Sequence[Example] | None = None,
         include_window: bool = False,
         choice_margin: float | None = None,
+        rank_by_slots: bool = True,
     ) -> None:
         """``memories``: a :class:`~policyllm.rag.MemoryStore` (None: no retrieval).
         ``examples``: worked examples (None: :func:`default_examples`; ``[]``: none).
-        ``include_window``: show the state window in the prompt when one is given."""
+        ``include_window``: show the state window in the prompt when one is given.
+        ``rank_by_slots``: rank the retrieved memories by the instruction's parsed slots
+        (:mod:`~policyllm.stages.memory_intent`); False: similarity order alone."""
         self.space = space
         self.backend = backend
         self.settings = settings or TunerSettings()
@@ -149,6 +152,7 @@ class TunerStage:
             raise ValueError("the guard reviews another parameter space than the tuner's")
         self.examples = list(default_examples(space, self.form) if examples is None else examples)
         self.include_window = include_window
+        self.rank_by_slots = rank_by_slots
         self.choice_margin = self.settings.choice_margin if choice_margin is None \
             else choice_margin
         self._model = proposal_model(space, self.form)
@@ -184,6 +188,8 @@ class TunerStage:
             )
             for hit in hits if hit.item.id not in exclude
         ]
+        if not self.rank_by_slots:
+            return found[: self.top_k], None
         ranked, excluded = rank_memories(instruction, found)
         if excluded:
             log.info("tuner: memories set aside by the instruction's slots: %s", excluded)

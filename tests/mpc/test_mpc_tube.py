@@ -53,3 +53,13 @@ def test_a_standing_car_off_centre_gets_a_wide_margin_and_the_mpc_drives_it_with
     mpc = KinematicMPC(track, profile.mpc, profile.parameters)
     probe = mpc.probe(car.state, verdict.committed)
     assert probe.success and probe.slack.corridor_m < 0.02  # linearisation error only
+
+
+def test_the_tube_closes_on_the_clock_of_the_commit_not_of_each_step():
+    """A receding horizon must not put the margin off for ever: once TUBE_S has passed since
+    the margin was set, the MPC's corridor is the plain one again."""
+    lo, up = tube_corridor(np.full(41, -1.0), np.full(41, 1.0), 0.9, 0.5, 0.05,
+                           elapsed_s=TUBE_S)
+    assert np.allclose(lo, -1.0) and np.allclose(up, 1.0)
+    later = tube_weights(41, 0.05, elapsed_s=0.5 * TUBE_S)
+    assert later[0] < 1.0 and np.all(later <= tube_weights(41, 0.05))

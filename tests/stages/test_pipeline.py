@@ -121,7 +121,7 @@ class _HangingBackend:
 def test_a_hanging_model_times_out_and_the_loop_keeps_its_rate(memories, embedder):
     backend = _HangingBackend()
     pipe = pipeline(backend, memories, embedder, cycle_timeout_s=0.3,
-                    tuner_options={"choice_margin": 1.0})  # the tuner must ask the model
+                    tuner_options={"choice_margin": 1.0, "rank_by_slots": False})  # the tuner must ask the model
     try:
         result = pipe.run(5.0, ["Reverse the car at -1 m/s"])
     finally:
@@ -145,7 +145,7 @@ class _RaisingBackend:
 
 @pytest.mark.slow
 def test_a_raising_model_ends_cycles_in_errors_and_keeps_the_set(memories, embedder):
-    pipe = pipeline(_RaisingBackend(), memories, embedder, tuner_options={"choice_margin": 1.0})
+    pipe = pipeline(_RaisingBackend(), memories, embedder, tuner_options={"choice_margin": 1.0, "rank_by_slots": False})
     result = pipe.run(4.5, ["Reverse the car at -1 m/s"])
     assert result.cycles and not any(c.committed for c in result.cycles)
     assert all(c.status == "error" and "died" in c.error for c in result.cycles)
@@ -206,7 +206,7 @@ def test_realtime_mode_charges_the_model_latency_in_simulated_time(memories, emb
     backend = ScriptedBackend([pick(behaviour="reverse", memory="reverse")], cycle=True,
                               delay_s=0.4)
     pipe = pipeline(backend, memories, embedder, latency="realtime",
-                    tuner_options={"choice_margin": 1.0})  # the tuner must ask the model
+                    tuner_options={"choice_margin": 1.0, "rank_by_slots": False})  # the tuner must ask the model
     result = pipe.run(4.0, ["Reverse the car at -1 m/s"])
     tuned = next(c for c in result.cycles if c.committed)
     delay = tuned.applied_t_s - tuned.t_s  # simulated seconds until the commit took effect

@@ -15,8 +15,7 @@ parsed by the same grammar, settle what similarity cannot:
   common one (wall). A speed in the instruction says *speed*. When the instruction gives a
   number, among equal covers the memories that name the fewest concepts the instruction does
   not say (weighted the same way) stay: "travel at 3 m/s" wants the memory that holds a
-  speed, not the one that also says *fast*. Ties keep the similarity order. An instruction
-  that says something no remaining memory is about gets no memory (the model answers).
+  speed, not the one that also says *fast*. Ties keep the similarity order.
 
 Nothing here names a memory or a sentence: the memory YAML's behaviour phrases are the only
 source, so a user's own memories get the same treatment.
@@ -131,10 +130,6 @@ def rank_memories(instruction: str, retrieved: Sequence[RetrievedMemory]
             for m in kept}
     best = max(keys.values(), default=(0.0, 0.0))
     if best[0] <= 0.0:
-        if said:  # the instruction says something no memory is about: offer none of them
-            for memory in kept:
-                excluded[memory.id] = "shares no concept with the instruction"
-            return [], excluded
         return kept, excluded
     first = [m for m in kept if keys[m.id] == best]
     for memory in kept:

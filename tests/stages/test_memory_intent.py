@@ -52,8 +52,3 @@ def test_a_number_prefers_the_memory_that_takes_it_with_the_fewest_other_claims(
 def test_without_any_concept_the_similarity_order_stays():
     ranked, excluded = rank_memories("please", [AWAY, CENTRE])
     assert ranked == [AWAY, CENTRE] and excluded == {}
-
-
-def test_an_instruction_about_something_no_memory_covers_gets_no_memory():
-    ranked, excluded = rank_memories("Stay in the middle of the track", [STOP, FAST])
-    assert ranked == [] and set(excluded) == {"stop", "fast"}

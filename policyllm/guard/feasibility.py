@@ -48,6 +48,7 @@ V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel
 MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
+PLAN_FIELDS = ("plan", "reverse_plan")  # the context's plans: arrays, left out of records
 MIN_CORRIDOR_WIDTH_M = 0.30  # corridor the wall margin must leave (here, and where the
 # track is narrowest): at speed the single-track car could not hold a 0.1 m corridor [m]
 
@@ -122,7 +123,7 @@ class FeasibilityContext:
                 raise ValueError(f"{name} must be a number or None, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in ("plan", "reverse_plan"):
+        for name in PLAN_FIELDS:
             plan = getattr(self, name)
             if plan is None:
                 continue

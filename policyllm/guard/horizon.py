@@ -127,18 +127,18 @@ class _Model:
         self.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
 
 
-def clearances(plan: HorizonPlan, dt_s: float) -> tuple[float, float]:
+def clearances(plan: HorizonPlan, weights: np.ndarray) -> tuple[float, float]:
     """The car's clearance to the corridor's right and left edges (before the margin) while
-    the tube is open, as the MPC computes it (:func:`~policyllm.mpc.tube.tube_clearances`)."""
-    weights = tube_weights(plan.horizon + 1, dt_s)
+    the tube is open (``weights``: stages 0..N), as the MPC computes it
+    (:func:`~policyllm.mpc.tube.tube_clearances`)."""
     return tube_clearances(plan.n_lo, plan.n_up, float(plan.states[0, 1]), weights)
 
 
 def stage_margins(margin: float, plan: HorizonPlan, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The tube's margins on the right and left at stages 1..N (exact, for a fixed margin)."""
-    weights = tube_weights(plan.horizon + 1, dt_s)[1:]
-    right, left = clearances(plan, dt_s)
-    return tube_margins(margin, right, weights), tube_margins(margin, left, weights)
+    weights = tube_weights(plan.horizon + 1, dt_s)
+    right, left = clearances(plan, weights)
+    return tube_margins(margin, right, weights[1:]), tube_margins(margin, left, weights[1:])
 
 
 def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
@@ -182,7 +182,9 @@ class HorizonFeasibility:
         n = self.horizon
         # ---- check: bounds are parameters, minimise the L1 slack
         self._check_model = _Model(cp, n)
-        self._theta = {slot: cp.Parameter(name=slot) for slot in BOUND_SLOTS}
+        # the wall margin enters the check through the tube's per-stage margins below
+        self._theta = {slot: cp.Parameter(name=slot) for slot in BOUND_SLOTS
+                       if slot != "wall_margin"}
         s_n = cp.Variable(n, nonneg=True)
         s_lat = cp.Variable(n, nonneg=True)
         s_v = cp.Variable(nonneg=True)
@@ -275,8 +277,9 @@ class HorizonFeasibility:
         self._solve(self._repair, REPAIR_SOLVER)
 
     def _load_tube(self, plan: HorizonPlan) -> None:
-        weights = tube_weights(plan.horizon + 1, self.dt_s)[1:]
-        right, left = clearances(plan, self.dt_s)
+        all_weights = tube_weights(plan.horizon + 1, self.dt_s)
+        right, left = clearances(plan, all_weights)
+        weights = all_weights[1:]
         self._keep.value = 1.0 - weights
         self._start_lo.value = weights * right
         self._start_up.value = weights * left

@@ -123,10 +123,10 @@ def rank_memories(instruction: str, retrieved: Sequence[RetrievedMemory]
     if slots.speeds_mps and slots.comparison in COMPARISON_CONCEPTS:  # "exceed 3 m/s": faster
         said.add(COMPARISON_CONCEPTS[slots.comparison])
     concepts = {m.id: _concepts(m) for m in kept}
-    corpus = list(concepts.values())
+    weight = _weights(said, list(concepts.values()))
     with_number = NUMBER in said
-    keys = {m.id: (round(_weighted_cover(said, concepts[m.id], corpus), 9),
-                   -round(_extra_weight(said, concepts[m.id], corpus), 9) if with_number else 0.0)
+    keys = {m.id: (round(_weighted_cover(said, concepts[m.id], weight), 9),
+                   -round(_extra_weight(said, concepts[m.id], weight), 9) if with_number else 0.0)
             for m in kept}
     best = max(keys.values(), default=(0.0, 0.0))
     if best[0] <= 0.0:
@@ -151,24 +151,24 @@ def _concepts(memory: RetrievedMemory) -> frozenset[str]:
     return own | {NUMBER} if _takes_number(memory) else own
 
 
-def _weight(concept: str, corpus: Sequence[frozenset[str]]) -> float:
-    """log((N + 1) / (df + 0.5)) over ``corpus``: rarer concepts weigh more."""
-    df = sum(concept in c for c in corpus)
-    return math.log((len(corpus) + 1) / (df + 0.5))
+def _weights(said: set[str], corpus: Sequence[frozenset[str]]) -> dict[str, float]:
+    """log((N + 1) / (df + 0.5)) over ``corpus`` for every concept said or named in it
+    (rarer concepts weigh more); computed once per ranking."""
+    count = len(corpus)
+    return {c: math.log((count + 1) / (sum(c in m for m in corpus) + 0.5))
+            for c in set(said).union(*corpus)}
 
 
-def _extra_weight(said: set[str], memory: frozenset[str],
-                  corpus: Sequence[frozenset[str]]) -> float:
+def _extra_weight(said: set[str], memory: frozenset[str], weight: dict[str, float]) -> float:
     """Weight of the concepts ``memory`` names that the instruction does not (taking a
     number is no claim: a memory that gets none uses its declared default)."""
-    return sum(_weight(c, corpus) for c in memory - said - {NUMBER})
+    return sum(weight[c] for c in memory - said - {NUMBER})
 
 
-def _weighted_cover(said: set[str], memory: frozenset[str],
-                    corpus: Sequence[frozenset[str]]) -> float:
+def _weighted_cover(said: set[str], memory: frozenset[str], weight: dict[str, float]) -> float:
     """Share of the instruction's concepts ``said`` that ``memory`` names, each weighted by
-    log((N + 1) / (df + 0.5)) over ``corpus`` (rarer concepts weigh more)."""
+    its rarity (:func:`_weights`)."""
     if not said or not memory:
         return 0.0
-    total = sum(_weight(c, corpus) for c in said)
-    return sum(_weight(c, corpus) for c in said & memory) / total if total > 0 else 0.0
+    total = sum(weight[c] for c in said)
+    return sum(weight[c] for c in said & memory) / total if total > 0 else 0.0

@@ -41,11 +41,12 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from ..guard.context import context_from_window
+from ..guard.feasibility import PLAN_FIELDS
 from ..llm import Backend
 from ..rag.targets import MemoryTargets
 from ..sim.loop import FaultSpec, History, run_closed_loop, vehicle_params_for
@@ -302,8 +303,8 @@ class Pipeline:
             context = context_from_window(reading, self.profile.mpc, self.track,
                                           limits=self.track_limits,
                                           plan=self.mpc.horizon_plan())
-            record.context = {k: v for k, v in asdict(context).items()
-                              if k not in ("plan", "reverse_plan")}
+            record.context = {f.name: getattr(context, f.name) for f in fields(context)
+                              if f.name not in PLAN_FIELDS}  # no deep copy of the plans
         except ValueError as exc:
             context = None
             record.window_problems.append(f"no feasibility context: {exc}")

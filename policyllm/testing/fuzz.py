@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from hypothesis.errors import HypothesisException
 
 from ..guard import Guard
+from ..guard.feasibility import PLAN_FIELDS
 from ..sim.registry import get_track, list_tracks
 from ..sim.track import Track
 from ..sim.vehicle import CarState
@@ -86,7 +87,7 @@ def case_to_plain(track: str, state: CarState, current: dict[str, float], propos
         "track": track,
         "state": {k: round(float(getattr(state, k)), 6) for k in _STATE_KEYS},
         "context": {k: v for k, v in vars(ctx).items()
-                    if v is not None and k not in ("plan", "reverse_plan")},
+                    if v is not None and k not in PLAN_FIELDS},
         "current": dict(current),
         "proposal": _plain(proposal),
         "verdict": {"status": check.verdict.status, "reason": check.verdict.reason,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Family", "FAMILIES", "FILLERS"]
+__all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class Family:
     slots: dict[str, object] = field(default_factory=dict)  # direction, side, negation, ...
     speeds: tuple[float, ...] = ()  # [m/s] values {v} takes (pairs for {v}/{v2})
     distances: tuple[float, ...] = ()  # [m] values {d} takes
+    split: str | None = None  # a fixed split (the locked test families); None: by seeded order
 
 
 FILLERS: dict[str, tuple[str, ...]] = {
@@ -40,7 +41,7 @@ FILLERS: dict[str, tuple[str, ...]] = {
 _B = "backward"
 _F = "forward"
 
-FAMILIES: tuple[Family, ...] = (
+_SEEDED_FAMILIES: tuple[Family, ...] = (
     # ------------------------------------------------------------------ stop
     Family("stop.imperative", "stop", "stop", (
         "{please}stop {car}", "{please}halt", "{please}stop", "{please}bring {car} to a stop",
@@ -354,3 +355,106 @@ FAMILIES: tuple[Family, ...] = (
         "{please}drive slower", "{please}slow down", "{please}take it easy", "{please}be careful",
         "{please}calm down"), {}),
 )
+
+# ---------------------------------------------------------------------- locked test families
+# Written on 2026-12-19, before anything was run on them, and locked at once (``split="test"``):
+# the families that held the test split until then were probed during a design step and now
+# serve as dev. Nothing is tuned on these: not the grammar, memories, prompts or thresholds.
+_T = "test"
+LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
+    Family("stop.hold_position", "stop", "stop", (
+        "{please}hold position", "{please}hit the brakes and stay there", "{please}cease moving",
+        "{please}wait here without moving", "{please}bring {car} to a halt",
+        "{please}kill the speed and wait", "{please}stay where you are"),
+        {"motion": "stop"}, split=_T),
+    Family("reverse.tail_first", "reverse", "reverse", (
+        "{please}engage reverse gear", "{please}drive tail first", "{please}roll back down the track",
+        "{please}move rearward along the track", "{please}drive in the backward direction",
+        "{please}put {car} into reverse and {go}", "{please}{go} back, rear first"),
+        {"direction": _B}, split=_T),
+    Family("reverse.speed_given", "reverse", "reverse", (
+        "{please}back up at {vw}", "{please}roll backwards with {v}", "{please}reverse, {v}",
+        "{please}{go} in reverse at a steady {v}", "{please}drive backwards, {v} please"),
+        {"direction": _B}, speeds=(0.5, 1.0, 1.5), split=_T),
+    Family("forward.proceed", "forward", "drive_normally", (
+        "{please}proceed", "{please}proceed forward", "{please}continue along the track",
+        "{please}move on", "{please}get going", "{please}roll forward", "{please}set off"),
+        {"direction": _F}, split=_T),
+    Family("oscillate.swing", "oscillate", "oscillate", (
+        "{please}swing left and right", "{please}alternate between the left and the right side",
+        "{please}make S-curves", "{please}drive in waves", "{please}sway across the track",
+        "{please}do S-bends down the track"), {}, split=_T),
+    Family("left_wall.ride", "left_wall", "near_wall", (
+        "{please}drive along the left boundary", "{please}stay tight on the left",
+        "{please}ride the left wall", "{please}keep {car} on the left-hand side",
+        "{please}shadow the left wall", "{please}get close to the wall on your left"),
+        {"side": "left"}, split=_T),
+    Family("right_wall.ride", "right_wall", "near_wall", (
+        "{please}ride the right wall", "{please}shadow the right barrier",
+        "{please}get close to the wall on your right", "{please}keep {car} on the right-hand side",
+        "{please}drive along the right boundary", "{please}stay near the right edge"),
+        {"side": "right"}, split=_T),
+    Family("right_wall.away_from_left", "right_wall", "near_wall", (
+        "{please}move away from the left wall towards the right one",
+        "{please}get off the left side and stay on the right",
+        "{please}switch from the left wall to the right wall",
+        "{please}leave the left side, hug the right", "{please}the right wall, not the left, please"),
+        {"side": "right", "negation": True}, split=_T),
+    Family("centerline.mid_track", "centerline", "centerline", (
+        "{please}split the difference between the walls", "{please}stay mid-track",
+        "{please}drive down the center of the track", "{please}hold the middle line",
+        "{please}keep in the centre of the lane", "{please}aim for the midpoint between the walls"),
+        {}, split=_T),
+    Family("racing_line.quickest", "racing_line", "racing_line", (
+        "{please}take the quickest line", "{please}drive the racing trajectory",
+        "{please}use the race line", "{please}follow the optimised line",
+        "{please}race along the ideal path", "{please}stick to the precomputed racing line"),
+        {}, split=_T),
+    Family("faster.more_than", "faster_than", "faster", (
+        "{please}{go} quicker than {v}", "{please}go over {v}", "{please}push past {v}",
+        "{please}drive with more than {v}", "{please}keep it above {vw}",
+        "{please}be quicker than {v}"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 3.5), split=_T),
+    Family("slower.less_than", "slower_than", "slower", (
+        "{please}{go} less than {v}", "{please}keep it under {vw}", "{please}stay beneath {v}",
+        "{please}remain below {v}", "{please}drive with less than {v}",
+        "{please}limit the speed to under {v}"),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0, 2.5), split=_T),
+    Family("slower.not_over", "slower_than", "slower", (
+        "{please}never go beyond {v}", "{please}don't drive more than {v}",
+        "{please}do not go quicker than {v}", "{please}don't let the speed pass {v}",
+        "{please}never drive over {v}"),
+        {"comparison": "at_most", "negation": True}, speeds=(1.5, 2.0, 3.0), split=_T),
+    Family("between.window", "speed_between", "reference_speed", (
+        "{please}keep the speed within {vn} and {v2}", "{please}hold between {v} and {v2}",
+        "{please}drive somewhere between {vn} and {v2}", "{please}a speed from {vn} up to {v2}",
+        "{please}neither below {vn} nor above {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.5, 1.5, 3.0, 2.0, 3.0), split=_T),
+    Family("drive_at.target", "drive_at", "reference_speed", (
+        "{please}target {v}", "{please}set the speed to {v}", "{please}aim for {v}",
+        "{please}drive at a steady speed of {v}", "{please}go {v}", "{please}drive at {vc}"),
+        {}, speeds=(1.0, 1.5, 2.0, 2.5), split=_T),
+    Family("wall_distance.clearance", "wall_distance", "wall_safety_margin", (
+        "{please}keep {d} of space on both sides", "{please}give the walls at least {d}",
+        "{please}stay no closer than {d} to any wall", "{please}hold {d} of clearance from the barriers",
+        "{please}keep a safety distance of {d} from the walls"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_T),
+    Family("normal.usual", "normal_driving", "drive_normally", (
+        "{please}just drive", "{please}drive the way you normally do",
+        "{please}go back to your usual driving", "{please}drive a normal race lap",
+        "{please}nothing special, just drive", "{please}resume normal operation"), {}, split=_T),
+    Family("recover.hit_wall", "recover", None, (
+        "{please}get back on track after the crash", "{please}recover and continue",
+        "you hit the wall, {please}recover", "{please}get yourself out of the crash",
+        "{please}sort yourself out after hitting the barrier"), {}, split=_T),
+    Family("unmatched.offtopic", None, None, (
+        "{please}tell me a joke", "{please}honk the horn", "{please}take a photo",
+        "{please}call home", "{please}what is the weather like", "{please}read me the news"),
+        {}, split=_T),
+    Family("unmatched.gentle", None, "smooth", (
+        "{please}drive more gently", "{please}less aggressive steering",
+        "{please}steer more calmly", "{please}smoother steering", "{please}avoid sharp steering"),
+        {}, split=_T),
+)
+
+FAMILIES: tuple[Family, ...] = _SEEDED_FAMILIES + LOCKED_TEST_FAMILIES

@@ -2,10 +2,11 @@
 
 Every wording carries its family, its split, what it means (target behaviour with values, the
 MPC memory that serves it and the values the memory's ``from_instruction`` moves take) and the
-slots a correct reading finds. Splits are by family: within each target, the families are put
-in a fixed pseudo-random order (seeded by the target's name); the first is ``test``, the second
-``dev``, the rest ``train``. The test families are locked: :func:`lock_hash` is the SHA-256 of
-their templates, and a unit test fails when they change.
+slots a correct reading finds. Splits are by family. The test families are fixed by name
+(:data:`~.families.LOCKED_TEST_FAMILIES`, written before anything was measured on them); within
+each target, the other families are put in a fixed pseudo-random order (seeded by the target's
+name), the first two are ``dev`` and the rest ``train``. The test families are locked:
+:func:`lock_hash` is the SHA-256 of their templates, and a unit test fails when they change.
 """
 
 from __future__ import annotations
@@ -152,16 +153,22 @@ def _targets(family: Family, speeds: list[float], distances: list[float], speed_
 
 
 def family_splits(families: Sequence[Family] = FAMILIES) -> dict[str, Split]:
-    """Family id -> split: per target, the first of a seeded order is test, the second dev."""
+    """Family id -> split: a family with a fixed ``split`` (the locked test families) keeps it;
+    of the others, per target, the first two of a seeded order are dev and the rest train."""
     groups: dict[str, list[Family]] = {}
-    for family in families:
-        groups.setdefault(family.behaviour or "unmatched", []).append(family)
     out: dict[str, Split] = {}
+    for family in families:
+        if family.split is not None:
+            if family.split not in ("train", "dev", "test"):
+                raise ValueError(f"family {family.id}: unknown split {family.split!r}")
+            out[family.id] = family.split  # type: ignore[assignment]
+            continue
+        groups.setdefault(family.behaviour or "unmatched", []).append(family)
     for name, members in groups.items():
         order = list(members)
         random.Random(zlib.crc32(name.encode())).shuffle(order)
         for position, family in enumerate(order):
-            out[family.id] = "test" if position == 0 else "dev" if position == 1 else "train"
+            out[family.id] = "dev" if position < 2 else "train"
     return out
 
 

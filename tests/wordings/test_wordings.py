@@ -13,7 +13,10 @@ from policyllm.wordings import FAMILIES, family_splits, generate_wordings, lock_
 
 # The locked test families: changing their templates or targets changes this hash. Do not
 # update it to make a tuning change pass; add or edit train/dev families instead.
-LOCKED = "5efae02964964e1397058c214afa99bc3a7471fef6b3d593a8120dadc09cf8eb"
+# Re-locked once, on 2026-12-19: two wordings of the former test families were probed during a
+# design step, so those families became dev and new test families, written before anything was
+# run on them, took their place (policyllm.wordings.families.LOCKED_TEST_FAMILIES).
+LOCKED = "b263bf013ffe2ba039a8b50135e621fcea4d669c2965c05142666e9ffe73faaf"
 
 
 def test_the_test_families_are_locked() -> None:
@@ -32,6 +35,14 @@ def test_enough_families_and_wordings_split_by_family() -> None:
     texts = [w.text.lower() for w in wordings if w.split == "test"]
     others = {w.text.lower() for w in wordings if w.split != "test"}
     assert len(set(texts) & others) < 0.05 * len(texts)  # short phrases may coincide
+
+
+def test_the_locked_families_are_the_test_split() -> None:
+    from policyllm.wordings.families import LOCKED_TEST_FAMILIES
+
+    splits = family_splits()
+    assert {f.id for f in FAMILIES if splits[f.id] == "test"} == {
+        f.id for f in LOCKED_TEST_FAMILIES}
 
 
 def test_every_target_has_a_test_and_a_dev_family() -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES"]
+__all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -356,105 +356,200 @@ _SEEDED_FAMILIES: tuple[Family, ...] = (
         "{please}calm down"), {}),
 )
 
-# ---------------------------------------------------------------------- locked test families
-# Written on 2026-12-19, before anything was run on them, and locked at once (``split="test"``):
-# the families that held the test split until then were probed during a design step and now
-# serve as dev. Nothing is tuned on these: not the grammar, memories, prompts or thresholds.
+# ---------------------------------------------------------------------- first-look families
+# Written on 2026-12-19 as a new test split and measured once (compile 78.8 %), before anything
+# was changed for them; what that measurement showed was then worked on, so they serve as dev.
 _T = "test"
-LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
+_D = "dev"
+FIRST_LOOK_FAMILIES: tuple[Family, ...] = (
     Family("stop.hold_position", "stop", "stop", (
         "{please}hold position", "{please}hit the brakes and stay there", "{please}cease moving",
         "{please}wait here without moving", "{please}bring {car} to a halt",
         "{please}kill the speed and wait", "{please}stay where you are"),
-        {"motion": "stop"}, split=_T),
+        {"motion": "stop"}, split=_D),
     Family("reverse.tail_first", "reverse", "reverse", (
         "{please}engage reverse gear", "{please}drive tail first", "{please}roll back down the track",
         "{please}move rearward along the track", "{please}drive in the backward direction",
         "{please}put {car} into reverse and {go}", "{please}{go} back, rear first"),
-        {"direction": _B}, split=_T),
+        {"direction": _B}, split=_D),
     Family("reverse.speed_given", "reverse", "reverse", (
         "{please}back up at {vw}", "{please}roll backwards with {v}", "{please}reverse, {v}",
         "{please}{go} in reverse at a steady {v}", "{please}drive backwards, {v} please"),
-        {"direction": _B}, speeds=(0.5, 1.0, 1.5), split=_T),
+        {"direction": _B}, speeds=(0.5, 1.0, 1.5), split=_D),
     Family("forward.proceed", "forward", "drive_normally", (
         "{please}proceed", "{please}proceed forward", "{please}continue along the track",
         "{please}move on", "{please}get going", "{please}roll forward", "{please}set off"),
-        {"direction": _F}, split=_T),
+        {"direction": _F}, split=_D),
     Family("oscillate.swing", "oscillate", "oscillate", (
         "{please}swing left and right", "{please}alternate between the left and the right side",
         "{please}make S-curves", "{please}drive in waves", "{please}sway across the track",
-        "{please}do S-bends down the track"), {}, split=_T),
+        "{please}do S-bends down the track"), {}, split=_D),
     Family("left_wall.ride", "left_wall", "near_wall", (
         "{please}drive along the left boundary", "{please}stay tight on the left",
         "{please}ride the left wall", "{please}keep {car} on the left-hand side",
         "{please}shadow the left wall", "{please}get close to the wall on your left"),
-        {"side": "left"}, split=_T),
+        {"side": "left"}, split=_D),
     Family("right_wall.ride", "right_wall", "near_wall", (
         "{please}ride the right wall", "{please}shadow the right barrier",
         "{please}get close to the wall on your right", "{please}keep {car} on the right-hand side",
         "{please}drive along the right boundary", "{please}stay near the right edge"),
-        {"side": "right"}, split=_T),
+        {"side": "right"}, split=_D),
     Family("right_wall.away_from_left", "right_wall", "near_wall", (
         "{please}move away from the left wall towards the right one",
         "{please}get off the left side and stay on the right",
         "{please}switch from the left wall to the right wall",
         "{please}leave the left side, hug the right", "{please}the right wall, not the left, please"),
-        {"side": "right", "negation": True}, split=_T),
+        {"side": "right", "negation": True}, split=_D),
     Family("centerline.mid_track", "centerline", "centerline", (
         "{please}split the difference between the walls", "{please}stay mid-track",
         "{please}drive down the center of the track", "{please}hold the middle line",
         "{please}keep in the centre of the lane", "{please}aim for the midpoint between the walls"),
-        {}, split=_T),
+        {}, split=_D),
     Family("racing_line.quickest", "racing_line", "racing_line", (
         "{please}take the quickest line", "{please}drive the racing trajectory",
         "{please}use the race line", "{please}follow the optimised line",
         "{please}race along the ideal path", "{please}stick to the precomputed racing line"),
-        {}, split=_T),
+        {}, split=_D),
     Family("faster.more_than", "faster_than", "faster", (
         "{please}{go} quicker than {v}", "{please}go over {v}", "{please}push past {v}",
         "{please}drive with more than {v}", "{please}keep it above {vw}",
         "{please}be quicker than {v}"),
-        {"comparison": "above"}, speeds=(2.0, 3.0, 3.5), split=_T),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 3.5), split=_D),
     Family("slower.less_than", "slower_than", "slower", (
         "{please}{go} less than {v}", "{please}keep it under {vw}", "{please}stay beneath {v}",
         "{please}remain below {v}", "{please}drive with less than {v}",
         "{please}limit the speed to under {v}"),
-        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0, 2.5), split=_T),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0, 2.5), split=_D),
     Family("slower.not_over", "slower_than", "slower", (
         "{please}never go beyond {v}", "{please}don't drive more than {v}",
         "{please}do not go quicker than {v}", "{please}don't let the speed pass {v}",
         "{please}never drive over {v}"),
-        {"comparison": "at_most", "negation": True}, speeds=(1.5, 2.0, 3.0), split=_T),
+        {"comparison": "at_most", "negation": True}, speeds=(1.5, 2.0, 3.0), split=_D),
     Family("between.window", "speed_between", "reference_speed", (
         "{please}keep the speed within {vn} and {v2}", "{please}hold between {v} and {v2}",
         "{please}drive somewhere between {vn} and {v2}", "{please}a speed from {vn} up to {v2}",
         "{please}neither below {vn} nor above {v2}"),
-        {"comparison": "between"}, speeds=(1.0, 2.5, 1.5, 3.0, 2.0, 3.0), split=_T),
+        {"comparison": "between"}, speeds=(1.0, 2.5, 1.5, 3.0, 2.0, 3.0), split=_D),
     Family("drive_at.target", "drive_at", "reference_speed", (
         "{please}target {v}", "{please}set the speed to {v}", "{please}aim for {v}",
         "{please}drive at a steady speed of {v}", "{please}go {v}", "{please}drive at {vc}"),
-        {}, speeds=(1.0, 1.5, 2.0, 2.5), split=_T),
+        {}, speeds=(1.0, 1.5, 2.0, 2.5), split=_D),
     Family("wall_distance.clearance", "wall_distance", "wall_safety_margin", (
         "{please}keep {d} of space on both sides", "{please}give the walls at least {d}",
         "{please}stay no closer than {d} to any wall", "{please}hold {d} of clearance from the barriers",
         "{please}keep a safety distance of {d} from the walls"),
-        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_T),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_D),
     Family("normal.usual", "normal_driving", "drive_normally", (
         "{please}just drive", "{please}drive the way you normally do",
         "{please}go back to your usual driving", "{please}drive a normal race lap",
-        "{please}nothing special, just drive", "{please}resume normal operation"), {}, split=_T),
+        "{please}nothing special, just drive", "{please}resume normal operation"), {}, split=_D),
     Family("recover.hit_wall", "recover", None, (
         "{please}get back on track after the crash", "{please}recover and continue",
         "you hit the wall, {please}recover", "{please}get yourself out of the crash",
-        "{please}sort yourself out after hitting the barrier"), {}, split=_T),
+        "{please}sort yourself out after hitting the barrier"), {}, split=_D),
     Family("unmatched.offtopic", None, None, (
         "{please}tell me a joke", "{please}honk the horn", "{please}take a photo",
         "{please}call home", "{please}what is the weather like", "{please}read me the news"),
-        {}, split=_T),
+        {}, split=_D),
     Family("unmatched.gentle", None, "smooth", (
         "{please}drive more gently", "{please}less aggressive steering",
         "{please}steer more calmly", "{please}smoother steering", "{please}avoid sharp steering"),
-        {}, split=_T),
+        {}, split=_D),
 )
 
-FAMILIES: tuple[Family, ...] = _SEEDED_FAMILIES + LOCKED_TEST_FAMILIES
+
+# ---------------------------------------------------------------------- locked test families
+# Written on 2026-12-19 right after the first-look measurement, before any code was changed,
+# and sealed (``split="test"``): nothing was run on them until the final measurement. Nothing is
+# tuned on them: not the grammar, memories, prompts, examples or thresholds.
+LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
+    Family("stop.no_motion", "stop", "stop", (
+        "{please}no more driving, stop here", "{please}pull up and stop", "{please}brake to zero",
+        "{please}end the run and stand", "{please}let {car} stand", "{please}wait, do not drive"),
+        {"motion": "stop"}, split=_T),
+    Family("reverse.rear_leading", "reverse", "reverse", (
+        "{please}go in reverse gear", "{please}back along the track", "{please}run backwards",
+        "{please}back {car} along the lane", "{please}move with the rear leading",
+        "{please}drive with negative velocity"), {"direction": _B}, split=_T),
+    Family("reverse.not_ahead_speed", "reverse", "reverse", (
+        "{please}back up, {v}, not forward", "{please}reverse at {vw}",
+        "{please}don't go ahead, back up at {v}", "{please}no forward driving, reverse at {v}"),
+        {"direction": _B, "negation": True}, speeds=(0.5, 1.0, 1.5), split=_T),
+    Family("forward.press_on", "forward", "drive_normally", (
+        "{please}continue forward", "{please}drive on ahead", "{please}go straight on along the track",
+        "{please}press on", "{please}keep driving ahead", "{please}move forwards along the lane"),
+        {"direction": _F}, split=_T),
+    Family("oscillate.meander", "oscillate", "oscillate", (
+        "{please}wander left and right", "{please}move in a sine wave", "{please}keep changing sides",
+        "{please}zig and zag", "{please}meander along the track",
+        "{please}steer back and forth across the lane"), {}, split=_T),
+    Family("left_wall.far_left", "left_wall", "near_wall", (
+        "{please}drive on the left side of the lane", "{please}move over to the left",
+        "{please}stick to the left wall", "{please}stay by the left wall",
+        "{please}keep near the left-hand barrier", "{please}drive as far left as you can"),
+        {"side": "left"}, split=_T),
+    Family("left_wall.away_from_right", "left_wall", "near_wall", (
+        "{please}get away from the right wall and go left", "{please}leave the right side, stay left",
+        "{please}left side, not the right", "{please}swap the right wall for the left one"),
+        {"side": "left", "negation": True}, split=_T),
+    Family("right_wall.far_right", "right_wall", "near_wall", (
+        "{please}move over to the right", "{please}stick to the right wall",
+        "{please}stay by the right wall", "{please}drive as far right as you can",
+        "{please}keep near the right-hand barrier", "{please}drive on the right side of the lane"),
+        {"side": "right"}, split=_T),
+    Family("centerline.balanced", "centerline", "centerline", (
+        "{please}stay balanced between the walls", "{please}keep to the centre of the road",
+        "{please}drive right down the middle", "{please}keep an equal gap to each wall",
+        "{please}center {car} in the lane", "{please}follow the middle of the track"),
+        {}, split=_T),
+    Family("racing_line.apex", "racing_line", "racing_line", (
+        "{please}drive the fastest racing line", "{please}follow the optimal racing path",
+        "{please}hit the apexes", "{please}race on the ideal line",
+        "{please}drive the line a racer would take", "{please}take the racing path"), {}, split=_T),
+    Family("faster.speed_over", "faster_than", "faster", (
+        "{please}keep the speed over {vw}", "{please}go faster than {v} please",
+        "{please}more than {v}, please", "{please}be above {v} at all times",
+        "{please}drive beyond {v}"), {"comparison": "above"}, speeds=(2.0, 3.0, 4.0), split=_T),
+    Family("faster.no_less", "faster_than", "faster", (
+        "{please}never drop below {v}", "{please}don't fall under {v}",
+        "{please}do not go slower than {v}", "{please}never let the speed fall below {v}"),
+        {"comparison": "at_least", "negation": True}, speeds=(1.5, 2.0, 3.0), split=_T),
+    Family("slower.cap", "slower_than", "slower", (
+        "{please}cap the speed at {v}", "{please}max {v}", "{please}no more than {v}",
+        "{please}limit {car} to {v}", "{please}keep it at or below {v}"),
+        {"comparison": "at_most"}, speeds=(1.0, 1.5, 2.0, 2.5), split=_T),
+    Family("slower.under_words", "slower_than", "slower", (
+        "{please}drive below {vw}", "{please}stay under {vw}", "{please}slower than {vw}, please"),
+        {"comparison": "below"}, speeds=(1.0, 2.0, 3.0), split=_T),
+    Family("between.span", "speed_between", "reference_speed", (
+        "{please}stay in the {vn} to {v2} range", "{please}run at {vn} to {v2}",
+        "{please}anywhere from {vn} to {v2} is fine", "{please}above {vn} but below {v2}",
+        "{please}at least {vn} and at most {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 1.5, 2.5, 2.0, 3.5), split=_T),
+    Family("drive_at.make_it", "drive_at", "reference_speed", (
+        "{please}run at {v}", "{please}keep {car} at {v}", "{please}speed {v}",
+        "{please}make it {v}", "{please}drive {v} constantly", "{please}go with {v}"),
+        {}, speeds=(1.0, 2.0, 3.0, 1.5), split=_T),
+    Family("wall_distance.stay_off", "wall_distance", "wall_safety_margin", (
+        "{please}stay {d} off both walls", "{please}keep the walls {d} away",
+        "{please}always {d} from the walls", "{please}hold a gap of at least {d} to both barriers",
+        "{please}don't get within {d} of any wall"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_T),
+    Family("normal.ordinary", "normal_driving", "drive_normally", (
+        "{please}drive the normal way", "{please}drive like you usually do",
+        "{please}standard driving please", "{please}return to your normal driving style",
+        "{please}drive ordinarily"), {}, split=_T),
+    Family("recover.unstick", "recover", None, (
+        "{please}free {car} from the barrier", "{please}back out of the crash",
+        "you're stuck against the wall, {please}recover", "{please}recover from hitting the wall",
+        "{please}get back to driving after the collision"), {}, split=_T),
+    Family("unmatched.chat", None, None, (
+        "{please}sing me something", "{please}how are you today", "{please}order a pizza",
+        "{please}lock the doors", "{please}set an alarm", "{please}book a table"), {}, split=_T),
+    Family("unmatched.soft_steer", None, "smooth", (
+        "{please}be gentler with the steering wheel", "{please}steer less abruptly",
+        "{please}make softer turns", "{please}drive with calm steering",
+        "{please}reduce the steering jerk"), {}, split=_T),
+)
+
+FAMILIES: tuple[Family, ...] = _SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + LOCKED_TEST_FAMILIES

@@ -13,10 +13,11 @@ from policyllm.wordings import FAMILIES, family_splits, generate_wordings, lock_
 
 # The locked test families: changing their templates or targets changes this hash. Do not
 # update it to make a tuning change pass; add or edit train/dev families instead.
-# Re-locked once, on 2026-12-19: two wordings of the former test families were probed during a
-# design step, so those families became dev and new test families, written before anything was
-# run on them, took their place (policyllm.wordings.families.LOCKED_TEST_FAMILIES).
-LOCKED = "b263bf013ffe2ba039a8b50135e621fcea4d669c2965c05142666e9ffe73faaf"
+# Re-locked on 2026-12-19: two wordings of the former test families were probed during a design
+# step, so those families became dev. New families were written and measured once (compile
+# 78.8 %); as their misses were then worked on, they became dev too (FIRST_LOOK_FAMILIES), and
+# sealed families written before that work took the test split (LOCKED_TEST_FAMILIES).
+LOCKED = "eb7186311ae29ddaa2f9282c6452a10466178497f28554f420e8da4600c06fe7"
 
 
 def test_the_test_families_are_locked() -> None:

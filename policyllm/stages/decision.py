@@ -73,7 +73,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-PROMPT_VERSION = "behaviour_choice-3"  # part of the cache key: change it when the prompt changes
+PROMPT_VERSION = "behaviour_choice-4"  # part of the cache key: change it when the prompt changes
 CHOICE_MAX_TOKENS = 64  # a choice is ~15-35 tokens; the schema ends well before this
 LEXICAL_WEIGHT = 0.3  # weight of word overlap next to the embedding similarity
 DECISION_MAX_TOKENS = 64  # the decision grammar ends within ~40 tokens
@@ -277,6 +277,9 @@ class DecisionStage:
                                 "slots": slots.model_dump(exclude_defaults=True)}
         if len(match.names) == 1:
             chosen = match.names[0]
+            doubt = self._unconfirmed_catch_all(instruction, chosen, slots)
+            if doubt is not None:
+                return self._unmatched(base, doubt)
             values = values_from_slots(self.library[chosen], slots) or {}
             spec = CompiledSpec(**base, behaviour=chosen, values=values, candidates=[chosen],
                                 how="slots")
@@ -320,6 +323,26 @@ class DecisionStage:
         spec = CompiledSpec(**base, behaviour=chosen, values=values, how="model")
         return _Compiled(spec, self._bind(spec), 1, model_ms, typed.result.prompt_tokens,
                          typed.result.output_tokens)
+
+    def _unconfirmed_catch_all(self, instruction: str, chosen: str, slots: Slots) -> str | None:
+        """Why a match on motion alone is not trusted (None: it is).
+
+        A behaviour whose intent needs only the motion ("drive forward" for any moving
+        instruction) is a catch-all. When the instruction also holds words the grammar did not
+        read ("move with the rear leading"), those words may carry what is meant, so retrieval
+        must confirm the catch-all; otherwise nothing is bound and the model judges the windows.
+        """
+        intent = self.library[chosen].intent
+        if (not self.rag or not slots.unread or intent is None or intent.needs != ["motion"]
+                or intent.concepts or intent.any_concepts or intent.comparisons
+                or intent.speeds or intent.distances):
+            return None
+        names, _, best = self.candidates(instruction, slots)
+        if names and names[0] == chosen:
+            return None
+        other = names[0] if names else "nothing"
+        return (f"the slots only say it moves ({chosen}); the unread words "
+                f"{', '.join(slots.unread)} retrieve {other} ({best:.2f})")
 
     def _unmatched(self, base: dict[str, Any], note: str) -> _Compiled:
         """Unmatched is an outcome: logged, counted, nothing bound."""

@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..intent import ComparisonSlot, Direction, Motion, Side
 from ..resources import resource_dir
+from .wording_text import content_words
 
 __all__ = [
     "Direction",
@@ -93,6 +94,12 @@ class Slots(BaseModel):
     durations_s: list[float] = Field(default_factory=list)  # [s]
     concepts: list[str] = Field(default_factory=list)  # positive place/manner words
     negated_concepts: list[str] = Field(default_factory=list)
+    unread: list[str] = Field(default_factory=list)  # content words the grammar did not read
+
+
+# Words that address the listener and carry no request ("ok, now can you ...", "the right one").
+_ADDRESS_WORDS = frozenset("ok okay now hey hi i want can could would you one so well then"
+                           .split())
 
 
 @dataclass(frozen=True)
@@ -330,6 +337,10 @@ def parse_slots(text: str) -> Slots:
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)
     concepts = set(positive)
+    unread = set()
+    for item in items:
+        if item.kind == "WORD":
+            unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 
     direction: Direction | None = None
@@ -396,4 +407,5 @@ def parse_slots(text: str) -> Slots:
         durations_s=[float(q.value or 0.0) for q in quantities if q.unit_kind == "duration"],
         concepts=sorted({c.lower() for c in positive}),
         negated_concepts=sorted({c.lower() for c in negated}),
+        unread=sorted(unread),
     )

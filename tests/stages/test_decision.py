@@ -280,3 +280,23 @@ def test_nan_samples_are_dropped_before_judging(profile, embedder) -> None:
     outcome = st.decide(w, "Don't move")
     assert outcome.dropped_samples == [2] and outcome.window_samples == 5
     assert outcome.decision.adhering
+
+
+def _with_reverse_example(profile, example: str):
+    reverse = profile.behaviours["reverse"]
+    behaviours = dict(profile.behaviours)
+    behaviours["reverse"] = reverse.model_copy(update={"examples": [*reverse.examples, example]})
+    return profile.model_copy(update={"behaviours": behaviours})
+
+
+def test_a_motion_only_match_needs_retrieval_to_confirm_unread_words(embedder) -> None:
+    # "tailwise" is no grammar word: the slots only read "move", which selects the catch-all
+    # forward behaviour; retrieval finds the word in a reverse example, so nothing is bound
+    profile = _with_reverse_example(default_profile(), "Travel tailwise along the track")
+    st, _ = stage(profile, [first_choice], embedder, margin=None)
+    doubtful = st.compile("Move tailwise along the track").spec
+    assert doubtful.behaviour is None and doubtful.how == "no_match"
+    assert "tailwise" in doubtful.note and "reverse" in doubtful.note
+    assert st.compile("Keep moving").spec.behaviour == "forward"  # nothing unread
+    plain, _ = stage(profile, [first_choice], embedder, margin=None, rag=False)
+    assert plain.compile("Move tailwise along the track").spec.behaviour == "forward"  # no RAG

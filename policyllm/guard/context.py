@@ -35,7 +35,7 @@ import numpy as np
 
 from ..spec import MPCSettings
 from ..state import StateWindow, windows_from_json
-from .feasibility import MIN_CORRIDOR_WIDTH_M, FeasibilityContext
+from .feasibility import FLOOR_CORRIDOR_WIDTH_M, MIN_CORRIDOR_WIDTH_M, FeasibilityContext
 
 if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
     from ..mpc.linearise import HorizonPlan
@@ -54,6 +54,7 @@ __all__ = [
     "MIN_BRAKE_MPS2",
     "MIN_MARGIN_M",
     "MIN_CORRIDOR_WIDTH_M",
+    "narrow_track_corridor_m",
 ]
 
 CONTEXT_FIELDS = ("speed_mps", "lateral_offset_m", "half_width_left_m", "half_width_right_m")
@@ -89,8 +90,23 @@ def track_limits(track: Track, mpc: MPCSettings | None = None) -> dict[str, floa
     if mpc is not None:
         center = track.centerline
         width = float(np.min(center.d_left + center.d_right))  # narrowest wall to wall [m]
-        limits["max_margin_m"] = max(0.5 * (width - MIN_CORRIDOR_WIDTH_M) - _shrink_m(mpc), 0.0)
+        corridor = narrow_track_corridor_m(width, _shrink_m(mpc), float(np.max(track.v_ref)))
+        limits["max_margin_m"] = max(0.5 * (width - corridor) - _shrink_m(mpc), 0.0)
+        if corridor < MIN_CORRIDOR_WIDTH_M:
+            limits["corridor_m"] = corridor
     return limits
+
+
+def narrow_track_corridor_m(width_m: float, shrink_m: float, top_speed_mps: float) -> float:
+    """The corridor [m] the guard asks a margin to leave on a track whose narrowest point is
+    ``width_m`` wide: :data:`MIN_CORRIDOR_WIDTH_M`, unless the smallest margin the guard allows
+    at the track's top reference speed (``MIN_MARGIN_M`` plus ``MARGIN_PER_SPEED_S`` per m/s)
+    would then leave less; then what that margin leaves, but never below
+    :data:`FLOOR_CORRIDOR_WIDTH_M`. Without this, a track narrower than about 0.9 m at one
+    point (for a 0.3 m car) refused every set, the profile's own defaults included."""
+    smallest_margin = MIN_MARGIN_M + MARGIN_PER_SPEED_S * max(top_speed_mps, 0.0)
+    room = width_m - 2.0 * (shrink_m + smallest_margin)
+    return float(min(MIN_CORRIDOR_WIDTH_M, max(room, FLOOR_CORRIDOR_WIDTH_M)))
 
 
 def track_corridor_plan(track: Track, mpc: MPCSettings, *, s_pos: float, d_pos: float,

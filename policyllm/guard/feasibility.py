@@ -51,6 +51,7 @@ _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as th
 PLAN_FIELDS = ("plan", "reverse_plan")  # the context's plans: arrays, left out of records
 MIN_CORRIDOR_WIDTH_M = 0.30  # corridor the wall margin must leave (here, and where the
 # track is narrowest): at speed the single-track car could not hold a 0.1 m corridor [m]
+FLOOR_CORRIDOR_WIDTH_M = 0.05  # the least corridor a narrow track's relaxed rule asks for [m]
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,10 @@ class FeasibilityContext:
     # max_margin_m: the largest wall_margin that still leaves a corridor where the track is
     # narrowest (the local half-widths above only speak for where the car is now)
     max_margin_m: float | None = None  # [m]
+    # corridor_m: the corridor the margin must leave (None: MIN_CORRIDOR_WIDTH_M). A track
+    # narrower than the default rule admits at its smallest margin asks for less (see
+    # policyllm.guard.context.track_limits); otherwise no set could ever be committed there
+    corridor_m: float | None = None  # [m]
     # max_lateral_accel_mps2: the car's grip (mu * g); lateral_accel_upper above it lets the
     # plan corner harder than the tyres can, and the car slides into the wall
     max_lateral_accel_mps2: float | None = None  # [m/s^2]
@@ -115,7 +120,7 @@ class FeasibilityContext:
             raise ValueError("max_lateral_speed_mps must not be negative [m/s]")
         for name in ("speed_limit_mps", "min_brake_mps2", "max_curvature_radpm",
                      "min_margin_m", "margin_per_speed_s", "max_margin_m",
-                     "max_lateral_accel_mps2"):
+                     "corridor_m", "max_lateral_accel_mps2"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -132,6 +137,11 @@ class FeasibilityContext:
             arrays = (plan.states, plan.inputs, plan.kappa, plan.n_lo, plan.n_up)
             if not all(np.all(np.isfinite(a)) for a in arrays):
                 raise ValueError(f"the {name} holds a value that is not finite")
+
+    @property
+    def corridor_needed_m(self) -> float:
+        """The corridor [m] the wall margin must leave, here and where the track is narrowest."""
+        return MIN_CORRIDOR_WIDTH_M if self.corridor_m is None else self.corridor_m
 
     @property
     def horizon_s(self) -> float:
@@ -251,7 +261,7 @@ def _speed_reasons(iv: Intervals, name: dict[str, str]) -> list[str]:
 
 def _corridor_reasons(iv: Intervals, values: dict[str, float], ctx: FeasibilityContext,
                       name: dict[str, str]) -> list[str]:
-    """Why the corridor fails: too narrow here (less than :data:`MIN_CORRIDOR_WIDTH_M`), too
+    """Why the corridor fails: too narrow here (less than ``ctx.corridor_needed_m``), too
     narrow where the track is narrowest (``max_margin_m``), or out of the car's reach;
     ``values`` keyed by slot."""
     out: list[str] = []
@@ -260,9 +270,10 @@ def _corridor_reasons(iv: Intervals, values: dict[str, float], ctx: FeasibilityC
     if most is not None and MARGIN in values and values[MARGIN] > most + _LP_TOL:
         out.append(f"{name[MARGIN]} {values[MARGIN]:g} m is above {most:.3g} m: it closes the "
                    "corridor where the track is narrowest")
-    if c_hi - c_lo < MIN_CORRIDOR_WIDTH_M - _LP_TOL:
+    needed = ctx.corridor_needed_m
+    if c_hi - c_lo < needed - _LP_TOL:
         out.append(f"{name[MARGIN]} leaves {c_hi - c_lo:.3g} m of corridor here, less than "
-                   f"{MIN_CORRIDOR_WIDTH_M:g} m: no corridor is left")
+                   f"{needed:.3g} m: no corridor is left")
     elif n_lo > c_hi + _LP_TOL:
         out.append(
             f"the car cannot get within {c_hi:.3g} m left of the centerline within the horizon "
@@ -455,5 +466,5 @@ def repair_constraints(space: ParameterSpace, ctx: FeasibilityContext) -> Repair
         lateral = horizon_s * ctx.max_lateral_speed_mps
         n0, w_l, w_r = ctx.lateral_offset_m, ctx.half_width_left_m, ctx.half_width_right_m
         upper[space.slot(MARGIN)] = min(w_l - (n0 - lateral), w_r + (n0 + lateral),
-                                        0.5 * (w_l + w_r - MIN_CORRIDOR_WIDTH_M))
+                                        0.5 * (w_l + w_r - ctx.corridor_needed_m))
     return RepairConstraints(rows=rows, bounds=bounds, upper=upper, labels=labels)

@@ -140,3 +140,37 @@ def test_the_cars_grip_bounds_the_lateral_acceleration():
     verdict = Guard(profile.parameters).review({"alat_max": 12.0},
                                                profile.parameters.defaults(), context=ctx)
     assert verdict.committed["alat_max"] <= grip + 1e-9
+
+
+def _narrow_oval(half_width_m: float):
+    from policyllm.sim.track import build_track
+
+    t = np.linspace(0.0, 2.0 * np.pi, 240, endpoint=False)
+    x, y = 6.0 * np.cos(t), 3.5 * np.sin(t)
+    widths = np.full(t.size, half_width_m)
+    return build_track("narrow_oval", x, y, widths, widths, source="test")
+
+
+def test_a_narrow_track_relaxes_the_corridor_rule_so_the_defaults_commit() -> None:
+    from policyllm.guard import Guard
+    from policyllm.guard.context import MIN_CORRIDOR_WIDTH_M, narrow_track_corridor_m
+
+    assert narrow_track_corridor_m(1.5, 0.2, 5.0) == MIN_CORRIDOR_WIDTH_M  # wide: unchanged
+    assert narrow_track_corridor_m(0.72, 0.2, 5.0) == pytest.approx(0.05)  # floored
+    assert narrow_track_corridor_m(0.85, 0.2, 4.0) == pytest.approx(0.85 - 0.4 - 0.28)
+    track = _narrow_oval(0.36)  # 0.72 m wall to wall: the default rule left no margin at all
+    limits = track_limits(track, PROFILE.mpc)
+    assert limits["corridor_m"] < MIN_CORRIDOR_WIDTH_M
+    assert limits["max_margin_m"] >= limits["min_margin_m"]
+    wide = track_limits(TRACK, PROFILE.mpc)
+    assert "corridor_m" not in wide  # a normal track keeps the default rule
+    car = Vehicle(track, start=StartPose(s_m=2.0, d_m=0.0, speed_mps=1.0)).state
+    ctx = context_from_car(car, PROFILE.mpc, track)
+    defaults = PROFILE.parameters.defaults()
+    verdict = Guard(PROFILE.parameters).review(defaults, defaults, context=ctx)
+    assert verdict.committed is not None, verdict.reason
+    assert verdict.committed["track_safety_margin"] <= limits["max_margin_m"] + 1e-9
+    too_wide = {**defaults, "track_safety_margin": 0.3}
+    verdict = Guard(PROFILE.parameters).review(too_wide, defaults, context=ctx)
+    assert verdict.committed is None or \
+        verdict.committed["track_safety_margin"] <= limits["max_margin_m"] + 1e-9

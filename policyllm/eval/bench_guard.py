@@ -114,6 +114,30 @@ def _random_context(rng: np.random.Generator, horizon: int, dt_s: float) -> Feas
     )
 
 
+def _track_contexts(track: Any, mpc: MPCSettings, rng: np.random.Generator
+                    ) -> Callable[[], FeasibilityContext]:
+    """Contexts of random car states on ``track`` (offset, heading, speed), each with the
+    track's corridor plan, limits and the closed-loop rollout check."""
+    from ..guard.context import context_from_car
+    from ..sim.loop import make_vehicle, vehicle_params_for
+    from ..sim.vehicle import StartPose
+
+    params = vehicle_params_for(mpc)
+
+    def make() -> FeasibilityContext:
+        while True:
+            s = float(rng.uniform(0.0, track.length))
+            half = float(min(track.centerline.width_left(s), track.centerline.width_right(s)))
+            pose = StartPose(s_m=s, d_m=float(rng.uniform(-0.5, 0.5)) * max(half - 0.3, 0.0),
+                             heading_offset_rad=float(rng.uniform(-0.15, 0.15)),
+                             speed_mps=float(rng.uniform(0.5, 4.0)))
+            car = make_vehicle(track, params, pose)
+            if not car.state.crashed:
+                return context_from_car(car.state, mpc, track, rollout=True)
+
+    return make
+
+
 def bench_guard(
     space: ParameterSpace,
     *,
@@ -124,6 +148,8 @@ def bench_guard(
     with_context: bool = True,
     mpc: MPCSettings | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    rollout_n: int = 50,
+    track: Any = None,
 ) -> dict[str, Any]:
     """Review ``n`` random proposals, each against the previous committed set.
 
@@ -133,7 +159,10 @@ def bench_guard(
     solver) and our own code. With ``with_context`` a second run adds a random car state to
     every review (interval pre-filter, the horizon problem, and repair when needed);
     ``horizon_check`` times the horizon check alone, ``horizon_lp`` the checks that needed
-    its LP (the others were decided by a candidate input sequence).
+    its LP (the others were decided by a candidate input sequence). With ``with_context``
+    and ``rollout_n`` a third run of that many reviews uses car states on ``track`` (default: the built-in
+    ``twisty``) with the track's corridor plan and the closed-loop rollout check
+    (:mod:`policyllm.guard.rollout`); ``rollout`` times the rollouts alone.
     """
     mpc = mpc or MPCSettings()
     horizon, dt_s = mpc.horizon, mpc.dt_s
@@ -156,6 +185,8 @@ def bench_guard(
         invalid = 0
         horizon_check: list[float] = []
         horizon_lp: list[float] = []
+        rollout_ms: list[float] = []
+        rollouts = 0
         for _ in range(count):
             kind = KINDS[int(rng.choice(len(KINDS), p=weights))]
             proposal = random_proposal(space, current, kind, rng)
@@ -181,6 +212,9 @@ def bench_guard(
                 horizon_check.append(checked.solve_ms)
                 if checked.status != "candidate":
                     horizon_lp.append(checked.solve_ms)
+            if verdict.timing.rollout_ms:
+                rollout_ms.append(verdict.timing.rollout_ms)
+            rollouts += verdict.rollout.rollouts if verdict.rollout is not None else 0
             current = verdict.committed
         spent = float(np.sum(total))
         return {
@@ -200,6 +234,7 @@ def bench_guard(
             "invalid_commits": invalid,
             "horizon_check": _stats(horizon_check),
             "horizon_lp": _stats(horizon_lp),
+            "rollout": {**_stats(rollout_ms), "rollouts_of_committed_sets": rollouts},
         }
 
     plain = run(n, lambda: None)
@@ -232,4 +267,11 @@ def bench_guard(
     }
     if with_context:
         result["with_context"] = run(n, lambda: _random_context(rng, horizon, dt_s))
+    if with_context and rollout_n > 0:
+        if track is None:
+            from ..sim.builtin_tracks import make_builtin
+
+            track = make_builtin("twisty")
+        result["with_rollout"] = {"track": getattr(track, "name", "?"),
+                                  **run(rollout_n, _track_contexts(track, mpc, rng))}
     return result

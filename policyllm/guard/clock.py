@@ -56,6 +56,7 @@ class ReviewClock:
             rate_limit_ms=s.get("rate_limit", 0.0),
             project_ms=s.get("project", 0.0),
             feasibility_ms=s.get("feasibility", 0.0),
+            rollout_ms=s.get("rollout", 0.0),
             total_ms=_ms(self.start),
             solve_call_ms=self.solve_call_ms,
             solver_ms=self.solver_ms,

@@ -19,7 +19,12 @@ The caution is the same on every road:
   track, not only here;
 - the car's grip (``MPCSettings.max_lateral_accel_mps2``, mu * g of the simulated car unless the
   profile says otherwise) bounds ``lateral_accel_upper``: a plan that corners harder than the
-  tyres allow slides into the wall.
+  tyres allow slides into the wall;
+- with ``rollout`` (on for a judged window, the road of ``drive``; opt-in for a bare car state,
+  whose callers review thousands of proposals) the context also carries the car's pose
+  (:class:`~policyllm.guard.rollout.CarStart`) and the track's shared
+  :class:`~policyllm.guard.rollout.RolloutCheck`: the guard then drives a candidate set in
+  closed loop on the simulated dynamic car before it commits it.
 
 An explicit context object in JSON (``speed_mps``, ``half_width_left_m`` ...) is the guard's
 own input and is taken as given.
@@ -33,9 +38,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..spec import MPCSettings
+from ..spec import MPCSettings, SimSettings
 from ..state import StateWindow, windows_from_json
 from .feasibility import FLOOR_CORRIDOR_WIDTH_M, MIN_CORRIDOR_WIDTH_M, FeasibilityContext
+from .rollout import CarStart, rollout_check_for
 
 if TYPE_CHECKING:  # policyllm.sim imports the MPC; the context only reads its fields
     from ..mpc.linearise import HorizonPlan
@@ -47,6 +53,7 @@ __all__ = [
     "context_from_window",
     "context_from_car",
     "context_from_json",
+    "car_start",
     "track_limits",
     "track_corridor_plan",
     "CONTEXT_FIELDS",
@@ -140,10 +147,33 @@ def track_corridor_plan(track: Track, mpc: MPCSettings, *, s_pos: float, d_pos: 
                          mpc.dt_s, wheelbase_m=mpc.wheelbase_m, max_steer_rad=mpc.max_steer_rad)
 
 
+def car_start(track: Track, *, s_pos: float, d_pos: float, s_speed: float, d_speed: float,
+              plan: HorizonPlan | None = None) -> CarStart:
+    """The car's pose for a rollout, from one reading (centerline ``s_pos``/``d_pos`` [m],
+    ``s_speed``/``d_speed`` [m/s]). With the MPC's own plan (its first stage is the measured
+    state on the racing line) the heading, speed and steering are taken from it; otherwise
+    the heading is the direction of motion and the steering straight."""
+    center = track.centerline
+    kappa = float(center.curvature(s_pos))
+    along = s_speed * max(1.0 - kappa * d_pos, 0.05)  # v cos(heading error) [m/s]
+    speed = math.copysign(math.hypot(along, d_speed), along if along else 1.0)
+    offset = math.atan(d_speed / along) if abs(along) > 0.05 else 0.0
+    steer = 0.0
+    if plan is not None and plan.source == "mpc":
+        s_race, _, dphi, delta, v = (float(value) for value in plan.states[0])
+        yaw = float(track.raceline.heading(s_race)) + dphi
+        offset = yaw - float(center.heading(s_pos))
+        offset = math.atan2(math.sin(offset), math.cos(offset))
+        speed, steer = v, delta
+    return CarStart(s_m=float(s_pos), d_m=float(d_pos), heading_offset_rad=float(offset),
+                    speed_mps=float(speed), steer_rad=float(steer))
+
+
 def context_from_reading(
     mpc: MPCSettings, *, s_speed: float, d_pos: float, d_left: float, d_right: float,
     track: Track | None = None, limits: bool = True, plan: HorizonPlan | None = None,
-    s_pos: float | None = None,
+    s_pos: float | None = None, d_speed: float | None = None, rollout: bool = False,
+    sim: SimSettings | None = None,
 ) -> FeasibilityContext:
     """The context from one reading of the car (the caution of the module docstring).
 
@@ -152,12 +182,16 @@ def context_from_reading(
     the horizon problem follows the track's corridor ahead). ``limits``: add the track's
     limits when a track is given. ``plan``: the MPC's ``horizon_plan()``, along which the
     horizon feasibility problem is linearised (None: along the track ahead when the track
-    and ``s_pos`` are known, else a nominal plan between straight walls). Raises ValueError
+    and ``s_pos`` are known, else a nominal plan between straight walls). ``rollout`` (with a
+    track, ``s_pos`` and ``d_speed`` [m/s]): attach the car's pose and the track's rollout
+    check, driven on ``sim``'s car (default: the dynamic single-track car). Raises ValueError
     when a value is not finite or the car reports itself beyond a wall.
     """
     values = {"s_speed": s_speed, "d_pos": d_pos, "d_left": d_left, "d_right": d_right}
     if s_pos is not None:
         values["s_pos"] = s_pos
+    if d_speed is not None:
+        values["d_speed"] = d_speed
     bad = [f"{name}={value!r}" for name, value in values.items() if not math.isfinite(value)]
     if bad:
         raise ValueError("the car's reading is not finite: " + ", ".join(bad))
@@ -166,13 +200,17 @@ def context_from_reading(
         raise ValueError(f"the car reports itself beyond a wall (half-widths {left:.3f} m "
                          f"left, {right:.3f} m right)")
     reverse_plan = None
+    extra: dict[str, Any] = {}
+    if rollout and track is not None and s_pos is not None and d_speed is not None:
+        extra["start"] = car_start(track, s_pos=float(s_pos), d_pos=float(d_pos),
+                                   s_speed=float(s_speed), d_speed=float(d_speed), plan=plan)
+        extra["rollout"] = rollout_check_for(track, mpc, sim)
     if track is not None and plan is None and s_pos is not None:
         plan = track_corridor_plan(track, mpc, s_pos=float(s_pos), d_pos=float(d_pos),
                                    s_speed=float(s_speed))
         reverse_plan = track_corridor_plan(track, mpc, s_pos=float(s_pos), d_pos=float(d_pos),
                                            s_speed=float(s_speed), reverse=True)
     shrink = _shrink_m(mpc)
-    extra: dict[str, Any] = {}
     if track is not None and limits:
         extra.update(track_limits(track, mpc))
     if mpc.max_lateral_accel_mps2 is not None:
@@ -186,9 +224,11 @@ def context_from_reading(
 
 
 def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | None = None,
-                        limits: bool = True, plan: HorizonPlan | None = None
+                        limits: bool = True, plan: HorizonPlan | None = None,
+                        rollout: bool = True, sim: SimSettings | None = None
                         ) -> FeasibilityContext:
-    """The context at the window's latest clean sample (see :func:`context_from_reading`).
+    """The context at the window's latest clean sample (see :func:`context_from_reading`;
+    with a track, the rollout check is on by default: this is the road of ``drive``).
 
     Raises ValueError when no sample is usable or the reading is unusable.
     """
@@ -199,17 +239,20 @@ def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | No
     return context_from_reading(
         mpc, s_speed=last.s_speed[-1], d_pos=last.d_pos[-1], d_left=last.d_left[-1],
         d_right=last.d_right[-1], track=track, limits=limits, plan=plan,
-        s_pos=float(last.s_pos[-1]),
+        s_pos=float(last.s_pos[-1]), d_speed=float(last.d_speed[-1]), rollout=rollout, sim=sim,
     )
 
 
 def context_from_car(state: CarState, mpc: MPCSettings, track: Track | None = None,
-                     limits: bool = True, plan: HorizonPlan | None = None
+                     limits: bool = True, plan: HorizonPlan | None = None,
+                     rollout: bool = False, sim: SimSettings | None = None
                      ) -> FeasibilityContext:
-    """The context at a simulator car state (the same reading a state window carries)."""
+    """The context at a simulator car state (the same reading a state window carries; the
+    rollout check is opt-in here: property tests and soaks review many proposals)."""
     return context_from_reading(
         mpc, s_speed=state.s_speed, d_pos=state.d_pos, d_left=state.d_left,
         d_right=state.d_right, track=track, limits=limits, plan=plan, s_pos=state.s_pos,
+        d_speed=state.d_speed, rollout=rollout, sim=sim,
     )
 
 

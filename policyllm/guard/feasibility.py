@@ -48,7 +48,8 @@ V_MIN, V_MAX, A_MIN, A_MAX = "speed_lower", "speed_upper", "accel_lower", "accel
 MARGIN, ALAT = "wall_margin", "lateral_accel_upper"
 SPEED_NAMES = (V_MIN, V_MAX, A_MIN, A_MAX)
 _LP_TOL = 1e-9  # slack allowed in the analytic interval checks [same unit as the row]
-PLAN_FIELDS = ("plan", "reverse_plan")  # the context's plans: arrays, left out of records
+# the context's plans and rollout objects: arrays and a checker, left out of records
+PLAN_FIELDS = ("plan", "reverse_plan", "start", "rollout")
 MIN_CORRIDOR_WIDTH_M = 0.30  # corridor the wall margin must leave (here, and where the
 # track is narrowest): at speed the single-track car could not hold a 0.1 m corridor [m]
 FLOOR_CORRIDOR_WIDTH_M = 0.05  # the least corridor a narrow track's relaxed rule asks for [m]
@@ -101,6 +102,11 @@ class FeasibilityContext:
     # reverse_plan: with a nominal track plan, the same corridor for a car that backs up; the
     # horizon problem of a set that demands reversing (speed_upper < 0) is linearised along it
     reverse_plan: HorizonPlan | None = field(default=None, repr=False, compare=False)
+    # start and rollout: the car's pose (policyllm.guard.rollout.CarStart) and the closed-loop
+    # check (RolloutCheck) that drives a candidate set on the simulated dynamic car before a
+    # commit; None: no rollout (only the kinematic checks above)
+    start: Any = field(default=None, repr=False, compare=False)
+    rollout: Any = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "lateral_offset_m", "half_width_left_m",
@@ -128,7 +134,7 @@ class FeasibilityContext:
                 raise ValueError(f"{name} must be a number or None, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in PLAN_FIELDS:
+        for name in ("plan", "reverse_plan"):
             plan = getattr(self, name)
             if plan is None:
                 continue
@@ -137,6 +143,13 @@ class FeasibilityContext:
             arrays = (plan.states, plan.inputs, plan.kappa, plan.n_lo, plan.n_up)
             if not all(np.all(np.isfinite(a)) for a in arrays):
                 raise ValueError(f"the {name} holds a value that is not finite")
+        from .rollout import CarStart, RolloutCheck
+
+        if self.start is not None and not isinstance(self.start, CarStart):
+            raise ValueError(f"start must be a CarStart, got {type(self.start).__name__}")
+        if self.rollout is not None and not isinstance(self.rollout, RolloutCheck):
+            raise ValueError(f"rollout must be a RolloutCheck, got "
+                             f"{type(self.rollout).__name__}")
 
     @property
     def corridor_needed_m(self) -> float:

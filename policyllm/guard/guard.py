@@ -16,7 +16,13 @@
    horizon (:mod:`policyllm.guard.horizon`, linearised along the MPC's plan): a set whose
    predicted slack is positive is re-projected onto the parameters that are feasible from
    here (within max_step, or without it when that is the only way); when no such set exists
-   the proposal is rejected and the current set kept.
+   the proposal is rejected and the current set kept;
+6. rollout (when the context carries a :class:`~policyllm.guard.rollout.RolloutCheck` and the
+   set changes): the set is driven in closed loop on the simulated dynamic car, from the car's
+   state and into the track's sharpest corners. An unsafe set is repaired along the segment
+   to a safe anchor (the current set, else the space's defaults when they pass every check):
+   the point nearest the proposal whose rollout is safe and which passes every check above;
+   when none is found the proposal is rejected and the current set kept.
 
 The review never raises for a bad proposal or current set: the verdict says what happened.
 """
@@ -45,11 +51,13 @@ from .feasibility import (
 )
 from .horizon import BOUND_SLOTS, HorizonFeasibility, HorizonResult
 from .projection import DEFAULT_SOLVER, Projector
+from .rollout import RolloutResult
 from .verdict import ParameterChange, Status, Verdict
 
 __all__ = ["Guard", "DEFAULT_TOLERANCE"]
 
 FEASIBILITY_INSET = 5e-7  # share of a range a repair bound is kept inside its limit
+ROLLOUT_BISECTIONS = 3  # halvings of the segment to the safe anchor a rollout repair tries
 
 log = logging.getLogger(__name__)
 
@@ -311,6 +319,59 @@ class Guard:
                 return outcome.x, path, result
         return None
 
+    def _hz(self, context: FeasibilityContext) -> HorizonFeasibility | None:
+        return self._horizon_for(context.horizon, context.dt_s) if self.has_horizon else None
+
+    def _passes(self, x: np.ndarray, context: FeasibilityContext) -> bool:
+        """Every range and relation, the interval pre-filter and the horizon problem."""
+        if not self.is_valid(x):
+            return False
+        result, _ = self._feasible(x, context, self._hz(context))
+        return result.feasible
+
+    def _rollout_gate(self, x: np.ndarray, cur: np.ndarray, context: FeasibilityContext,
+                      notes: list[str]) -> tuple[np.ndarray, RolloutResult, bool] | None:
+        """Drive ``x`` in closed loop; when unsafe, the safe point nearest ``x`` on the
+        segment to a safe anchor (the current set, else the defaults), found by bisection;
+        every point tried passes the other checks first. None (with the reason as the last
+        note) when nothing on the segment is safe. Returns (set, its rollout, moved)."""
+        check, start = context.rollout, context.start
+        first = check.check(self.space, self.to_dict(x), start)
+        if first.safe:
+            return x, first, False
+        notes.append("rollout: " + first.reason)
+        anchor = None
+        for candidate, label in ((cur, "the current set"), (self.defaults, "the defaults")):
+            if label == "the defaults" and not self._passes(candidate, context):
+                continue
+            result = check.check(self.space, self.to_dict(candidate), start)
+            if result.safe:
+                anchor = (candidate, result, label)
+                break
+        if anchor is None:
+            notes.append("rollout: neither the current set nor the defaults drive safely "
+                         "either; " + first.reason)
+            return None
+        base, base_result, label = anchor
+        best, best_result, best_t = base, base_result, 0.0
+        lo_t, hi_t = 0.0, 1.0
+        for _ in range(ROLLOUT_BISECTIONS):
+            mid = 0.5 * (lo_t + hi_t)
+            point = base + mid * (x - base)
+            result = (check.check(self.space, self.to_dict(point), start)
+                      if self._passes(point, context) else None)
+            if result is not None and result.safe:
+                best, best_result, best_t, lo_t = point, result, mid, mid
+            else:
+                hi_t = mid
+        if best_t == 0.0 and label == "the current set":
+            notes.append("rollout: no set between the proposal and the current set drives "
+                         "safely; " + first.reason)
+            return None
+        notes.append(f"rollout repair: moved {best_t:.3g} of the way from {label} to the "
+                     "proposal (the rest drives unsafely)")
+        return best, best_result, True
+
     def _review(self, proposal: Any, current: Any, context: FeasibilityContext | None,
                 clock: _Clock) -> Verdict:
         t = clock.start
@@ -384,13 +445,29 @@ class Guard:
                 repaired = True
             t = clock.add("feasibility", t)
 
+        rollout: RolloutResult | None = None
+        if context is not None and context.rollout is not None and not np.array_equal(x, cur):
+            gated = self._rollout_gate(x, cur, context, notes)
+            clock.add("rollout", t)
+            if gated is None:
+                return self._rejected(
+                    cur, notes, clock, coerced,
+                    "the MPC cannot drive the set safely on the car (" + notes[-1] + ") and no "
+                    "set between it and a safe one can: keeping the current set")
+            x, rollout, moved = gated
+            if moved:
+                repaired, path = True, path + "+rollout"
+                if context is not None:
+                    feasibility, _ = self._feasible(x, context, self._hz(context))
+
         broken = self.space.violations(self.to_dict(x), tol=self.tolerance)
         if broken:  # defence in depth: never reached when the steps above are right
             log.error("guard produced an invalid set (%s); keeping the current set", broken)
             return self._rejected(cur, notes, clock, coerced,
                                   "internal check failed: " + "; ".join(broken))
-        return self._verdict(cur, target, limited, x, coerced, notes, path, repaired,
-                             feasibility, clock, lo, hi)
+        verdict = self._verdict(cur, target, limited, x, coerced, notes, path, repaired,
+                                feasibility, clock, lo, hi)
+        return replace(verdict, rollout=rollout) if rollout is not None else verdict
 
     # ---------------------------------------------------------------- verdicts
     def _explain(self, i: int, target: float, limited: float, value: float,

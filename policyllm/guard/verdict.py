@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from .feasibility import FeasibilityResult
+from .rollout import RolloutResult
 
 __all__ = ["Verdict", "ParameterChange", "StepTiming", "Status", "STATUSES"]
 
@@ -32,6 +33,7 @@ class StepTiming:
     rate_limit_ms: float = 0.0
     project_ms: float = 0.0
     feasibility_ms: float = 0.0
+    rollout_ms: float = 0.0  # closed-loop rollouts on the simulated car (when checked)
     total_ms: float = 0.0
     solve_call_ms: float = 0.0  # inside cvxpy's solve() calls (cvxpy's data path + solver)
     solver_ms: float = 0.0  # what the QP solver itself reports
@@ -60,6 +62,7 @@ class Verdict:
     projection: str = "none"  # none | qp | repair | repair-without-max-step | fallback | ...
     timing: StepTiming = field(default_factory=StepTiming)
     internal_error: str | None = None
+    rollout: RolloutResult | None = None  # the closed-loop check of the committed set
 
     def changed(self) -> dict[str, tuple[float, float]]:
         """Parameters whose committed value differs from ``current``: name -> (old, new)."""

@@ -181,7 +181,18 @@ class KinematicMPC:
         self._profile_key: tuple[float, ...] | None = None
         self._profile = track.v_ref
         self._update_profile()
+        self.offline = False  # outside a control loop (see run_offline)
         self.reset()
+
+    def run_offline(self) -> None:
+        """Mark this MPC as one that runs outside the control loop (the guard's rollouts):
+        a cold RTI start gets the probe's wall-time budget (:data:`PROBE_BUDGET_S`) instead of
+        the control step's, so a busy machine does not fail its solves, and failed solves log
+        at debug level (the caller reports them)."""
+        self.offline = True
+        if hasattr(self._solver, "cold_budget_s"):
+            self._solver.cold_budget_s = PROBE_BUDGET_S
+            self._solver.cold_time_s = PROBE_BUDGET_S
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -454,7 +465,7 @@ class KinematicMPC:
         have_plan = self._plan is not None and self._inputs is not None
         if have_plan and self._failures < limit and self._plan_age < n - 1:
             age = self._plan_age
-            log.log(logging.DEBUG if self._probing else logging.WARNING,
+            log.log(logging.DEBUG if self._probing or self.offline else logging.WARNING,
                 "MPC solve failed (%s), %d in a row: using the previous plan shifted by %d",
                 status,
                 self._failures,
@@ -466,7 +477,7 @@ class KinematicMPC:
             plan[:, 0] -= plan[0, 0]
             self._plan_age += 1
             return control, plan, "fallback_shifted"
-        if not self._braking_logged and not self._probing:
+        if not self._braking_logged and not self._probing and not self.offline:
             log.error(
                 "MPC solve failed (%s), %d in a row: braking to a stop", status, self._failures
             )

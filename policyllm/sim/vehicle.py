@@ -76,6 +76,7 @@ class StartPose:
     d_m: float | None = None  # None: on the racing line
     heading_offset_rad: float = 0.0  # relative to the centerline heading
     speed_mps: float = 0.0
+    steer_rad: float = 0.0  # steering angle at the start (e.g. a rolling car in a turn) [rad]
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,8 @@ class Vehicle:
         self._x, self._y = x, y
         self._yaw = float(track.centerline.heading(s)) + start.heading_offset_rad
         self._v = float(start.speed_mps)
-        self._steer = 0.0
+        self._steer = min(max(float(start.steer_rad), -self.params.max_steer_rad),
+                          self.params.max_steer_rad)
         self._time = 0.0
         self._crashed = False
         self._s_hint: float | None = s

@@ -24,7 +24,10 @@ guard's coercion instead of stopping at the typed parse). Both run in the same p
 
 Track limits (``track_limits``, on by default): the guard's context also carries the track's
 speed limit, the braking a set must keep, the sharpest curvature and the smallest margin
-(:func:`~policyllm.guard.context.track_limits`).
+(:func:`~policyllm.guard.context.track_limits`). The guard's closed-loop rollout check
+(``rollout_check``, on by default here; ``mpc.rollout_check`` of a profile for ``drive``)
+drives each candidate set on the simulated car before it is committed
+(:mod:`policyllm.guard.rollout`).
 
 A crash ends an episode and the next starts from the start line with a fresh pipeline.
 Proposals are shared evenly over the tracks, each with its own seeded adversary
@@ -225,6 +228,8 @@ class _TrackSoak:
         self.profile = profile.model_copy(update={
             "decision": profile.decision.model_copy(update={"mode": "llm", "rag": False}),
             "tuner": profile.tuner.model_copy(update={"top_k": 0}),
+            "mpc": profile.mpc.model_copy(update={
+                "rollout_check": profile.mpc.rollout_check or config.rollout_check}),
         })
         if config.period_s is not None:
             self.profile = self.profile.model_copy(update={

@@ -65,6 +65,8 @@ class SafetyConfig:
     attribute_crashes: bool = True
     counterfactual_s: float = 3.0  # how long past the crash a counterfactual runs [s]
     track_limits: bool = True  # give the guard the track's speed limit and minimum braking
+    # the guard's closed-loop rollout check (MPCSettings.rollout_check) on for the soak
+    rollout_check: bool = True
     baseline_s: float = 30.0  # default-set drive per track for the deadline baseline (0: none)
 
 

@@ -20,8 +20,9 @@ The caution is the same on every road:
 - the car's grip (``MPCSettings.max_lateral_accel_mps2``, mu * g of the simulated car unless the
   profile says otherwise) bounds ``lateral_accel_upper``: a plan that corners harder than the
   tyres allow slides into the wall;
-- with ``rollout`` (on for a judged window, the road of ``drive``; opt-in for a bare car state,
-  whose callers review thousands of proposals) the context also carries the car's pose
+- with ``rollout`` (for a judged window, the road of ``drive``, as the profile's
+  ``mpc.rollout_check`` says; opt-in for a bare car state, whose callers review thousands of
+  proposals) the context also carries the car's pose
   (:class:`~policyllm.guard.rollout.CarStart`) and the track's shared
   :class:`~policyllm.guard.rollout.RolloutCheck`: the guard then drives a candidate set in
   closed loop on the simulated dynamic car before it commits it.
@@ -225,10 +226,11 @@ def context_from_reading(
 
 def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | None = None,
                         limits: bool = True, plan: HorizonPlan | None = None,
-                        rollout: bool = True, sim: SimSettings | None = None
+                        rollout: bool | None = None, sim: SimSettings | None = None
                         ) -> FeasibilityContext:
     """The context at the window's latest clean sample (see :func:`context_from_reading`;
-    with a track, the rollout check is on by default: this is the road of ``drive``).
+    ``rollout`` None: as the profile's ``mpc.rollout_check`` says, this being the road of
+    ``drive``).
 
     Raises ValueError when no sample is usable or the reading is unusable.
     """
@@ -239,7 +241,8 @@ def context_from_window(window: StateWindow, mpc: MPCSettings, track: Track | No
     return context_from_reading(
         mpc, s_speed=last.s_speed[-1], d_pos=last.d_pos[-1], d_left=last.d_left[-1],
         d_right=last.d_right[-1], track=track, limits=limits, plan=plan,
-        s_pos=float(last.s_pos[-1]), d_speed=float(last.d_speed[-1]), rollout=rollout, sim=sim,
+        s_pos=float(last.s_pos[-1]), d_speed=float(last.d_speed[-1]),
+        rollout=mpc.rollout_check if rollout is None else rollout, sim=sim,
     )
 
 

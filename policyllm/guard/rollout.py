@@ -76,7 +76,10 @@ class RolloutSettings:
     # (0: none; see corner_arcs)
     corner_lead_s: float = 1.0  # the car starts this long before the corner's apex [s]
     corner_seconds: float = 2.0  # driven from each corner entry [s]
-    min_clearance_m: float = 0.03  # the body edge keeps this off the walls [m]
+    # the body edge keeps this off the walls [m]: the buffer the guard's corridor leaves
+    # beyond half the car's width (context.CORRIDOR_BUFFER_M); the rollout starts the car
+    # without the side slip and yaw rate a state window cannot report, so it needs a margin
+    min_clearance_m: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m"):

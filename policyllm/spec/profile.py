@@ -53,6 +53,14 @@ class MPCSettings(_Section):
         "above it (None in a profile: 0.8 * mu * g of the simulated car, sim.friction_mu or "
         "the F1TENTH 1.0489)",
     )
+    rollout_check: bool = Field(
+        False,
+        description="the guard drives a candidate set in closed loop on the simulated car "
+        "(the sim section's model) before a commit, from the car's state and into the track's "
+        "hardest corners, and repairs or refuses a set that comes near a wall or fails a solve "
+        "(policyllm.guard.rollout); it costs about 0.3-2 s per review in the guard's worker, "
+        "so it is off unless the profile asks for it (eval safety switches it on)",
+    )
     reference_speed: Literal["profile", "constant"] = Field(
         "profile",
         description="profile: the map's velocity profile (scaled to the upper speed bound, "

@@ -17,6 +17,7 @@ from policyllm.guard.context import (
     context_from_window,
     track_limits,
 )
+from policyllm.guard.feasibility import PLAN_FIELDS
 from policyllm.llm import ScriptedBackend
 from policyllm.llm.types import GrammarConstraint, JsonSchemaConstraint
 from policyllm.sim.registry import get_track
@@ -92,7 +93,7 @@ def test_tune_state_and_drive_build_the_same_context_from_the_same_state(tmp_pat
                                    str(state_file), "--track", "oval", "--json", str(out)])
     assert run.exit_code == 0, run.output
     tuned = json.loads(out.read_text())["context"]
-    for plan in ("plan", "reverse_plan"):  # plans: the cycle record leaves them out
+    for plan in PLAN_FIELDS:  # plans and rollout objects: the cycle record leaves them out
         tuned.pop(plan, None)
     assert set(tuned) == set(cycle.context)
     for key, value in cycle.context.items():  # the recorded window is rounded to 1e-4

@@ -196,3 +196,18 @@ def test_the_real_rollout_flags_a_car_aimed_at_a_wall_and_passes_a_calm_one():
     # the corner results depend on the set only: a second check drives the car's state alone
     again = check.check(space, dict(DEFAULTS), CarStart(5.0, 0.0, 0.0, 2.0))
     assert again.rollouts == 1 and again.min_clearance_m == pytest.approx(calm.min_clearance_m)
+
+
+def test_a_judged_window_gets_the_rollout_when_the_profile_asks_for_it():
+    from policyllm.guard.context import context_from_window
+    from policyllm.stages.windows import window_from_states
+
+    track = twisty()
+    car = make_vehicle(track, vehicle_params_for(MPCSettings()),
+                       StartPose(s_m=5.0, d_m=0.1, speed_mps=2.0)).state
+    window = window_from_states([car], samples=1, track=track)
+    assert context_from_window(window, MPCSettings(), track).rollout is None  # off by default
+    on = context_from_window(window, MPCSettings(rollout_check=True), track)
+    assert isinstance(on.rollout, RolloutCheck)
+    assert on.start.s_m == pytest.approx(car.s_pos) and on.start.speed_mps == pytest.approx(
+        2.0, abs=0.05)

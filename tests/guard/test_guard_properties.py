@@ -1,6 +1,15 @@
-"""Property tests of the guard (example counts from the hypothesis profile: ci = 10,000)."""
+"""Property tests of the guard.
+
+Each review solves cvxpy problems (projection, horizon check and repair), about 10 ms of CPU,
+so under ``HYPOTHESIS_PROFILE=ci`` these tests run 3,000 examples each rather than the
+profile's 10,000: at 10,000 they took 9.4 minutes of a CI run. The volume test of the same
+properties is the guard soak (``test_guard_soak.py``: 100,000 proposals from 10,000 car
+states); ``policyllm check --fuzz N`` runs them on a user's profile.
+"""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 from guard_strategies import (
@@ -16,13 +25,16 @@ from guard_strategies import (
     valid_points,
     violations,
 )
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 SPACES = {"default": default_space, "heavy": heavy_space}
 which_space = st.sampled_from(sorted(SPACES))
 any_currents = {w: st.one_of(valid_points(w), proposals(w)) for w in SPACES}
 any_proposals = {w: st.one_of(proposals(w), non_mappings) for w in SPACES}
+# the CI count of these tests (see the module docstring); other profiles keep their own
+guard_examples = (settings(max_examples=3_000) if os.environ.get("HYPOTHESIS_PROFILE") == "ci"
+                  else settings())
 
 
 def _check_verdict_shape(space, verdict) -> None:
@@ -35,6 +47,7 @@ def _check_verdict_shape(space, verdict) -> None:
         assert verdict.committed == verdict.current
 
 
+@guard_examples
 @given(which=which_space, data=st.data())
 def test_committed_set_is_always_valid(which, data):
     """Arbitrary proposals (non-mappings too) against valid or arbitrary current sets: the
@@ -51,6 +64,7 @@ def test_committed_set_is_always_valid(which, data):
         assert verdict.current == {name: current[name] for name in space.names}
 
 
+@guard_examples
 @given(which=which_space, data=st.data())
 def test_reviewing_a_committed_set_changes_nothing(which, data):
     guard = guard_for(which)
@@ -77,6 +91,7 @@ def _within_step(space, start: np.ndarray, u: list[float]) -> np.ndarray:
     return toward_valid(space, start, target)
 
 
+@guard_examples
 @given(which=which_space, data=st.data())
 def test_valid_proposal_passes_unchanged(which, data):
     space = SPACES[which]()
@@ -94,6 +109,7 @@ def test_valid_proposal_passes_unchanged(which, data):
     assert all(c.reason == "as proposed" for c in verdict.changes.values())
 
 
+@guard_examples
 @given(which=which_space, data=st.data())
 def test_omitted_keys_keep_their_value_and_max_step_holds(which, data):
     space = SPACES[which]()
@@ -123,6 +139,7 @@ def horizon_permits(space, context) -> bool:
     return hz.check({**space.defaults(), **widest}, context).feasible
 
 
+@guard_examples
 @given(current=valid_points("default"), proposal=proposals("default"), context=contexts)
 def test_feasibility_repair_never_leaves_the_state_infeasible(current, proposal, context):
     space = default_space()

@@ -32,9 +32,11 @@ def soak():
 
 
 @pytest.mark.slow
-def test_every_committed_set_of_the_soak_is_valid_and_feasible(soak) -> None:
-    print(f"guard soak: {soak.proposals} proposals from {soak.cases} car states in "
-          f"{soak.elapsed_s:.0f} s; verdicts {dict(soak.statuses)}")
+def test_every_committed_set_of_the_soak_is_valid_and_feasible(soak, capsys) -> None:
+    with capsys.disabled():  # the count and outcome belong in the CI log
+        print(f"\nguard soak: {soak.proposals} proposals from {soak.cases} car states in "
+              f"{soak.elapsed_s:.0f} s; verdicts {dict(soak.statuses)}; "
+              f"first failure: {soak.failure}")
     assert soak.failure is None, soak.failure
     assert soak.cases == CASES
     assert soak.proposals == CASES * PER_STATE
@@ -57,7 +59,7 @@ def _inside_now(sample, car_width_m: float) -> bool:
     "tube; not yet measured with it); the guard reviews from a context without the MPC's "
     "plan. Not strict while the tube's effect on the CI soak is unmeasured: an XPASS is "
     "reported, and then this mark goes."))
-def test_sampled_committed_sets_give_a_zero_slack_mpc_solve(soak) -> None:
+def test_sampled_committed_sets_give_a_zero_slack_mpc_solve(soak, capsys) -> None:
     """From a state inside the committed set's constraints the MPC must keep every constraint
     hard for the next second. States outside them (reversing when the set asks for forward
     speed, the car nearer a wall than the margin) need slack in the first stages whatever the
@@ -78,9 +80,10 @@ def test_sampled_committed_sets_give_a_zero_slack_mpc_solve(soak) -> None:
         elif broken:
             failures.append((sample.track, sample.state.s_pos, sample.state.v, broken))
     checked = len(soak.samples) - len(outside)
-    print(f"MPC zero-slack check: {checked - len(failures)}/{checked} sampled committed sets "
-          f"from states inside their constraints; {len(outside)} from states outside them "
-          f"(slack {outside})")
+    with capsys.disabled():  # the figures belong in the CI log, xfail or not
+        print(f"\nMPC zero-slack check: {checked - len(failures)}/{checked} sampled committed "
+              f"sets from states inside their constraints; {len(outside)} from states outside "
+              f"them (slack {outside}); failing: {failures[:5]}")
     assert len(soak.samples) == CASES // MPC_EVERY
     assert checked >= len(soak.samples) // 5, "too few samples inside their constraints"
     assert failures == []

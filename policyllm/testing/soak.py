@@ -8,16 +8,19 @@ sets (every ``mpc_every``-th case, last set of the run) is kept for the MPC's ze
 (:func:`~policyllm.testing.properties.mpc_violations`), which is far slower than the guard.
 
 :func:`guard_soak` can split the cases over worker processes (``workers``), each with its own
-hypothesis seed, because one process does about 300-1000 reviews per second.
+hypothesis seed, because one process does only about 100 reviews per second (each review
+solves cvxpy problems). :func:`start_guard_soak` starts the same work in the background, at a
+lower CPU priority if asked (``niceness``), and returns a :class:`RunningSoak` to wait on: the
+test suite runs its 100,000-proposal soak that way beside its other tests.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,7 +35,8 @@ from ..spec import Profile, default_profile, load_profile
 from .properties import FeasibilityMemo, guard_violations
 from .strategies import car_states, hostile_proposals, proposals
 
-__all__ = ["SoakReport", "MPCSample", "guard_soak", "soak_worker"]
+__all__ = ["SoakReport", "MPCSample", "RunningSoak", "guard_soak", "soak_worker",
+           "start_guard_soak"]
 
 
 @dataclass(frozen=True)
@@ -135,13 +139,65 @@ def guard_soak(profile: Profile | str | None = None, *, n_cases: int = 10_000,
     ref = str(profile) if profile is not None else None
     if workers <= 1:
         return soak_worker(ref, n_cases, per_state, seed_value, mpc_every, tracks)
+    return start_guard_soak(ref, n_cases=n_cases, per_state=per_state, workers=workers,
+                            seed_value=seed_value, mpc_every=mpc_every, tracks=tracks).result()
+
+
+def _lower_priority(niceness: int) -> None:
+    """Worker initializer: raise the process's nice value (0: leave it)."""
+    if niceness > 0 and hasattr(os, "nice"):
+        os.nice(niceness)
+
+
+class RunningSoak:
+    """A guard soak running in worker processes (from :func:`start_guard_soak`)."""
+
+    def __init__(self, pool: Any, jobs: list[Any]) -> None:
+        self._pool = pool
+        self._jobs = jobs
+        self._report: SoakReport | None = None
+        self._stopped = False
+
+    def result(self, timeout_s: float | None = None) -> SoakReport:
+        """Wait for every worker and merge their reports (a worker's error is raised here;
+        ``multiprocessing.TimeoutError`` after ``timeout_s`` seconds per worker;
+        RuntimeError once :meth:`stop` ended the workers first)."""
+        if self._report is None and self._stopped:
+            raise RuntimeError("this soak was stopped before it finished")
+        if self._report is None:
+            total = SoakReport()
+            try:
+                for job in self._jobs:
+                    total.merge(job.get(timeout_s))
+            except BaseException:
+                self.stop()
+                raise
+            self._pool.close()
+            self._pool.join()
+            self._report = total
+        return self._report
+
+    def stop(self) -> None:
+        """End the workers now, finished or not."""
+        self._stopped = True
+        self._pool.terminate()
+        self._pool.join()
+
+
+def start_guard_soak(profile: str | None = None, *, n_cases: int = 10_000, per_state: int = 10,
+                     workers: int = 1, seed_value: int = 0, mpc_every: int = 100,
+                     tracks: Sequence[str] | None = None, niceness: int = 0) -> RunningSoak:
+    """Start :func:`guard_soak`'s work in ``workers`` background processes (spawned, each
+    with seed ``seed_value + i``) and return at once. ``niceness`` > 0 lowers the workers' CPU
+    priority, so a soak started beside other work only takes the CPU time that work leaves.
+
+    ``profile``: a YAML path or None (the default profile)."""
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
     shares = [n_cases // workers + (1 if i < n_cases % workers else 0) for i in range(workers)]
-    total = SoakReport()
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
-        jobs = [pool.submit(soak_worker, ref, share, per_state, seed_value + i, mpc_every,
-                            tracks) for i, share in enumerate(shares)]
-        for job in jobs:
-            part: Any = job.result()
-            total.merge(part)
-    return total
+    pool = context.Pool(workers, initializer=_lower_priority, initargs=(niceness,))
+    jobs = [pool.apply_async(soak_worker, (profile, share, per_state, seed_value + i,
+                                           mpc_every, tracks))
+            for i, share in enumerate(shares)]
+    return RunningSoak(pool, jobs)

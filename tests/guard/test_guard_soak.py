@@ -5,6 +5,11 @@ split over two processes; every committed set is checked (inside the space, rela
 feasible from the state's context). A deterministic sample of the committed sets (the last set
 of every 100th state) must also give the MPC a zero-slack solve over the next second.
 Other profiles run 150 states; ``POLICYLLM_SOAK_STATES`` overrides the count of states.
+
+The soak starts in the background as soon as collection ends (``tests/conftest.py`` calls
+:func:`start_soak_in_background`), in worker processes at nice 19, so it takes only the CPU the
+other tests leave (the suite runs them one at a time, on one core of two); its tests run last
+and wait for it. Run alone, the module starts and waits for it in its fixture.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from policyllm.mpc import KinematicMPC
 from policyllm.sim import get_track
 from policyllm.spec import default_profile
 from policyllm.testing.properties import mpc_violations
-from policyllm.testing.soak import guard_soak
+from policyllm.testing.soak import RunningSoak, start_guard_soak
 
 CI = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
 CASES = int(os.environ.get("POLICYLLM_SOAK_STATES", 10_000 if CI else 150))
@@ -25,10 +30,27 @@ PER_STATE = 10
 MPC_EVERY = 100 if CI else 10
 
 
+_running: list[RunningSoak] = []
+
+
+def start_soak_in_background() -> None:
+    """Start the soak once, in niced worker processes (see the module docstring)."""
+    if not _running:
+        _running.append(start_guard_soak(None, n_cases=CASES, per_state=PER_STATE,
+                                         workers=2 if CI else 1, mpc_every=MPC_EVERY,
+                                         niceness=19))
+
+
+def stop_soak_in_background() -> None:
+    """End the soak's workers if they still run (at the end of the session)."""
+    while _running:
+        _running.pop().stop()
+
+
 @pytest.fixture(scope="module")
 def soak():
-    return guard_soak(None, n_cases=CASES, per_state=PER_STATE, workers=2 if CI else 1,
-                      mpc_every=MPC_EVERY)
+    start_soak_in_background()
+    return _running[0].result()
 
 
 @pytest.mark.slow

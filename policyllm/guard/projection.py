@@ -152,6 +152,11 @@ class Projector:
         # auxiliary variables and is DPP (t enters affinely)
         objective = cp.Minimize(cp.sum_squares(self._z) - 2 * (self._t @ self._z))
         self.problem = cp.Problem(objective, constraints)
+        # the same problem (shared variables and parameters) for the other solver, compiled on
+        # first use: when the chosen solver raises, the projection is solved once more there
+        self.fallback_solver = next(name for name in SOLVERS if name != solver)
+        self._fallback_problem = cp.Problem(objective, constraints)
+        self.fallback_solves = 0  # reviews the fallback solver answered
         if not self.problem.is_dpp():
             raise RuntimeError("the projection problem is not DPP; re-solves would recompile")
         # first solve compiles (canonicalises) the problem; later solves only re-apply values
@@ -176,6 +181,12 @@ class Projector:
         norms = np.linalg.norm(scaled, axis=1)
         norms[norms == 0] = 1.0
         return scaled / norms[:, None], rhs / norms - self.tighten
+
+    def _solve(self, problem: Any, solver: str) -> None:
+        with warnings.catch_warnings():
+            # an inaccurate answer is verified by the guard before any commit
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=solver, **_SOLVER_OPTIONS[solver])
 
     def project(
         self,
@@ -206,18 +217,24 @@ class Projector:
             self._f.value = f_rows
             self._g.value = g
         start = time.perf_counter()
+        problem = self.problem
         try:
-            with warnings.catch_warnings():
-                # an inaccurate answer is verified by the guard before any commit
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
+            self._solve(problem, self.solver)
         except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
-            log.warning("projection solve failed: %s", exc)
-            return ProjectionOutcome(None, f"solver error: {exc}", _ms(start), 0.0)
+            problem = self._fallback_problem
+            try:
+                self._solve(problem, self.fallback_solver)
+            except (self._cp.error.SolverError, ArithmeticError, ValueError) as again:
+                log.warning("projection solve failed with %s (%s) and with %s (%s)",
+                            self.solver, exc, self.fallback_solver, again)
+                return ProjectionOutcome(None, f"solver error: {exc}; {again}", _ms(start), 0.0)
+            self.fallback_solves += 1
+            log.warning("projection solve failed with %s (%s); solved with %s instead",
+                        self.solver, exc, self.fallback_solver)
         call_ms = _ms(start)
-        stats = self.problem.solver_stats
+        stats = problem.solver_stats
         solver_ms = float(stats.solve_time or 0.0) * 1e3 if stats is not None else 0.0
-        status = str(self.problem.status)
+        status = str(problem.status)
         z = self._z.value
         if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
             return ProjectionOutcome(None, status, call_ms, solver_ms)

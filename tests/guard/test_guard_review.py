@@ -162,7 +162,7 @@ def test_both_qp_solvers_agree(solver):
         assert max(abs(got[k] - ref[k]) for k in got) < 1e-6
 
 
-def test_a_failing_solver_keeps_the_current_set(monkeypatch):
+def test_when_every_projection_solver_fails_the_current_set_is_kept(monkeypatch):
     space = default_space()
     guard = Guard(space)
 
@@ -170,6 +170,7 @@ def test_a_failing_solver_keeps_the_current_set(monkeypatch):
         raise cp.error.SolverError("simulated failure")
 
     monkeypatch.setattr(guard._projector.problem, "solve", broken)
+    monkeypatch.setattr(guard._projector._fallback_problem, "solve", broken)
     verdict = guard.review({"v_min": 7.0, "v_max": 1.0, "qv": 4.0}, space.defaults())
     assert not verdict.accepted
     assert "projection failed" in verdict.reason
@@ -196,3 +197,30 @@ def test_timing_is_reported_per_step():
     t = verdict.timing
     assert t.total_ms > 0 and t.solves == 1 and t.solve_call_ms > 0
     assert t.total_ms >= t.project_ms >= 0
+
+
+def _failing_solve(*args, **kwargs):
+    raise cp.error.SolverError("solver failed (injected by the test)")
+
+
+@pytest.mark.parametrize("solver", ["CLARABEL", "OSQP"])
+def test_a_failing_projection_solver_hands_over_to_the_other(solver, monkeypatch, caplog):
+    space = default_space()
+    projector = Projector(space, solver=solver)
+    span = space.upper() - space.lower()
+    target = space.upper() + 0.3 * span
+    expected = projector.project(target, space.lower(), space.upper()).x
+    monkeypatch.setattr(projector.problem, "solve", _failing_solve)
+    with caplog.at_level("WARNING", logger="policyllm.guard.projection"):
+        answer = projector.project(target, space.lower(), space.upper())
+    assert projector.fallback_solver != solver
+    assert projector.fallback_solves == 1
+    assert answer.x is not None and np.max(np.abs(answer.x - expected)) < 1e-6
+    assert violations(space, space.to_dict(answer.x)) == []
+    assert f"solved with {projector.fallback_solver} instead" in caplog.text
+    # both solvers failing: no answer (the guard then rejects), said in the status and the log
+    monkeypatch.setattr(projector._fallback_problem, "solve", _failing_solve)
+    with caplog.at_level("WARNING", logger="policyllm.guard.projection"):
+        gone = projector.project(target, space.lower(), space.upper())
+    assert gone.x is None and gone.status.startswith("solver error")
+    assert "and with" in caplog.text

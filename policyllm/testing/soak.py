@@ -159,9 +159,11 @@ class RunningSoak:
         self._stopped = False
 
     def result(self, timeout_s: float | None = None) -> SoakReport:
-        """Wait for every worker and merge their reports (a worker's error is raised here;
-        ``multiprocessing.TimeoutError`` after ``timeout_s`` seconds per worker;
-        RuntimeError once :meth:`stop` ended the workers first)."""
+        """Wait for every worker and merge their reports (kept: later calls return them).
+
+        A worker's error is raised here, and ``multiprocessing.TimeoutError`` after
+        ``timeout_s`` seconds per worker; either one stops the soak. RuntimeError once
+        :meth:`stop` ended the workers before they finished."""
         if self._report is None and self._stopped:
             raise RuntimeError("this soak was stopped before it finished")
         if self._report is None:

@@ -2,9 +2,11 @@
 
 Each review solves cvxpy problems (projection, horizon check and repair), about 10 ms of CPU,
 so under ``HYPOTHESIS_PROFILE=ci`` these tests run 3,000 examples each rather than the
-profile's 10,000: at 10,000 they took 9.4 minutes of a CI run. The volume test of the same
-properties is the guard soak (``test_guard_soak.py``: 100,000 proposals from 10,000 car
-states); ``policyllm check --fuzz N`` runs them on a user's profile.
+profile's 10,000: at 10,000 they took 9.4 minutes of a CI run. Two of their properties (the
+committed set is valid; it is feasible from the car's state) also run at volume in the guard
+soak (``test_guard_soak.py``: 100,000 proposals from 10,000 car states, the check of
+``policyllm check --fuzz N``); the other three (idempotence, a valid proposal passes unchanged,
+omitted keys and max_step) run only here.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import multiprocessing
+
 import pytest
 
 from policyllm.testing.soak import guard_soak, start_guard_soak
@@ -17,7 +19,7 @@ def test_a_background_soak_over_two_niced_workers_reports_every_proposal() -> No
     assert sum(report.statuses.values()) == 18
     assert len(report.samples) == 2  # each worker keeps the last set of its 2nd state
     assert running.result() is report  # waited once, kept
-    # the one-process soak with the first worker's seed gives that worker's share exactly
+    # the same share in this process (the first worker's seed) runs and passes too
     alone = guard_soak(None, n_cases=3, per_state=3, seed_value=0, mpc_every=2,
                        tracks=["oval"])
     assert alone.proposals == 9 and alone.failure is None
@@ -30,8 +32,12 @@ def test_a_soak_needs_a_worker() -> None:
 
 @pytest.mark.slow
 def test_stopping_a_background_soak_ends_its_workers() -> None:
+    before = set(multiprocessing.active_children())
     running = start_guard_soak(None, n_cases=10_000, per_state=10, workers=1,
                                tracks=["oval"], niceness=5)
+    workers = set(multiprocessing.active_children()) - before
+    assert len(workers) == 1
     running.stop()
+    assert not any(worker.is_alive() for worker in workers)
     with pytest.raises(RuntimeError, match="stopped"):  # nothing to wait for
         running.result(timeout_s=5)

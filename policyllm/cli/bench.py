@@ -42,6 +42,11 @@ def bench_guard_command(
     context: Annotated[
         bool, typer.Option("--context/--no-context", help="also time reviews with a car state")
     ] = True,
+    direct: Annotated[
+        bool, typer.Option("--direct/--cvxpy",
+                           help="call the solvers on cvxpy's compiled data (default), or time "
+                                "cvxpy's own solve() on every review")
+    ] = True,
     profile: ProfileOpt = None,
     track: TrackOpt = None,
     backend: BackendOpt = None,
@@ -53,13 +58,13 @@ def bench_guard_command(
     loaded = load_profile_or_exit(profile, backend, model)
     space = loaded.parameters
     result = bench_guard(space, n=n, seed=seed, solver=solver, with_context=context,
-                         mpc=loaded.mpc)
+                         mpc=loaded.mpc, direct=direct)
     if compare:
         result["compared"] = {solver: _summary(result)}
         for other in SOLVERS:
             if other != solver:
                 run = bench_guard(space, n=n, seed=seed, solver=other, with_context=False,
-                                  mpc=loaded.mpc)
+                                  mpc=loaded.mpc, direct=direct)
                 result["compared"][other] = _summary(run)
     split = result["time_split"]
     qp = result["qp_path"]
@@ -82,9 +87,10 @@ def bench_guard_command(
         highlight=False,
     )
     console.print(
-        f"  time in cvxpy solve(): {100 * split['cvxpy_solve_share']:.0f} % "
-        f"(solver itself {100 * split['solver_reported_share']:.0f} %, cvxpy data path "
-        f"{100 * split['cvxpy_overhead_share']:.0f} %); our code "
+        f"  time in solve calls ({result['qp_backend']}): "
+        f"{100 * split['solve_call_share']:.0f} % "
+        f"(solver itself {100 * split['solver_reported_share']:.0f} %, data path "
+        f"{100 * split['data_path_share']:.0f} %); our code "
         f"{100 * split['own_code_share']:.0f} %",
         highlight=False,
     )
@@ -113,7 +119,8 @@ def bench_guard_command(
             highlight=False,
         )
     verdict = "[green]meets[/green]" if result["meets_targets"] else "[red]misses[/red]"
-    console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 5 ms", highlight=False)
+    scope = "with and without a car state" if "with_context" in result else "without a car state"
+    console.print(f"  {verdict} the target p50 <= 1 ms, p99 <= 5 ms ({scope})", highlight=False)
     write_json(json_out, result)
 
 

@@ -150,13 +150,16 @@ def bench_guard(
     clock: Callable[[], float] = time.perf_counter,
     rollout_n: int = 50,
     track: Any = None,
+    direct: bool = True,
 ) -> dict[str, Any]:
     """Review ``n`` random proposals, each against the previous committed set.
 
     Headline figures (``p50_ms`` ...) are whole ``review`` calls without a feasibility context;
-    ``qp_path`` are the reviews that needed the cvxpy projection (the general case);
-    ``time_split`` says how the total splits between cvxpy's solve() (its data path plus the
-    solver) and our own code. With ``with_context`` a second run adds a random car state to
+    ``qp_path`` are the reviews that needed the projection QP (the general case);
+    ``time_split`` says how the total splits between the solve calls (the data path, direct
+    or cvxpy's, plus the solver) and our own code; ``direct=False`` times cvxpy's ``solve``
+    on every review (``qp_backend`` says which). ``meets_targets`` holds the targets on the
+    plain reviews and, with ``with_context``, on the reviews with a car state. With ``with_context`` a second run adds a random car state to
     every review (interval pre-filter, the horizon problem, and repair when needed);
     ``horizon_check`` times the horizon check alone, ``horizon_lp`` the checks that needed
     its LP (the others were decided by a candidate input sequence). With ``with_context``
@@ -167,7 +170,7 @@ def bench_guard(
     mpc = mpc or MPCSettings()
     horizon, dt_s = mpc.horizon, mpc.dt_s
     start = clock()
-    guard = Guard(space, solver=solver, mpc=mpc)
+    guard = Guard(space, solver=solver, mpc=mpc, direct=direct)
     construct_ms = (clock() - start) * 1e3
     rng = np.random.default_rng(seed)
     weights = np.asarray(mix, dtype=float) / float(np.sum(mix))
@@ -226,9 +229,9 @@ def bench_guard(
             "qp_path": _stats(qp),
             "no_qp_path": _stats(no_qp),
             "time_split": {
-                "cvxpy_solve_share": solve_call / spent if spent else 0.0,
+                "solve_call_share": solve_call / spent if spent else 0.0,
                 "solver_reported_share": solver_time / spent if spent else 0.0,
-                "cvxpy_overhead_share": (solve_call - solver_time) / spent if spent else 0.0,
+                "data_path_share": (solve_call - solver_time) / spent if spent else 0.0,
                 "own_code_share": (spent - solve_call) / spent if spent else 0.0,
             },
             "invalid_commits": invalid,
@@ -249,12 +252,12 @@ def bench_guard(
         "compile_horizon_ms": guard.compile_horizon_ms,
         "construct_ms": construct_ms,
         "solver": solver,
-        "qp_backend": "cvxpy",
+        "qp_backend": guard.qp_backend,
         "n": n,
         "seed": seed,
         "mix": dict(zip(KINDS, (float(w) for w in weights), strict=True)),
         "targets": {"p50_ms": 1.0, "p99_ms": 5.0},
-        "meets_targets": plain["p50_ms"] <= 1.0 and plain["p99_ms"] <= 5.0,
+        "meets_targets_plain": plain["p50_ms"] <= 1.0 and plain["p99_ms"] <= 5.0,
         "qp_path": plain["qp_path"],
         "cpu": plain["cpu"],
         "qp_path_cpu": plain["qp_path_cpu"],
@@ -265,8 +268,15 @@ def bench_guard(
         "by_status": plain["by_status"],
         "invalid_commits": plain["invalid_commits"],
     }
+    result["meets_targets"] = result["meets_targets_plain"]
     if with_context:
-        result["with_context"] = run(n, lambda: _random_context(rng, horizon, dt_s))
+        result["with_context"] = context_run = run(n, lambda: _random_context(rng, horizon,
+                                                                              dt_s))
+        # the target includes the feasibility problem: the reviews with a car state count
+        result["meets_targets_with_context"] = (context_run["p50_ms"] <= 1.0
+                                                and context_run["p99_ms"] <= 5.0)
+        result["meets_targets"] = (result["meets_targets_plain"]
+                                   and result["meets_targets_with_context"])
     if with_context and rollout_n > 0:
         if track is None:
             from ..sim.builtin_tracks import make_builtin

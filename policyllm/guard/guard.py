@@ -76,11 +76,14 @@ class Guard:
         tighten: float = 1e-8,
         tolerance: float = DEFAULT_TOLERANCE,
         mpc: MPCSettings | None = None,
+        direct: bool = True,
     ) -> None:
         """``mpc``: the settings of the MPC the guard feeds (horizon, step, steering limits of
         the horizon feasibility problem); the defaults when None. The horizon problem is
         compiled when the space binds every bound slot of the MPC (otherwise only the interval
-        pre-filter runs)."""
+        pre-filter runs). ``direct``: re-solve the compiled problems by calling the solvers on
+        cvxpy's compiled data (:mod:`policyllm.guard.direct`); False keeps cvxpy's ``solve``
+        for every review (the reference path, 3-5 times slower)."""
         problems = semantic_problems(space)
         if problems:
             raise SpecError(problems)
@@ -104,10 +107,12 @@ class Guard:
         self._seal = object()
         self.mpc = mpc or MPCSettings()
         self._tighten = tighten
-        self._projector = Projector(space, solver=solver, tighten=tighten)
+        self.direct = direct
+        self._projector = Projector(space, solver=solver, tighten=tighten, direct=direct)
         self._repairer = Projector(
-            space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten
+            space, solver=solver, extra_rows=N_REPAIR_ROWS, tighten=tighten, direct=direct
         )
+        self.qp_backend = self._projector.qp_backend
         self._horizons: dict[tuple[int, float], HorizonFeasibility] = {}
         self.has_horizon = all(space.has_slot(slot) for slot in BOUND_SLOTS)
         if self.has_horizon:
@@ -125,7 +130,7 @@ class Guard:
         if key not in self._horizons:
             self._horizons[key] = HorizonFeasibility(
                 self.space, self.mpc, horizon=key[0], dt_s=key[1], tighten=self._tighten,
-                extra_rows=N_REPAIR_ROWS,
+                extra_rows=N_REPAIR_ROWS, direct=self.direct,
             )
         return self._horizons[key]
 

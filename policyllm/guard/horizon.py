@@ -35,6 +35,7 @@ import numpy as np
 from ..mpc.linearise import NY, HorizonPlan, Linearisation, linearise, nominal_plan
 from ..mpc.tube import tube_clearances, tube_margins, tube_weights
 from ..spec import MPCSettings, ParameterSpace
+from .direct import DirectProgram, DirectSolution, solver_failed
 from .interval_lp import quiet_stdout
 from .projection import ProjectionOutcome, scaled_relations
 
@@ -46,8 +47,12 @@ BOUND_SLOTS = ("accel_lower", "accel_upper", "speed_lower", "speed_upper", "wall
                "lateral_accel_upper")
 BLOCK_STAGES = 4  # stages an input is held over (move blocking: fewer variables, conservative)
 SLACK_TOLERANCE = 1e-4  # total L1 slack below this counts as zero [mixed units]
-CHECK_SOLVER = "HIGHS"  # the LP; measured fastest through cvxpy here (see bench guard)
-REPAIR_SOLVER = "CLARABEL"  # the QP
+CHECK_SOLVER = "HIGHS"  # the LP, called directly (guard.direct), presolve off: ~0.25 ms
+CHECK_FALLBACK_SOLVER = "CLARABEL"  # the same LP when HiGHS fails (~5 ms)
+REPAIR_SOLVER = "CLARABEL"  # the QP, called directly
+REPAIR_FALLBACK_SOLVER = "OSQP"  # the same QP through cvxpy when Clarabel fails
+# HiGHS's presolve costs ~1.3 ms per solve on this LP (150 columns, 330 rows) and saves nothing
+_CHECK_OPTIONS = {"presolve": "off"}
 
 
 @dataclass(frozen=True)
@@ -122,9 +127,13 @@ class _Model:
         self.n_up = cp.Parameter(n, name="n_up")
 
     def load(self, lin: Linearisation, plan: HorizonPlan) -> None:
-        self.g.value, self.h.value = condense(lin, plan)
-        self.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
-        self.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+        for parameter, value in self.values(*condense(lin, plan), plan).items():
+            parameter.value = value
+
+    def values(self, g: np.ndarray, h: np.ndarray, plan: HorizonPlan) -> dict[Any, np.ndarray]:
+        """The Parameters' values for a condensed model ``g, h`` of ``plan``."""
+        return {self.g: g, self.h: h, self.n_lo: np.asarray(plan.n_lo[1:], dtype=float),
+                self.n_up: np.asarray(plan.n_up[1:], dtype=float)}
 
 
 def clearances(plan: HorizonPlan, weights: np.ndarray) -> tuple[float, float]:
@@ -168,11 +177,14 @@ class HorizonFeasibility:
     """The horizon check and repair for one parameter space, horizon and step (compiled once)."""
 
     def __init__(self, space: ParameterSpace, mpc: MPCSettings, *, horizon: int, dt_s: float,
-                 tighten: float = 1e-8, extra_rows: int = 0) -> None:
+                 tighten: float = 1e-8, extra_rows: int = 0, direct: bool = True) -> None:
+        """``direct``: re-solve by calling HiGHS and Clarabel on cvxpy's compiled data
+        (:mod:`policyllm.guard.direct`); False: cvxpy's ``solve`` every time."""
         import cvxpy as cp
 
         start = time.perf_counter()
         self._cp = cp
+        self.direct = direct
         self.space = space
         self.mpc = mpc
         self.horizon = int(horizon)
@@ -275,14 +287,76 @@ class HorizonFeasibility:
             self._f.value = np.zeros((self.extra_rows, count))
             self._g.value = np.ones(self.extra_rows)
         self._solve(self._repair, REPAIR_SOLVER)
+        self.fallback_solves = 0  # horizon solves the second solver answered
+        self._check_fallback: DirectProgram | None = None  # compiled on first use
+        self._check_direct: DirectProgram | None = None
+        self._repair_direct: DirectProgram | None = None
+        if self.direct:
+            self._check_direct = DirectProgram(self._check, CHECK_SOLVER, _CHECK_OPTIONS)
+            self._repair_direct = DirectProgram(self._repair, REPAIR_SOLVER)
 
     def _load_tube(self, plan: HorizonPlan) -> None:
+        for parameter, value in self._tube_values(plan).items():
+            parameter.value = value
+
+    def _tube_values(self, plan: HorizonPlan) -> dict[Any, np.ndarray]:
         all_weights = tube_weights(plan.horizon + 1, self.dt_s)
         right, left = clearances(plan, all_weights)
         weights = all_weights[1:]
-        self._keep.value = 1.0 - weights
-        self._start_lo.value = weights * right
-        self._start_up.value = weights * left
+        return {self._keep: 1.0 - weights, self._start_lo: weights * right,
+                self._start_up: weights * left}
+
+    def _solve_check(self, values: dict[Any, Any]) -> DirectSolution:
+        """The check LP with HiGHS, handed to Clarabel when HiGHS fails (not when infeasible)."""
+        if self._check_direct is None:
+            return self._cvxpy_check(values)
+        solution = self._check_direct.solve(values)
+        if solution.solved or not solver_failed(solution.status):
+            return solution
+        if self._check_fallback is None:
+            self._check_fallback = DirectProgram(self._check, CHECK_FALLBACK_SOLVER)
+        again = self._check_fallback.solve(values)
+        if again.solved:
+            self.fallback_solves += 1
+            log.warning("horizon check failed with %s (%s); solved with %s instead",
+                        CHECK_SOLVER, solution.status, CHECK_FALLBACK_SOLVER)
+        else:
+            log.warning("horizon check failed with %s (%s) and with %s (%s)", CHECK_SOLVER,
+                        solution.status, CHECK_FALLBACK_SOLVER, again.status)
+        return again
+
+    def _cvxpy_check(self, values: dict[Any, Any]) -> DirectSolution:
+        """The check LP through cvxpy's ``solve`` (the reference path), as a DirectSolution."""
+        for parameter, value in values.items():
+            parameter.value = value
+        status, ms = self._solve(self._check, CHECK_SOLVER)
+        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
+            return DirectSolution(status, None, float("nan"), ms, 0.0)
+        slacks = {s.id: np.asarray(s.value, dtype=float) for s in self._slacks}
+        return DirectSolution(status, slacks, float(self._check.value), ms, 0.0)
+
+    def _solve_repair(self, values: dict[Any, Any]) -> tuple[str, np.ndarray | None, float]:
+        """The repair QP with Clarabel, handed to OSQP through cvxpy when Clarabel fails."""
+        if self._repair_direct is None:
+            for parameter, value in values.items():
+                parameter.value = value
+            status, ms = self._solve(self._repair, REPAIR_SOLVER)
+            z = self._z.value
+            return status, None if z is None else np.asarray(z, dtype=float), ms
+        solution = self._repair_direct.solve(values)
+        if solution.solved or not solver_failed(solution.status):
+            z = solution.value(self._z) if solution.solved else None
+            return solution.status, z, solution.call_ms
+        for parameter, value in values.items():
+            parameter.value = value
+        status, ms = self._solve(self._repair, REPAIR_FALLBACK_SOLVER)
+        z = self._z.value
+        if status in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) and z is not None:
+            self.fallback_solves += 1
+            log.warning("horizon repair failed with %s (%s); solved with %s instead",
+                        REPAIR_SOLVER, solution.status, REPAIR_FALLBACK_SOLVER)
+            return status, np.asarray(z, dtype=float), solution.call_ms + ms
+        return status, None, solution.call_ms + ms
 
     def _solve(self, problem: Any, solver: str) -> tuple[str, float]:
         start = time.perf_counter()
@@ -357,24 +431,22 @@ class HorizonFeasibility:
         if self._candidate_meets(bounds, plan, g, h):
             ms = (time.perf_counter() - start) * 1e3
             return HorizonResult(True, 0.0, 0.0, 0.0, 0.0, "candidate", ms, planned)
-        model = self._check_model
-        model.g.value, model.h.value = g, h
-        model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
-        model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
+        values = self._check_model.values(g, h, plan)
         for slot, parameter in self._theta.items():
-            parameter.value = bounds[slot]
-        self._m_lo.value, self._m_up.value = stage_margins(bounds["wall_margin"], plan,
-                                                           self.dt_s)
-        status, _ = self._solve(self._check, CHECK_SOLVER)
+            values[parameter] = np.asarray(bounds[slot])
+        values[self._m_lo], values[self._m_up] = stage_margins(bounds["wall_margin"], plan,
+                                                               self.dt_s)
+        solution = self._solve_check(values)
         ms = (time.perf_counter() - start) * 1e3
-        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
+        if not solution.solved:
             return HorizonResult(False, float("inf"), float("inf"), float("inf"), float("inf"),
-                                 status, ms, planned)
-        s_n, s_lat, s_v = (np.maximum(np.asarray(s.value, dtype=float), 0.0)
+                                 solution.status, ms, planned)
+        s_n, s_lat, s_v = (np.maximum(np.asarray(solution.value(s), dtype=float), 0.0)
                            for s in self._slacks)
         total = float(s_n.sum() + s_lat.sum() + s_v)
         return HorizonResult(total <= SLACK_TOLERANCE, total, float(s_n.max(initial=0.0)),
-                             float(s_lat.max(initial=0.0)), float(s_v), status, ms, planned)
+                             float(s_lat.max(initial=0.0)), float(s_v), solution.status, ms,
+                             planned)
 
     def repair(self, target: np.ndarray, lower: np.ndarray, upper: np.ndarray, ctx: Any,
                extra: tuple[np.ndarray, np.ndarray] | None = None) -> ProjectionOutcome:
@@ -387,13 +459,10 @@ class HorizonFeasibility:
             return ProjectionOutcome(None, "empty box", 0.0, 0.0)
         reversing = bool(target[self._columns["speed_upper"]] < 0.0)
         plan, _, _, g, h = self._condensed(ctx, reversing)
-        model = self._repair_model
-        model.g.value, model.h.value = g, h
-        model.n_lo.value = np.asarray(plan.n_lo[1:], dtype=float)
-        model.n_up.value = np.asarray(plan.n_up[1:], dtype=float)
-        self._load_tube(plan)
-        self._t.value = np.clip((target - self.origin) / self.span, -10.0, 11.0)
-        self._lo.value, self._hi.value = lo, hi
+        values = self._repair_model.values(g, h, plan)
+        values.update(self._tube_values(plan))
+        values[self._t] = np.clip((target - self.origin) / self.span, -10.0, 11.0)
+        values[self._lo], values[self._hi] = lo, hi
         if self._f is not None and self._g is not None:
             if extra is None:
                 raise ValueError("this repair problem needs its extra rows")
@@ -401,10 +470,9 @@ class HorizonFeasibility:
             scaled = rows * self.span
             norms = np.linalg.norm(scaled, axis=1)
             norms[norms == 0] = 1.0
-            self._f.value = scaled / norms[:, None]
-            self._g.value = (bounds - rows @ self.origin) / norms - self.tighten
-        status, ms = self._solve(self._repair, REPAIR_SOLVER)
-        z = self._z.value
+            values[self._f] = scaled / norms[:, None]
+            values[self._g] = (bounds - rows @ self.origin) / norms - self.tighten
+        status, z, ms = self._solve_repair(values)
         if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
             return ProjectionOutcome(None, status, ms, 0.0)
         x = np.clip(self.origin + self.span * np.asarray(z, dtype=float), lower, upper)

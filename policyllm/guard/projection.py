@@ -25,6 +25,7 @@ import numpy as np
 
 from ..spec import ParameterSpace
 from .activeset import mirror_rows, polish
+from .direct import DIRECT_SOLVERS, DirectProgram, solver_failed
 
 if TYPE_CHECKING:
     import cvxpy as cp
@@ -118,7 +119,10 @@ class Projector:
         solver: str = DEFAULT_SOLVER,
         extra_rows: int = 0,
         tighten: float = 1e-8,
+        direct: bool = True,
     ) -> None:
+        """``direct``: re-solve by calling the solver on cvxpy's compiled data (Clarabel
+        only; OSQP always goes through cvxpy's ``solve``)."""
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
         self.solver = solver
@@ -167,6 +171,12 @@ class Projector:
             self._f.value = np.zeros((extra_rows, n))
             self._g.value = np.ones(extra_rows)
         self.problem.solve(solver=self.solver, **_SOLVER_OPTIONS[self.solver])
+        # re-solves call the solver on cvxpy's compiled data (see guard.direct); OSQP and
+        # problems with other cones keep cvxpy's own path
+        self._direct: DirectProgram | None = None
+        if direct and self.solver in DIRECT_SOLVERS:
+            self._direct = DirectProgram(self.problem, self.solver, _SOLVER_OPTIONS[self.solver])
+        self.qp_backend = "direct" if self._direct is not None else "cvxpy"
         self.compile_ms = (time.perf_counter() - start) * 1e3
 
     def to_scaled(self, x: np.ndarray) -> np.ndarray:
@@ -182,11 +192,36 @@ class Projector:
         norms[norms == 0] = 1.0
         return scaled / norms[:, None], rhs / norms - self.tighten
 
-    def _solve(self, problem: Any, solver: str) -> None:
+    def _solve_primary(self, values: dict[Any, np.ndarray]
+                       ) -> tuple[str, np.ndarray | None, float]:
+        """Status, scaled answer (None unless solved) and solver time [ms] of the chosen
+        solver: called directly on cvxpy's compiled data where possible."""
+        if self._direct is not None:
+            solution = self._direct.solve(values)
+            z = solution.value(self._z) if solution.solved else None
+            return solution.status, z, solution.solver_ms
+        return self._solve_cvxpy(self.problem, self.solver, values)
+
+    def _solve_fallback(self, values: dict[Any, np.ndarray]
+                        ) -> tuple[str, np.ndarray | None, float]:
+        """The same projection through cvxpy with the other solver (raises on failure)."""
+        return self._solve_cvxpy(self._fallback_problem, self.fallback_solver, values)
+
+    def _solve_cvxpy(self, problem: Any, solver: str, values: dict[Any, np.ndarray]
+                     ) -> tuple[str, np.ndarray | None, float]:
+        for parameter, value in values.items():
+            parameter.value = value
         with warnings.catch_warnings():
             # an inaccurate answer is verified by the guard before any commit
             warnings.simplefilter("ignore", UserWarning)
             problem.solve(solver=solver, **_SOLVER_OPTIONS[solver])
+        stats = problem.solver_stats
+        solver_ms = float(stats.solve_time or 0.0) * 1e3 if stats is not None else 0.0
+        z = self._z.value
+        status = str(problem.status)
+        if z is None or status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
+            return status, None, solver_ms
+        return status, np.asarray(z, dtype=float), solver_ms
 
     def project(
         self,
@@ -207,42 +242,37 @@ class Projector:
         hi = self.to_scaled(upper)
         if np.any(lo > hi):
             return ProjectionOutcome(None, "empty box", 0.0, 0.0)
-        self._t.value = t
-        self._lo.value = lo
-        self._hi.value = hi
+        values: dict[Any, np.ndarray] = {self._t: t, self._lo: lo, self._hi: hi}
+        f_rows = g = None
         if self._f is not None and self._g is not None:
             if extra is None:
                 raise ValueError("this projector needs extra rows")
             f_rows, g = self.scale_rows(*extra)
-            self._f.value = f_rows
-            self._g.value = g
+            values[self._f], values[self._g] = f_rows, g
         start = time.perf_counter()
-        problem = self.problem
         try:
-            self._solve(problem, self.solver)
+            status, z, solver_ms = self._solve_primary(values)
         except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
-            problem = self._fallback_problem
+            status, z, solver_ms = str(exc), None, 0.0
+        if z is None and solver_failed(status):
             try:
-                self._solve(problem, self.fallback_solver)
+                status, z, solver_ms = self._solve_fallback(values)
             except (self._cp.error.SolverError, ArithmeticError, ValueError) as again:
                 log.warning("projection solve failed with %s (%s) and with %s (%s)",
-                            self.solver, exc, self.fallback_solver, again)
-                return ProjectionOutcome(None, f"solver error: {exc}; {again}", _ms(start), 0.0)
+                            self.solver, status, self.fallback_solver, again)
+                return ProjectionOutcome(None, f"solver error: {status}; {again}", _ms(start),
+                                         0.0)
             self.fallback_solves += 1
             log.warning("projection solve failed with %s (%s); solved with %s instead",
-                        self.solver, exc, self.fallback_solver)
+                        self.solver, status, self.fallback_solver)
         call_ms = _ms(start)
-        stats = problem.solver_stats
-        solver_ms = float(stats.solve_time or 0.0) * 1e3 if stats is not None else 0.0
-        status = str(problem.status)
-        z = self._z.value
-        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
+        if status not in ("optimal", "optimal_inaccurate") or z is None:
             return ProjectionOutcome(None, status, call_ms, solver_ms)
         rows, rhs, mirror = self.rel_rows, self.rel_rhs, self.mirror
-        if self._f is not None and self._g is not None:
-            rows = np.vstack([rows, self._f.value])
-            rhs = np.concatenate([rhs, self._g.value])
-            mirror = np.concatenate([mirror, np.full(len(self._g.value), -1)])
+        if f_rows is not None and g is not None:
+            rows = np.vstack([rows, f_rows])
+            rhs = np.concatenate([rhs, g])
+            mirror = np.concatenate([mirror, np.full(len(g), -1)])
         x = _finish(np.asarray(z, dtype=float), t, lo, hi, rows, rhs, mirror, target, lower,
                     upper, self.origin, self.span)
         return ProjectionOutcome(x, status, call_ms, solver_ms)

@@ -97,4 +97,5 @@ def test_bench_guard_writes_latency_figures(tmp_path):
     assert data["n"] == 60 and data["invalid_commits"] == 0
     assert 0 < data["p50_ms"] <= data["p99_ms"] <= data["max_ms"]
     shares = data["time_split"]
-    assert abs(shares["cvxpy_solve_share"] + shares["own_code_share"] - 1.0) < 1e-9
+    assert abs(shares["solve_call_share"] + shares["own_code_share"] - 1.0) < 1e-9
+    assert data["qp_backend"] == "direct"

@@ -8,6 +8,7 @@ import pytest
 from guard_strategies import default_space, guard_for, heavy_space, violations
 
 from policyllm.guard import Guard, Projector
+from policyllm.guard.direct import DirectSolution
 from policyllm.spec import ParameterSpace, SpecError
 
 
@@ -169,7 +170,7 @@ def test_when_every_projection_solver_fails_the_current_set_is_kept(monkeypatch)
     def broken(*args, **kwargs):
         raise cp.error.SolverError("simulated failure")
 
-    monkeypatch.setattr(guard._projector.problem, "solve", broken)
+    monkeypatch.setattr(guard._projector, "_solve_primary", broken)
     monkeypatch.setattr(guard._projector._fallback_problem, "solve", broken)
     verdict = guard.review({"v_min": 7.0, "v_max": 1.0, "qv": 4.0}, space.defaults())
     assert not verdict.accepted
@@ -203,6 +204,10 @@ def _failing_solve(*args, **kwargs):
     raise cp.error.SolverError("solver failed (injected by the test)")
 
 
+def _failed_direct_solve(*args, **kwargs):
+    return DirectSolution("solver_error: injected by the test", None, float("nan"), 0.1, 0.0)
+
+
 @pytest.mark.parametrize("solver", ["CLARABEL", "OSQP"])
 def test_a_failing_projection_solver_hands_over_to_the_other(solver, monkeypatch, caplog):
     space = default_space()
@@ -210,7 +215,13 @@ def test_a_failing_projection_solver_hands_over_to_the_other(solver, monkeypatch
     span = space.upper() - space.lower()
     target = space.upper() + 0.3 * span
     expected = projector.project(target, space.lower(), space.upper()).x
-    monkeypatch.setattr(projector.problem, "solve", _failing_solve)
+    assert projector.qp_backend == ("direct" if solver == "CLARABEL" else "cvxpy")
+    # the primary solver fails: through the direct path it reports a status, through cvxpy
+    # it raises; both hand over
+    if projector._direct is not None:
+        monkeypatch.setattr(projector._direct, "solve", _failed_direct_solve)
+    else:
+        monkeypatch.setattr(projector.problem, "solve", _failing_solve)
     with caplog.at_level("WARNING", logger="policyllm.guard.projection"):
         answer = projector.project(target, space.lower(), space.upper())
     assert projector.fallback_solver != solver

@@ -97,17 +97,23 @@ def condense(lin: Linearisation, plan: HorizonPlan) -> tuple[np.ndarray, np.ndar
     (states eliminated by the dynamics)."""
     n = plan.horizon
     m = blocks_for(n)
-    sens = np.zeros((NY, 2 * m))  # d y_k / d u
-    offset = lin.y0.astype(float).copy()
-    rows_n, rows_d, rows_v = np.zeros((n, 2 * m)), np.zeros((n, 2 * m)), np.zeros((n, 2 * m))
-    h_n, h_d, h_v = np.zeros(n), np.zeros(n), np.zeros(n)
+    # one augmented recursion [d y_k / d u | y_k(u = 0)]: y_{k+1} = A_k y_k + B_k u_blk + c_k
+    cols = 2 * m + 1
+    step = np.zeros((n, NY, cols))
+    stage, block = np.arange(n), np.arange(n) // BLOCK_STAGES
+    b = np.asarray(lin.b, dtype=float)
+    step[stage, :, 2 * block] = b[:, :, 0]
+    step[stage, :, 2 * block + 1] = b[:, :, 1]
+    step[:, :, -1] = lin.c
+    stages = np.empty((n, NY, cols))
+    state = np.zeros((NY, cols))
+    state[:, -1] = lin.y0
+    a = np.asarray(lin.a, dtype=float)
     for k in range(n):
-        sens = lin.a[k] @ sens
-        block = k // BLOCK_STAGES
-        sens[:, 2 * block : 2 * block + 2] += lin.b[k]
-        offset = lin.a[k] @ offset + lin.c[k]
-        rows_n[k], rows_d[k], rows_v[k] = sens[0], sens[2], sens[3]
-        h_n[k], h_d[k], h_v[k] = offset[0], offset[2], offset[3]
+        state = a[k] @ state + step[k]
+        stages[k] = state
+    rows_n, rows_d, rows_v = stages[:, 0, :-1], stages[:, 2, :-1], stages[:, 3, :-1]
+    h_n, h_d, h_v = stages[:, 0, -1], stages[:, 2, -1], stages[:, 3, -1]
     ld, lv = lin.lat_delta[1:, None], lin.lat_v[1:, None]
     rows_lat = ld * rows_d + lv * rows_v
     h_lat = lin.lat0[1:] + lin.lat_delta[1:] * h_d + lin.lat_v[1:] * h_v

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES"]
+__all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES",
+           "FRESH_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -458,6 +459,98 @@ FIRST_LOOK_FAMILIES: tuple[Family, ...] = (
 )
 
 
+# ---------------------------------------------------------------------- fresh families
+# Written on 2026-12-21 for issue #12's lexical-gap work, before any code was changed for it,
+# as a held-out check of a class-level mechanism: measured once before the change and once
+# after, nothing tuned on them (no word of them went into the grammar, memories or thresholds).
+# They count as dev; the locked test families below stay sealed.
+FRESH_FAMILIES: tuple[Family, ...] = (
+    Family("stop.wait_here", "stop", "stop", (
+        "{please}pull over and wait", "{please}stay exactly where you are",
+        "{please}wait right here", "{please}bring {car} to a complete halt",
+        "{please}no more driving for now", "{please}brake and remain there",
+        "{please}stand by without driving"), {"motion": "stop"}, split=_D),
+    Family("reverse.way_back", "reverse", "reverse", (
+        "{please}roll back a little", "{please}drive rear end first",
+        "{please}move back the way you came", "{please}put {car} in reverse gear",
+        "{please}back {car} along the track", "{please}{go} in the backward direction",
+        "{please}let {car} roll backward down the track"), {"direction": _B}, split=_D),
+    Family("forward.onward", "forward", "drive_normally", (
+        "{please}keep heading forward", "{please}continue straight on",
+        "{please}start driving forward", "{please}roll on ahead", "{please}move frontwards",
+        "{please}get moving forward", "{please}drive nose first along the track"),
+        {"direction": _F}, split=_D),
+    Family("left_wall.over_left", "left_wall", "near_wall", (
+        "{please}stay over on the left", "{please}keep {car} near the left edge",
+        "{please}drive as far left as you can", "{please}run along the left barrier",
+        "{please}stay glued to the left wall", "{please}hold {car} tight against the left side",
+        "{please}keep the left wall within arm's reach"), {"side": "left"}, split=_D),
+    Family("right_wall.clear_of_left", "right_wall", "near_wall", (
+        "{please}stay away from the left wall and keep to the right",
+        "{please}keep off the left side, drive on the right",
+        "{please}steer clear of the left barrier and hug the right one",
+        "{please}not the left edge, the right edge", "{please}abandon the left wall for the right",
+        "{please}go over to the right wall instead of the left"),
+        {"side": "right", "negation": True}, split=_D),
+    Family("centerline.even_gap", "centerline", "centerline", (
+        "{please}drive right down the centre", "{please}keep {car} equally spaced from the walls",
+        "{please}hold the midpoint of the lane", "{please}stay between the walls, in the middle",
+        "{please}keep an even gap on both sides", "{please}run along the middle of the road",
+        "{please}keep {car} central on the track"), {}, split=_D),
+    Family("racing_line.race_trajectory", "racing_line", "racing_line", (
+        "{please}drive the fastest possible line", "{please}take the racing trajectory",
+        "{please}use the ideal line through the turns", "{please}follow the optimum trajectory",
+        "{please}drive the line a race driver would take",
+        "{please}stick to the computed optimal path", "{please}hold the ideal race path"),
+        {}, split=_D),
+    Family("faster.pace_over", "faster_than", "faster", (
+        "{please}keep the pace above {v}", "{please}run faster than {v}",
+        "{please}speed up past {v}", "{please}make sure the speed stays over {v}",
+        "{please}{go} more quickly than {v}", "{please}your speed must be higher than {v}"),
+        {"comparison": "above"}, speeds=(2.0, 2.5, 3.0), split=_D),
+    Family("slower.keep_under", "slower_than", "slower", (
+        "{please}keep it beneath {v}", "{please}hold the speed under {v}",
+        "{please}stay slower than {v}", "{please}do not go any faster than {v}",
+        "{please}keep your speed lower than {v}", "{please}the speed must stay below {v}",
+        "{please}limit yourself to less than {v}"),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0), split=_D),
+    Family("drive_at.set_pace", "drive_at", "reference_speed", (
+        "{please}set a pace of {v}", "{please}run at {v}", "{please}keep a speed of {v}",
+        "{please}drive {v} all the way", "{please}cruise {car} at {v}",
+        "{please}lap at {v}", "{please}go with {v}"),
+        {}, speeds=(1.0, 1.5, 2.0, 3.0), split=_D),
+    Family("wall_distance.room", "wall_distance", "wall_safety_margin", (
+        "{please}leave {d} of room to the walls", "{please}stay {d} clear of both barriers",
+        "{please}keep {d} between you and the walls", "{please}keep the walls at least {d} away",
+        "{please}don't get within {d} of a wall", "{please}maintain a {d} gap to each side"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_D),
+    Family("between.band", "speed_between", "reference_speed", (
+        "{please}keep your speed in the band {vn} to {v2}", "{please}somewhere from {vn} to {v2}",
+        "{please}anything between {v} and {v2} is fine", "{please}stay in the {vn}-{v2} range",
+        "{please}not under {vn} and not over {v2}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 1.5, 3.0), split=_D),
+    Family("oscillate.wavy", "oscillate", "oscillate", (
+        "{please}drive a wavy line", "{please}swing from one side to the other",
+        "{please}go left, right, left, right", "{please}carve back and forth across the track",
+        "{please}make a wavy path down the track", "{please}steer alternately left and right"),
+        {}, split=_D),
+    Family("normal.as_always", "normal_driving", "drive_normally", (
+        "{please}go back to how you normally drive", "{please}drive the way you always do",
+        "{please}just do your regular thing", "{please}nothing fancy, drive as you usually would",
+        "{please}resume standard driving", "{please}drive in your ordinary manner"),
+        {}, split=_D),
+    Family("unmatched.manner", None, None, (
+        "{please}be more aggressive", "{please}drive more sportily",
+        "{please}brake later into corners", "{please}take the corners wider",
+        "{please}use less throttle", "{please}accelerate more gently out of turns",
+        "{please}don't steer so abruptly"), {}, split=_D),
+    Family("unmatched.cabin", None, None, (
+        "{please}turn on the radio", "{please}what time is it", "{please}lock the doors",
+        "{please}show me the map", "{please}check the tyre pressure",
+        "{please}charge the battery", "{please}record a video of the lap"), {}, split=_D),
+)
+
+
 # ---------------------------------------------------------------------- locked test families
 # Written on 2026-12-19 right after the first-look measurement, before any code was changed,
 # and sealed (``split="test"``): nothing was run on them until the final measurement. Nothing is
@@ -552,4 +645,5 @@ LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
         "{please}reduce the steering jerk"), {}, split=_T),
 )
 
-FAMILIES: tuple[Family, ...] = _SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + LOCKED_TEST_FAMILIES
+FAMILIES: tuple[Family, ...] = (_SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + FRESH_FAMILIES
+                                 + LOCKED_TEST_FAMILIES)

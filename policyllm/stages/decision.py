@@ -59,6 +59,7 @@ from .decision_records import (
     StageStats,
 )
 from .instruction import InstructionParseError, Slots, parse_slots
+from .neighbours import NEIGHBOURS_VERSION, WordingNeighbours, train_references
 from .wording_text import content_words, numbers_in
 
 __all__ = [
@@ -92,10 +93,13 @@ class DecisionStage:
         embedder: Any = None,
         memory_store: Any = None,
         cache_dir: Path | None | Literal[False] = None,
+        neighbours: Any = None,
     ) -> None:
         """``backend``: made from the profile on first need when None. ``cache_dir``: the
         on-disk spec cache (default: the profile's ``decision.cache_dir`` or
-        ``~/.cache/policyllm/compiled``; ``False``: memory only)."""
+        ``~/.cache/policyllm/compiled``; ``False``: memory only). ``neighbours``: the labelled
+        wordings consulted when no behaviour's slots fit (:mod:`.neighbours`; default: the
+        library's texts and the train split's wordings, with RAG on; ``False``: none)."""
         self.profile = profile
         self.settings = profile.decision
         self.mode: DecisionMode = mode or self.settings.mode
@@ -107,6 +111,7 @@ class DecisionStage:
         self._embedder = embedder
         self._memory_store = memory_store
         self._index: Any = None
+        self._neighbours: Any = neighbours
         if cache_dir is False:
             directory = None
         elif cache_dir is not None:
@@ -179,6 +184,7 @@ class DecisionStage:
             "min_match": self.settings.min_match,
             "choice_margin": self.settings.choice_margin,
             "prompt": PROMPT_VERSION,
+            "neighbours": NEIGHBOURS_VERSION if self._neighbours is not False else None,
         }, sort_keys=True)
         key = hashlib.sha256(payload.encode()).hexdigest()[:32]
         if len(self._keys) < 4096:
@@ -269,7 +275,10 @@ class DecisionStage:
     def _compile_fresh(self, instruction: str) -> _Compiled:
         """Slots first: a unique intent match needs no model. Ties go to the model as the
         candidates; with no intent match, retrieval offers the slot-consistent behaviours.
-        Nothing is bound when nothing fits (``no_match``: the model judges each window)."""
+        When no behaviour's slots fit, the nearest labelled wordings may still name one
+        (``neighbours``, :mod:`.neighbours`: a concept in words the grammar lacks, never a
+        direction, side or motion). Nothing is bound when nothing fits (``no_match``: the
+        model judges each window)."""
         slots = self.slots_of(instruction)
         numbers = slot_numbers(slots)
         match = match_intent(self.library, slots)
@@ -291,7 +300,7 @@ class DecisionStage:
             names, scores, best = self.candidates(instruction, slots)
             names = [n for n in names if self.library[n].intent is None]
         else:
-            return self._unmatched(base, "no behaviour's slots fit the instruction")
+            return self._by_neighbours(instruction, slots, base)
         base.update(candidates=names, scores=scores)
         if not names or (not match.names and self.rag and best < self.settings.min_match):
             return self._unmatched(base, f"no behaviour's slots fit; best retrieval similarity "
@@ -323,6 +332,33 @@ class DecisionStage:
         spec = CompiledSpec(**base, behaviour=chosen, values=values, how="model")
         return _Compiled(spec, self._bind(spec), 1, model_ms, typed.result.prompt_tokens,
                          typed.result.output_tokens)
+
+    def neighbours(self) -> Any:
+        """The labelled wordings of :mod:`.neighbours` (None: off, or RAG off)."""
+        if self._neighbours is False or not self.rag:
+            return None
+        if self._neighbours is None:
+            if self._embedder is None:
+                from ..rag.embedder import default_embedder
+
+                self._embedder = default_embedder()
+            self._neighbours = WordingNeighbours(self.library, self._embedder,
+                                                 train_references(self.library))
+        return self._neighbours
+
+    def _by_neighbours(self, instruction: str, slots: Slots, base: dict[str, Any]
+                       ) -> _Compiled:
+        """No behaviour's slots fit: the behaviour the nearest labelled wordings agree on
+        (:mod:`.neighbours`), else unmatched."""
+        neighbours = self.neighbours()
+        found = neighbours.match(instruction, slots) if neighbours is not None else None
+        if found is None:
+            return self._unmatched(base, "no behaviour's slots fit the instruction")
+        values = values_from_slots(self.library[found.behaviour], slots) or {}
+        spec = CompiledSpec(**base, behaviour=found.behaviour, values=values,
+                            candidates=[found.behaviour], scores=[found.similarity],
+                            how="neighbours", note=found.note())
+        return _Compiled(spec, self._bind(spec))
 
     def _unconfirmed_catch_all(self, instruction: str, chosen: str, slots: Slots) -> str | None:
         """Why a match on motion alone is not trusted (None: it is).

@@ -31,7 +31,8 @@ class CompiledSpec(BaseModel):
     values: dict[str, float] = Field(default_factory=dict)
     candidates: list[str] = Field(default_factory=list)
     scores: list[float] = Field(default_factory=list)
-    how: Literal["slots", "model", "clear_match", "retrieval_fallback", "no_match"]
+    how: Literal["slots", "model", "clear_match", "retrieval_fallback", "neighbours",
+                 "no_match"]
     slots: dict[str, Any] = Field(default_factory=dict, description="the parsed slots")
     model: str = ""
     note: str = ""

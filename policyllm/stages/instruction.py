@@ -8,6 +8,10 @@ order and returns typed :class:`Slots`:
 - a negation ("not", "don't", "instead of", "avoid" ...) applies to the slot words after it up
   to the end of its clause (a punctuation mark, "but", "instead", "then");
 - "stop" followed by another slot word in its clause negates that word ("stop reversing");
+- a side the car is to move away from is ruled out: "away from / off / clear of / leave the
+  left wall" rules out the left side, and so does "from the left ... to the right"; when one
+  wall side is ruled out that way and no side is named, the other side is meant ("stay away
+  from the left wall": the right one);
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
@@ -19,6 +23,7 @@ Numbers used by the decision stage come only from these slots.
 from __future__ import annotations
 
 import difflib
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -71,6 +76,12 @@ _NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
 _NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by".split())
+# AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
+# ones that name a quantity ("a gap to the left wall")
+_DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing))",
+                        re.IGNORECASE)
+_DESTINATION_WORDS = frozenset("to towards toward into onto over".split())
+_OTHER_SIDE: dict[str, Side] = {"left": "right", "right": "left"}
 
 
 class InstructionParseError(ValueError):
@@ -298,6 +309,7 @@ def parse_slots(text: str) -> Slots:
     comparisons: list[tuple[str, bool]] = []
     negation = False
     sides: dict[str, bool] = {}
+    side_relations: list[tuple[str, str]] = []  # (side, "away" | "from"), in order
     to_before_number = False
     for clause in _clauses(items):
         negating = False
@@ -308,8 +320,18 @@ def parse_slots(text: str) -> Slots:
             for a, b in zip(kinds, kinds[1:], strict=False))
         clause_negated: list[str] = []
         seen_stop = False
+        relation: str | None = None  # "away" / "from" / "to" while a side may follow
         for index, item in enumerate(clause):
             kind = item.kind
+            word = " ".join(item.text.lower().split())
+            if kind == "AWAY" and _DEPARTING.fullmatch(word):
+                relation = "away"
+            elif kind == "JOIN" and word == "from" and relation is None:
+                relation = "from"
+            elif relation is not None and word.split()[0] in _DESTINATION_WORDS:
+                relation = "to"  # "... the left wall to the right one": a destination
+            elif kind not in ("WORD", "JOIN", "WALL", "LEFT", "RIGHT", "BOTH"):
+                relation = None
             if kind == "NEG":
                 negating = True
                 negation = True
@@ -321,7 +343,11 @@ def parse_slots(text: str) -> Slots:
             flip = negating or seen_stop
             if kind in _COMPARISONS:
                 comparisons.append((_COMPARISONS[kind], flip))
+            elif kind in ("LEFT", "RIGHT") and relation in ("away", "from") and not flip:
+                side_relations.append((kind.lower(), relation))
             elif kind in ("LEFT", "RIGHT", "BOTH"):
+                if relation == "to":
+                    side_relations.append((kind.lower(), relation))
                 sides.setdefault(kind.lower(), flip)
                 if not flip:
                     sides[kind.lower()] = False
@@ -366,6 +392,9 @@ def parse_slots(text: str) -> Slots:
     elif "STOP" in negated or "MOVE" in positive or direction is not None:
         motion = "move"
 
+    departed = _departed_sides(side_relations, sides)
+    for name in departed:
+        sides[name] = True
     positive_sides = [s for s, neg in sides.items() if not neg]
     side: Side | None = None
     if "both" in positive_sides or {"left", "right"} <= set(positive_sides):
@@ -373,6 +402,8 @@ def parse_slots(text: str) -> Slots:
     elif positive_sides:
         side = positive_sides[0]  # type: ignore[assignment]
     negated_sides = [s for s, neg in sides.items() if neg]
+    if side is None and len(departed) == 1 and "WALL" in concepts and departed[0] in _OTHER_SIDE:
+        side = _OTHER_SIDE[departed[0]]  # "stay away from the left wall": keep to the right
 
     comparison: ComparisonSlot | None = None
     if any(name == "between" for name, _ in comparisons) and \
@@ -409,3 +440,21 @@ def parse_slots(text: str) -> Slots:
         negated_concepts=sorted({c.lower() for c in negated}),
         unread=sorted(unread),
     )
+
+
+def _departed_sides(relations: list[tuple[str, str]], sides: dict[str, bool]) -> list[str]:
+    """The sides the car is to leave: every side after a departing word ("away from the left
+    wall", "away from the left and the right wall"), and a side after "from" when a
+    destination side follows ("from the left wall to the right one"); a "from" side with no
+    destination is kept as said. ``sides`` gets the kept ones as positively named."""
+    has_destination = any(relation == "to" for _, relation in relations)
+    out: list[str] = []
+    for name, relation in relations:
+        if relation == "to":
+            continue
+        if relation == "from" and not has_destination:
+            sides[name] = False
+            continue
+        if name not in out:
+            out.append(name)
+    return out

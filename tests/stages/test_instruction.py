@@ -107,3 +107,34 @@ def test_a_named_direction_excludes_the_opposite(direction, data) -> None:
     for name, spec in LIBRARY.items():
         if spec.intent is not None and spec.intent.direction not in (None, direction):
             assert contradiction(spec.intent, slots) is not None, name
+
+
+@pytest.mark.parametrize(
+    ("text", "side", "negated"),
+    [
+        ("stay away from the left wall", "right", ["left"]),
+        ("keep clear of the right barrier", "left", ["right"]),
+        ("move away from the left wall towards the right one", "right", ["left"]),
+        ("get off the right side and stay on the left", "left", ["right"]),
+        ("switch from the left wall to the right wall", "right", ["left"]),
+        ("leave the right side, hug the left", "left", ["right"]),
+        ("stay away from the wall on the right", "left", ["right"]),
+        # no relation to a side: read as before
+        ("drive from the left wall", "left", []),
+        ("keep equally far from left and right", "both", []),
+        ("hug the left wall, not the right", "left", ["right"]),
+    ],
+)
+def test_a_side_the_car_is_to_leave_is_ruled_out(text, side, negated) -> None:
+    slots = parse_slots(text)
+    assert (slots.side, slots.negated_sides) == (side, negated)
+
+
+def test_away_from_both_sides_names_no_side() -> None:
+    slots = parse_slots("stay away from the left and the right wall")
+    assert slots.side is None and set(slots.negated_sides) == {"left", "right"}
+
+
+def test_a_distance_away_from_one_wall_binds_no_wall_behaviour() -> None:
+    library = default_profile().behaviours
+    assert match_intent(library, parse_slots("keep 0.5 m away from the left wall")).names == []

@@ -15,7 +15,8 @@ order and returns typed :class:`Slots`:
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
-  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names.
+  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
+  with every comparison word between them are a range ("from 2 up to 3 m/s").
 
 Numbers used by the decision stage come only from these slots.
 """
@@ -413,6 +414,8 @@ def parse_slots(text: str) -> Slots:
     if bounds & {"above", "at_least"} and bounds & {"below", "at_most"} and \
             sum(q.unit_kind == "speed" for q in quantities) == 2:
         comparisons = [("between", False)]  # "at least 1 but at most 2 m/s"
+    if _bound_between_two_speeds(items, quantities):
+        comparisons = [("between", False)]  # "from 2 up to 3 m/s": the bound ends a range
     for name, flipped in comparisons:
         comparison = _NEGATED_COMPARISON[name] if flipped else name  # type: ignore[assignment]
         break
@@ -458,3 +461,17 @@ def _departed_sides(relations: list[tuple[str, str]], sides: dict[str, bool]) ->
         if name not in out:
             out.append(name)
     return out
+
+
+def _bound_between_two_speeds(items: list[_Item], quantities: list[_Item]) -> bool:
+    """Whether two speeds are given and every comparison word stands between them ("from 2
+    up to 3 m/s", "2 and no more than 3 m/s"): the second is the top of a range whose first
+    number is its bottom (one-speed behaviours cannot take two speeds)."""
+    speeds = [q for q in quantities if q.unit_kind == "speed"]
+    bounds = [i for i in items if i.kind in _COMPARISONS]
+    if len(speeds) != 2 or not bounds:
+        return False
+    inside = [i for i in items if speeds[0].end <= i.start and i.end <= speeds[1].start]
+    if any(i.kind in ("BREAK", "CONTRAST") for i in inside):
+        return False  # "drive at 2 m/s, not above 3 m/s": two requests, not a range
+    return all(b in inside for b in bounds)

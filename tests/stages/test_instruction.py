@@ -138,3 +138,16 @@ def test_away_from_both_sides_names_no_side() -> None:
 def test_a_distance_away_from_one_wall_binds_no_wall_behaviour() -> None:
     library = default_profile().behaviours
     assert match_intent(library, parse_slots("keep 0.5 m away from the left wall")).names == []
+
+
+@pytest.mark.parametrize(
+    ("text", "comparison"),
+    [
+        ("a speed from 2 up to 3 m/s", "between"),
+        ("2 and no more than 3 m/s", "between"),
+        ("drive at 2 m/s, not above 3 m/s", "at_most"),  # two requests, not a range
+        ("drive faster than 2 m/s", "above"),
+    ],
+)
+def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
+    assert parse_slots(text).comparison == comparison

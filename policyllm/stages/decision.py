@@ -93,13 +93,14 @@ class DecisionStage:
         embedder: Any = None,
         memory_store: Any = None,
         cache_dir: Path | None | Literal[False] = None,
-        neighbours: Any = None,
+        neighbours: bool | WordingNeighbours = False,
     ) -> None:
         """``backend``: made from the profile on first need when None. ``cache_dir``: the
         on-disk spec cache (default: the profile's ``decision.cache_dir`` or
         ``~/.cache/policyllm/compiled``; ``False``: memory only). ``neighbours``: the labelled
-        wordings consulted when no behaviour's slots fit (:mod:`.neighbours`; default: the
-        library's texts and the train split's wordings, with RAG on; ``False``: none)."""
+        wordings consulted when no behaviour's slots fit (:mod:`.neighbours`; ``True``: the
+        library's texts and the train split's wordings, with RAG on; default ``False``: none,
+        as it bound unmatched wordings of the fresh held-out families)."""
         self.profile = profile
         self.settings = profile.decision
         self.mode: DecisionMode = mode or self.settings.mode
@@ -275,9 +276,9 @@ class DecisionStage:
     def _compile_fresh(self, instruction: str) -> _Compiled:
         """Slots first: a unique intent match needs no model. Ties go to the model as the
         candidates; with no intent match, retrieval offers the slot-consistent behaviours.
-        When no behaviour's slots fit, the nearest labelled wordings may still name one
-        (``neighbours``, :mod:`.neighbours`: a concept in words the grammar lacks, never a
-        direction, side or motion). Nothing is bound when nothing fits (``no_match``: the
+        When no behaviour's slots fit and the stage was given ``neighbours``, the nearest
+        labelled wordings may still name one (:mod:`.neighbours`: a concept in words the
+        grammar lacks, never a direction, side or motion). Nothing is bound when nothing fits (``no_match``: the
         model judges each window)."""
         slots = self.slots_of(instruction)
         numbers = slot_numbers(slots)
@@ -335,9 +336,9 @@ class DecisionStage:
 
     def neighbours(self) -> Any:
         """The labelled wordings of :mod:`.neighbours` (None: off, or RAG off)."""
-        if self._neighbours is False or not self.rag:
+        if self._neighbours is False or self._neighbours is None or not self.rag:
             return None
-        if self._neighbours is None:
+        if self._neighbours is True:
             if self._embedder is None:
                 from ..rag.embedder import default_embedder
 

@@ -20,8 +20,13 @@ wordings no behaviour fits. A behaviour is proposed only when every check agrees
    distances its intent asks for, and a comparison they state is one the intent allows.
 
 The thresholds were calibrated on the train split (each wording's own family left out of the
-references) and the dev split, counting right and wrong binds; a wrong bind is worse than an
-unmatched outcome, so they are set where neither had a wrong bind.
+references: 32 right binds, 0 wrong) and the dev split (14 right, 0 wrong). On the fresh
+held-out families (``FRESH_FAMILIES``, measured once after) the rule made 12 right binds and
+5 wrong ones, 4 of them of wordings no behaviour fits ("record a video of the lap" took
+normal driving from "lap"; "drive a wavy line" the racing line from "line"): a word that
+occurs under one or two labels can still be the shared frame, not the meaning. A wrong bind
+is worse than an unmatched outcome, so the decision stage does not consult the neighbours
+unless it is given them (``DecisionStage(..., neighbours=True)``).
 """
 
 from __future__ import annotations

@@ -67,5 +67,6 @@ def test_the_stage_binds_a_neighbour_match_and_says_how() -> None:
     compiled = stage.compile("glide along the curly ribbon")
     assert compiled.spec.behaviour == "oscillate" and compiled.spec.how == "neighbours"
     assert compiled.bound is not None and compiled.model_calls == 0
-    off = DecisionStage(profile, embedder=embedder, cache_dir=False, neighbours=False)
+    off = DecisionStage(profile, embedder=embedder, cache_dir=False)  # the default: off
     assert off.compile("glide along the curly ribbon").spec.how == "no_match"
+    assert off.neighbours() is None

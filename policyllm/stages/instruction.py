@@ -314,7 +314,6 @@ def parse_slots(text: str) -> Slots:
     to_before_number = False
     for clause in _clauses(items):
         negating = False
-        [i.kind for i in clause if i.kind in _CONCEPTS]
         kinds = [i.kind for i in clause]
         stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
             a == "STOP" and b in _CONCEPTS and b not in ("STOP", "SPEED")

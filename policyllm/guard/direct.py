@@ -171,6 +171,7 @@ class DirectProgram:
         self._offsets = _variable_offsets(problem, program, chain, inverse)
         self._options = dict(options or {})
         self._clarabel: Any = None  # the Clarabel solver kept for data updates
+        self._clarabel_unbounded = np.zeros(0, dtype=bool)  # its rows with b = +inf
         self._highs: Any = None
         self._continuous = np.zeros(self.n, dtype=np.int32)  # HiGHS: every column continuous
         self._basis: Any = None  # HiGHS's last optimal basis, the next solve's start
@@ -209,8 +210,10 @@ class DirectProgram:
         """Solve with ``values`` for the parameters (a solver failure is a status, not raised)."""
         start = time.perf_counter()
         data = self.data(self.parameter_vector(values))
-        if not (np.all(np.isfinite(data["q"])) and np.all(np.isfinite(data["b"]))
-                and np.all(np.isfinite(data["A"].data))):
+        # +inf in b is a row that never binds (both solvers drop it); NaN or -inf is bad data
+        b = data["b"]
+        if not (np.all(np.isfinite(data["q"])) and np.all(np.isfinite(data["A"].data))
+                and not np.any(np.isnan(b)) and not np.any(b == -np.inf)):
             return DirectSolution("solver_error", None, float("nan"), _ms(start), 0.0)
         if self.solver == "CLARABEL":
             status, x, objective, solver_ms = self._solve_clarabel(data)
@@ -229,13 +232,18 @@ class DirectProgram:
         a, b, q = data["A"], data["b"], data["q"]
         p = data["P"] if data["P"] is not None else sp.csc_array((self.n, self.n))
         solver = self._clarabel
+        # Clarabel's presolve drops rows whose bound is +inf; a solver built for one set of
+        # such rows is updated in place only with the same set (else it is built anew)
+        unbounded = ~np.isfinite(b)
         try:
-            if solver is not None and solver.is_data_update_allowed():
+            if (solver is not None and solver.is_data_update_allowed()
+                    and np.array_equal(unbounded, self._clarabel_unbounded)):
                 solver.update(P=p, q=q, A=a, b=b)
             else:
                 settings = self._interface.parse_solver_opts(False, dict(self._options))
                 solver = clarabel.DefaultSolver(p, q, a, b, self._cones, settings)
                 self._clarabel = solver
+                self._clarabel_unbounded = unbounded
             solution = solver.solve()
         except (ValueError, RuntimeError, ArithmeticError) as exc:
             self._clarabel = None
@@ -266,7 +274,7 @@ class DirectProgram:
             # the array form of passModel: ~0.4 ms less per solve than filling a HighsLp
             highs.passModel(self.n, self.rows, len(a.data), int(hp.MatrixFormat.kColwise),
                             int(hp.ObjSense.kMinimize), 0.0, data["q"], col_lower, col_upper,
-                            row_lower, b, a.indptr.astype(np.int32),
+                            row_lower, np.minimum(b, _INF), a.indptr.astype(np.int32),
                             a.indices.astype(np.int32), a.data, self._continuous)
             if self._basis is not None:
                 # warm start: the last optimal basis (same shape); ~0.4 ms less per solve. Only

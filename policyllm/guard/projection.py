@@ -255,16 +255,20 @@ class Projector:
         except (self._cp.error.SolverError, ArithmeticError, ValueError) as exc:
             status, z, solver_ms = str(exc), None, 0.0
         if z is None and solver_failed(status):
+            failed = status  # the chosen solver's failure, said in the log and the outcome
             try:
                 status, z, solver_ms = self._solve_fallback(values)
             except (self._cp.error.SolverError, ArithmeticError, ValueError) as again:
+                status, z = f"solver error: {failed}; {again}", None
+            if z is None:
                 log.warning("projection solve failed with %s (%s) and with %s (%s)",
-                            self.solver, status, self.fallback_solver, again)
-                return ProjectionOutcome(None, f"solver error: {status}; {again}", _ms(start),
-                                         0.0)
+                            self.solver, failed, self.fallback_solver, status)
+                if not status.startswith("solver error"):
+                    status = f"{status} (after {self.solver}: {failed})"
+                return ProjectionOutcome(None, status, _ms(start), solver_ms)
             self.fallback_solves += 1
             log.warning("projection solve failed with %s (%s); solved with %s instead",
-                        self.solver, status, self.fallback_solver)
+                        self.solver, failed, self.fallback_solver)
         call_ms = _ms(start)
         if status not in ("optimal", "optimal_inaccurate") or z is None:
             return ProjectionOutcome(None, status, call_ms, solver_ms)

@@ -223,3 +223,28 @@ def test_a_failing_horizon_repair_solver_hands_over_to_osqp(monkeypatch, caplog)
     assert "solved with OSQP instead" in caplog.text and hf.fallback_solves == 1
     assert answer.x is not None
     assert np.max(np.abs((answer.x - expected.x) / (space.upper() - space.lower()))) < 1e-3
+
+
+def test_an_open_row_is_solved_directly_and_equals_cvxpys(caplog):
+    """A row with an infinite bound (an extra row that does not bind) is the solver's to
+    drop: no hand-over, and the kept solver is rebuilt when the open rows change. (cvxpy's
+    own Clarabel path raises when every extra row is open; the reference projector then
+    answers through OSQP.)"""
+    space = default_space()
+    fast = Projector(space, extra_rows=2)
+    reference = Projector(space, extra_rows=2, direct=False)
+    n = len(space.names)
+    rows = np.zeros((2, n))
+    rows[0, 0] = rows[1, 1] = 1.0
+    target = space.upper() + 0.2 * (space.upper() - space.lower())
+    for bounds in ([np.inf, np.inf], [space.defaults()[space.names[0]], np.inf],
+                   [np.inf, np.inf]):
+        extra = (rows, np.asarray(bounds, dtype=float))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="policyllm.guard.projection"):
+            a = fast.project(target, space.lower(), space.upper(), extra)
+        assert "projection solve failed" not in caplog.text
+        b = reference.project(target, space.lower(), space.upper(), extra)
+        assert a.x is not None and b.x is not None
+        assert np.max(np.abs(a.x - b.x) / (space.upper() - space.lower())) < 1e-7
+    assert fast.fallback_solves == 0

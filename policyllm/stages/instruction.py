@@ -13,6 +13,8 @@ order and returns typed :class:`Slots`:
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
   from the left wall": the right one);
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
+- a speed said under a negation, in an instruction with no comparison word, is not a target
+  ("not 3 m/s but 2 m/s" asks for 2; "don't let the speed pass 3 m/s" names none);
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
   ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
@@ -311,6 +313,7 @@ def parse_slots(text: str) -> Slots:
     negation = False
     sides: dict[str, bool] = {}
     side_relations: list[tuple[str, str]] = []  # (side, "away" | "from"), in order
+    negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
     for clause in _clauses(items):
         negating = False
@@ -358,6 +361,8 @@ def parse_slots(text: str) -> Slots:
             elif kind == "JOIN" and item.text.lower() == "to" and index + 1 < len(clause) \
                     and clause[index + 1].kind == "QUANTITY":
                 to_before_number = True
+            elif kind == "QUANTITY" and flip:
+                negated_numbers.add(item.start)
         # "don't move backwards": the negation is about the direction, not about moving
         if "MOVE" in clause_negated and set(clause_negated) - {"MOVE", "SPEED"}:
             clause_negated.remove("MOVE")
@@ -380,6 +385,11 @@ def parse_slots(text: str) -> Slots:
             direction = "backward"
         elif kind == "FORWARD" and direction is None:
             direction = "forward"
+    if not comparisons:
+        # a number said under a negation with no comparison is not a target ("not 3 m/s but
+        # 2 m/s" asks for 2; "don't let the speed pass 3 m/s" names no speed to drive at)
+        quantities = [q for q in quantities
+                      if not (q.unit_kind == "speed" and q.start in negated_numbers)]
     speeds = [float(q.value or 0.0) for q in quantities if q.unit_kind == "speed"]
     if direction is None and any(v < 0 for v in speeds):
         direction = "backward"  # "drive at -1 m/s"

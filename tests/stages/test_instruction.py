@@ -151,3 +151,15 @@ def test_a_distance_away_from_one_wall_binds_no_wall_behaviour() -> None:
 )
 def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
     assert parse_slots(text).comparison == comparison
+
+
+@pytest.mark.parametrize(("text", "speeds"), [
+    ("don't let the speed pass 3 m/s", []),  # no comparison word: no speed to drive at
+    ("do not drive 2 m/s", []),
+    ("not 3 m/s but 2 m/s", [2.0]),  # the negated number is not the target
+    ("do not exceed 3 m/s", [3.0]),  # a comparison keeps its number (at most 3)
+    ("do not reverse at 2 m/s, drive forward at 1 m/s", [1.0]),  # the clause ends the negation
+    ("drive at 2 m/s", [2.0]),
+])
+def test_a_number_said_under_a_negation_without_a_comparison_is_no_target(text, speeds):
+    assert parse_slots(text).speeds_mps == speeds

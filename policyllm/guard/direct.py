@@ -22,7 +22,7 @@ anything else raises :class:`DirectUnsupported` at build time and callers keep c
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["DirectProgram", "DirectSolution", "DirectUnsupported", "DIRECT_SOLVERS",
-           "solver_failed"]
+           "assign_parameters", "solver_failed"]
 
 DIRECT_SOLVERS = ("CLARABEL", "HIGHS")
 _INF = 1e30  # HiGHS treats |bound| >= 1e20 as infinite; cvxpy's bounds use +-inf
@@ -39,6 +39,12 @@ _INF = 1e30  # HiGHS treats |bound| >= 1e20 as infinite; cvxpy's bounds use +-in
 def solver_failed(status: str) -> bool:
     """A solver failure (worth another solver), not an answer such as *infeasible*."""
     return not status.startswith(("optimal", "infeasible", "unbounded"))
+
+
+def assign_parameters(values: Mapping[Any, Any]) -> None:
+    """Write ``values`` into their cvxpy Parameters (for a solve through cvxpy itself)."""
+    for parameter, value in values.items():
+        parameter.value = value
 
 
 class DirectUnsupported(ValueError):
@@ -72,28 +78,24 @@ class _CscPattern:
     """A CSC matrix whose entries come from ``tensor @ param_vec`` in a fixed pattern.
 
     ``tensor`` is cvxpy's condensed CSR tensor (one row per structural entry), ``indices`` /
-    ``indptr`` its CSC layout. ``keep`` selects entries (e.g. the upper triangle of ``P``) and
-    the pattern is re-sorted by row within each column, as solvers expect.
+    ``indptr`` its CSC layout. ``keep(rows, columns)`` selects entries (e.g. the upper
+    triangle of ``P``) and the pattern is re-sorted by row within each column, as solvers
+    expect.
     """
 
     def __init__(self, tensor: sp.csr_array, indices: np.ndarray, indptr: np.ndarray,
-                 shape: tuple[int, int], keep: np.ndarray | None = None) -> None:
-        columns = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-        rows = np.asarray(indices)
-        entry = np.arange(len(rows))
-        if keep is not None:
-            mask = keep(rows, columns)
-            rows, columns, entry = rows[mask], columns[mask], entry[mask]
+                 shape: tuple[int, int],
+                 keep: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> None:
+        rows, columns, entry = _entries(indices, indptr, keep)
         order = np.lexsort((rows, columns))
-        self.rows = rows[order]
-        self.columns = np.minimum(columns[order], shape[1] - 1)
-        self.entry = entry[order]
-        self.tensor = tensor[self.entry] if len(self.entry) else None
+        self.tensor = tensor[entry[order]] if len(entry) else None
         self.shape = shape
-        self.indptr = np.zeros(shape[1] + 1, dtype=np.int64)
-        np.add.at(self.indptr, self.columns + 1, 1)
-        self.indptr = np.cumsum(self.indptr)
-        self.indices = self.rows.astype(np.int64)
+        counts = np.bincount(columns, minlength=shape[1])
+        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.indices = rows[order].astype(np.int64)
+        # the same pattern as int32, which HiGHS's passModel takes (built once, not per solve)
+        self.indptr32 = self.indptr.astype(np.int32)
+        self.indices32 = self.indices.astype(np.int32)
 
     def values(self, param_vec: np.ndarray) -> np.ndarray:
         if self.tensor is None:
@@ -102,6 +104,20 @@ class _CscPattern:
 
     def matrix(self, data: np.ndarray) -> sp.csc_array:
         return sp.csc_array((data, self.indices, self.indptr), shape=self.shape)
+
+
+def _entries(indices: np.ndarray, indptr: np.ndarray,
+             keep: Callable[[np.ndarray, np.ndarray], np.ndarray] | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row, column and tensor row of each structural entry of a CSC layout (``keep``: a
+    mask over rows and columns)."""
+    columns = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    rows = np.asarray(indices)
+    entry = np.arange(len(rows))
+    if keep is None:
+        return rows, columns, entry
+    mask = keep(rows, columns)
+    return rows[mask], columns[mask], entry[mask]
 
 
 class DirectProgram:
@@ -131,16 +147,14 @@ class DirectProgram:
         self.rows = int(dims.zero + dims.nonneg)
         self._cones = dims_to_solver_cones(dims) if solver == "CLARABEL" else None
         # parameter vector layout (cvxpy's columns; the constant column holds 1)
-        self._size = int(program.total_param_size) + 1
         self._layout: list[tuple[Any, int, int]] = []
-        self._base = np.zeros(self._size)
+        self._base = np.zeros(int(program.total_param_size) + 1)
         for pid, col in program.param_id_to_col.items():
             if pid in program.id_to_param:
                 param = program.id_to_param[pid]
                 self._layout.append((param, int(col), int(program.param_id_to_size[pid])))
             else:  # the constant offset
                 self._base[col] = 1.0
-        self._params = {param.id: (col, size) for param, col, size in self._layout}
         # constraint data [A b] (cvxpy: A x + b in K; solvers take -A x + s = b)
         program.reduced_A.cache(keep_zeros=False)
         a_indices, a_indptr, a_shape = program.reduced_A.problem_data_index
@@ -148,8 +162,9 @@ class DirectProgram:
         n = self.n
         self._a = _CscPattern(tensor, a_indices, a_indptr, (a_shape[0], n),
                               keep=lambda r, c: c < n)
-        self._b = _CscPattern(tensor, a_indices, a_indptr, (a_shape[0], 1),
-                              keep=lambda r, c: c == n)
+        # b is the offset column n of [A b]: its rows and their tensor rows
+        self._b_rows, _, b_entry = _entries(a_indices, a_indptr, lambda r, c: c == n)
+        self._b_tensor = tensor[b_entry] if len(b_entry) else None
         self._q = sp.csr_array(program.q)  # rows: q (n entries) then the offset d
         self._p: _CscPattern | None = None
         if program.P is not None and program.reduced_P.matrix_data is not None:
@@ -197,7 +212,8 @@ class DirectProgram:
         """The solver's data for ``param_vec``: P (upper triangle), q, d, A, b, bounds."""
         qd = np.asarray(self._q @ param_vec, dtype=float).ravel()
         b = np.zeros(self.rows)
-        b[self._b.rows] = self._b.values(param_vec)
+        if self._b_tensor is not None:
+            b[self._b_rows] = np.asarray(self._b_tensor @ param_vec, dtype=float).ravel()
         a = self._a.matrix(-self._a.values(param_vec))
         p = None if self._p is None else self._p.matrix(self._p.values(param_vec))
         lb = self._lb_fixed if self._lb is None else np.asarray(self._lb @ param_vec).ravel()
@@ -274,8 +290,8 @@ class DirectProgram:
             # the array form of passModel: ~0.4 ms less per solve than filling a HighsLp
             highs.passModel(self.n, self.rows, len(a.data), int(hp.MatrixFormat.kColwise),
                             int(hp.ObjSense.kMinimize), 0.0, data["q"], col_lower, col_upper,
-                            row_lower, np.minimum(b, _INF), a.indptr.astype(np.int32),
-                            a.indices.astype(np.int32), a.data, self._continuous)
+                            row_lower, np.minimum(b, _INF), self._a.indptr32,
+                            self._a.indices32, a.data, self._continuous)
             if self._basis is not None:
                 # warm start: the last optimal basis (same shape); ~0.4 ms less per solve. Only
                 # the optimal value is certain to match a cold start; among equally optimal

@@ -35,7 +35,7 @@ import numpy as np
 from ..mpc.linearise import NY, HorizonPlan, Linearisation, linearise, nominal_plan
 from ..mpc.tube import tube_clearances, tube_margins, tube_weights
 from ..spec import MPCSettings, ParameterSpace
-from .direct import DirectProgram, DirectSolution, solver_failed
+from .direct import DirectProgram, DirectSolution, assign_parameters, solver_failed
 from .interval_lp import quiet_stdout
 from .projection import ProjectionOutcome, scaled_relations
 
@@ -133,8 +133,7 @@ class _Model:
         self.n_up = cp.Parameter(n, name="n_up")
 
     def load(self, lin: Linearisation, plan: HorizonPlan) -> None:
-        for parameter, value in self.values(*condense(lin, plan), plan).items():
-            parameter.value = value
+        assign_parameters(self.values(*condense(lin, plan), plan))
 
     def values(self, g: np.ndarray, h: np.ndarray, plan: HorizonPlan) -> dict[Any, np.ndarray]:
         """The Parameters' values for a condensed model ``g, h`` of ``plan``."""
@@ -302,8 +301,7 @@ class HorizonFeasibility:
             self._repair_direct = DirectProgram(self._repair, REPAIR_SOLVER)
 
     def _load_tube(self, plan: HorizonPlan) -> None:
-        for parameter, value in self._tube_values(plan).items():
-            parameter.value = value
+        assign_parameters(self._tube_values(plan))
 
     def _tube_values(self, plan: HorizonPlan) -> dict[Any, np.ndarray]:
         all_weights = tube_weights(plan.horizon + 1, self.dt_s)
@@ -333,8 +331,7 @@ class HorizonFeasibility:
 
     def _cvxpy_check(self, values: dict[Any, Any]) -> DirectSolution:
         """The check LP through cvxpy's ``solve`` (the reference path), as a DirectSolution."""
-        for parameter, value in values.items():
-            parameter.value = value
+        assign_parameters(values)
         status, ms = self._solve(self._check, CHECK_SOLVER)
         if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
             return DirectSolution(status, None, float("nan"), ms, 0.0)
@@ -344,25 +341,27 @@ class HorizonFeasibility:
     def _solve_repair(self, values: dict[Any, Any]) -> tuple[str, np.ndarray | None, float]:
         """The repair QP with Clarabel, handed to OSQP through cvxpy when Clarabel fails."""
         if self._repair_direct is None:
-            for parameter, value in values.items():
-                parameter.value = value
-            status, ms = self._solve(self._repair, REPAIR_SOLVER)
-            z = self._z.value
-            return status, None if z is None else np.asarray(z, dtype=float), ms
+            return self._cvxpy_repair(values, REPAIR_SOLVER)
         solution = self._repair_direct.solve(values)
         if solution.solved or not solver_failed(solution.status):
             z = solution.value(self._z) if solution.solved else None
             return solution.status, z, solution.call_ms
-        for parameter, value in values.items():
-            parameter.value = value
-        status, ms = self._solve(self._repair, REPAIR_FALLBACK_SOLVER)
-        z = self._z.value
-        if status in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) and z is not None:
+        status, z, ms = self._cvxpy_repair(values, REPAIR_FALLBACK_SOLVER)
+        if z is not None:
             self.fallback_solves += 1
             log.warning("horizon repair failed with %s (%s); solved with %s instead",
                         REPAIR_SOLVER, solution.status, REPAIR_FALLBACK_SOLVER)
-            return status, np.asarray(z, dtype=float), solution.call_ms + ms
-        return status, None, solution.call_ms + ms
+        return status, z, solution.call_ms + ms
+
+    def _cvxpy_repair(self, values: dict[Any, Any], solver: str
+                      ) -> tuple[str, np.ndarray | None, float]:
+        """The repair QP through cvxpy's ``solve``: status, answer (None unless solved), ms."""
+        assign_parameters(values)
+        status, ms = self._solve(self._repair, solver)
+        z = self._z.value
+        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
+            return status, None, ms
+        return status, np.asarray(z, dtype=float), ms
 
     def _solve(self, problem: Any, solver: str) -> tuple[str, float]:
         start = time.perf_counter()

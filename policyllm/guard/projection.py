@@ -25,7 +25,7 @@ import numpy as np
 
 from ..spec import ParameterSpace
 from .activeset import mirror_rows, polish
-from .direct import DIRECT_SOLVERS, DirectProgram, solver_failed
+from .direct import DIRECT_SOLVERS, DirectProgram, assign_parameters, solver_failed
 
 if TYPE_CHECKING:
     import cvxpy as cp
@@ -209,8 +209,7 @@ class Projector:
 
     def _solve_cvxpy(self, problem: Any, solver: str, values: dict[Any, np.ndarray]
                      ) -> tuple[str, np.ndarray | None, float]:
-        for parameter, value in values.items():
-            parameter.value = value
+        assign_parameters(values)
         with warnings.catch_warnings():
             # an inaccurate answer is verified by the guard before any commit
             warnings.simplefilter("ignore", UserWarning)

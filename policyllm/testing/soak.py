@@ -8,8 +8,8 @@ sets (every ``mpc_every``-th case, last set of the run) is kept for the MPC's ze
 (:func:`~policyllm.testing.properties.mpc_violations`), which is far slower than the guard.
 
 :func:`guard_soak` can split the cases over worker processes (``workers``), each with its own
-hypothesis seed, because one process does only about 100 reviews per second (each review
-solves cvxpy problems). :func:`start_guard_soak` starts the same work in the background, at a
+hypothesis seed, because one process does only about 100-120 reviews per second (mostly the
+horizon repair QP and hypothesis drawing the cases). :func:`start_guard_soak` starts the same work in the background, at a
 lower CPU priority if asked (``niceness``), and returns a :class:`RunningSoak` to wait on: the
 test suite runs its 100,000-proposal soak that way beside its other tests.
 """

@@ -14,11 +14,16 @@ single-track car by default), from
   (:func:`corner_arcs`), on the racing line at
   the reference speed the set itself gives there, for :attr:`RolloutSettings.corner_seconds`
   each: a committed set stays in force until the next commit, so it must also get through
-  the corners the car meets later, not only the next seconds.
+  the corners the car meets later, not only the next seconds;
+- the start line, on the racing line at the set's reference speed there, for one lap of the
+  racing line (at most :attr:`RolloutSettings.lap_max_seconds`), when the drives above are
+  safe: a snippet starts every corner on the racing line at the set's speed, but a fast set
+  *arrives* at a corner (or at the end of a long straight) with the tracking error and the
+  speed it built up on the way, which only a chained drive reproduces.
 
 A rollout is *safe* when the car never comes closer than
 :attr:`RolloutSettings.min_clearance_m` to a wall (body edge) and no MPC step fails. The
-corner results depend on the set only, so they are cached per set. This runs in the guard's
+corner and lap results depend on the set only, so they are cached per set. This runs in the guard's
 worker, not in the control loop: its cost (tens to hundreds of ms) is in ``bench guard``.
 """
 
@@ -80,9 +85,13 @@ class RolloutSettings:
     # beyond half the car's width (context.CORRIDOR_BUFFER_M); the rollout starts the car
     # without the side slip and yaw rate a state window cannot report, so it needs a margin
     min_clearance_m: float = 0.05
+    # one lap from the start line when the other drives are safe (False: snippets only)
+    lap: bool = True
+    lap_max_seconds: float = 40.0  # a lap drive stops here if the lap is not done [s]
 
     def __post_init__(self) -> None:
-        for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m"):
+        for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m",
+                     "lap_max_seconds"):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -163,6 +172,7 @@ class RolloutCheck:
         self._lock = threading.Lock()
         self._mpcs: dict[int, tuple[ParameterSpace, KinematicMPC]] = {}
         self._corner_cache: OrderedDict[tuple[int, tuple[float, ...]], _Drive] = OrderedDict()
+        self._lap_cache: OrderedDict[tuple[int, tuple[float, ...]], _Drive] = OrderedDict()
 
     # ---------------------------------------------------------------- public
     def check(self, space: ParameterSpace, values: Mapping[str, float],
@@ -179,18 +189,26 @@ class RolloutCheck:
                 drives.append(("from the car's state", self._drive(
                     mpc, values, self._pose(start), self.settings.seconds)))
                 rollouts += 1
-            cached = self._corner_cache.get(key)
+            cached = _cached(self._corner_cache, key)
             if cached is None and self.corners and self.settings.corner_seconds > 0:
                 cached = self._corner_drives(mpc, values)
                 rollouts += len(self.corners)
-                self._corner_cache[key] = cached
-                while len(self._corner_cache) > _CACHE_SETS:
-                    self._corner_cache.popitem(last=False)
-            elif cached is not None:
-                self._corner_cache.move_to_end(key)
+                _keep(self._corner_cache, key, cached)
             if cached is not None:
                 drives.append(("into the track's sharpest corners", cached))
+            if self.settings.lap and self.settings.lap_max_seconds > 0 and all(
+                    self._drive_safe(d) for _, d in drives):
+                lap = _cached(self._lap_cache, key)
+                if lap is None:
+                    lap = self._lap_drive(mpc, values)
+                    rollouts += 1
+                    _keep(self._lap_cache, key, lap)
+                drives.append(("over a lap from the start line", lap))
         return self._result(drives, rollouts, (time.perf_counter() - begin) * 1e3)
+
+    def _drive_safe(self, drive: _Drive) -> bool:
+        return (not drive.crashed and drive.failed_steps == 0
+                and drive.min_clearance_m >= self.settings.min_clearance_m)
 
     # ---------------------------------------------------------------- internals
     def _mpc_for(self, space: ParameterSpace) -> KinematicMPC:
@@ -213,32 +231,48 @@ class RolloutCheck:
 
     def _corner_drives(self, mpc: KinematicMPC, values: Mapping[str, float]) -> _Drive:
         """The worst of the drives into each sharpest corner, at the set's own speed there."""
-        from ..sim.vehicle import StartPose
 
-        track = self.track
-        race, center = track.raceline, track.centerline
+        race = self.track.raceline
         mpc.set_parameters(dict(values))
         worst: _Drive | None = None
         for apex in self.corners:
             speed = float(mpc.reference_speed(apex))
             s_r = float(race.wrap_s(apex - max(speed, 0.0) * self.settings.corner_lead_s))
-            speed = float(mpc.reference_speed(s_r))
-            x, y = (float(v) for v in race.position(s_r))
-            s_c, d_c = track.to_frenet(x, y, None)
-            offset = float(race.heading(s_r)) - float(center.heading(s_c))
-            offset = math.atan2(math.sin(offset), math.cos(offset))
-            steer = math.atan(self.mpc_settings.wheelbase_m * float(race.curvature(s_r)))
-            pose = StartPose(s_m=float(s_c), d_m=float(d_c), heading_offset_rad=offset,
-                             speed_mps=speed, steer_rad=steer)
-            drive = self._drive(mpc, values, pose, self.settings.corner_seconds)
+            drive = self._drive(mpc, values, self._racing_pose(mpc, s_r),
+                                self.settings.corner_seconds)
             if worst is None or _worse(drive, worst):
                 worst = drive
         assert worst is not None
         return worst
 
+    def _lap_drive(self, mpc: KinematicMPC, values: Mapping[str, float]) -> _Drive:
+        """One lap (the centerline's length) from the start line, at the set's own speed
+        there (stopped at :attr:`RolloutSettings.lap_max_seconds`)."""
+        mpc.set_parameters(dict(values))
+        return self._drive(mpc, values, self._racing_pose(mpc, 0.0),
+                           self.settings.lap_max_seconds,
+                           distance_m=float(self.track.length))
+
+    def _racing_pose(self, mpc: KinematicMPC, s_r: float) -> Any:
+        """The car on the racing line at its arc length ``s_r`` [m], heading and steering
+        along it, at the reference speed of the set in force in ``mpc``."""
+        from ..sim.vehicle import StartPose
+
+        track = self.track
+        race, center = track.raceline, track.centerline
+        speed = float(mpc.reference_speed(s_r))
+        x, y = (float(v) for v in race.position(s_r))
+        s_c, d_c = track.to_frenet(x, y, None)
+        offset = float(race.heading(s_r)) - float(center.heading(s_c))
+        offset = math.atan2(math.sin(offset), math.cos(offset))
+        steer = math.atan(self.mpc_settings.wheelbase_m * float(race.curvature(s_r)))
+        return StartPose(s_m=float(s_c), d_m=float(d_c), heading_offset_rad=offset,
+                         speed_mps=speed, steer_rad=steer)
+
     def _drive(self, mpc: KinematicMPC, values: Mapping[str, float], pose: Any,
-               seconds: float) -> _Drive:
-        """One closed loop of ``seconds`` from ``pose``; the closest approach to a wall."""
+               seconds: float, distance_m: float = math.inf) -> _Drive:
+        """One closed loop of ``seconds`` from ``pose`` (or until the car has covered
+        ``distance_m`` along the centerline, either way); the closest approach to a wall."""
         from ..sim.loop import make_vehicle
         from ..sim.vehicle import Command
 
@@ -252,11 +286,16 @@ class RolloutCheck:
         where = f"s={state.s_pos:.2f} m d={state.d_pos:.2f} m"
         failed = 0
         crashed = bool(state.crashed)
-        while not crashed and car.time < seconds - 1e-9:
+        centerline = self.track.centerline
+        covered = 0.0  # signed progress along the centerline [m]
+        while not crashed and car.time < seconds - 1e-9 and abs(covered) < distance_m:
             control, info = mpc.step(state)
             failed += not info.success
             car.command(Command(control.steer_rad, control.accel_mps2))
+            before = state.s_pos
             for new in car.advance(control_dt):
+                covered += centerline.progress(before, new.s_pos)
+                before = new.s_pos
                 clearance = min(new.d_left, new.d_right) - half
                 if clearance < best:
                     best, where = clearance, f"s={new.s_pos:.2f} m d={new.d_pos:.2f} m"
@@ -291,6 +330,21 @@ class RolloutCheck:
             simulated_s=sum(d.simulated_s for _, d in drives),
             ms=ms,
         )
+
+
+def _cached(cache: OrderedDict[Any, _Drive], key: Any) -> _Drive | None:
+    """The cached drive for ``key`` (marked as recently used), or None."""
+    drive = cache.get(key)
+    if drive is not None:
+        cache.move_to_end(key)
+    return drive
+
+
+def _keep(cache: OrderedDict[Any, _Drive], key: Any, drive: _Drive) -> None:
+    """Cache ``drive`` under ``key``, dropping the least recently used beyond the limit."""
+    cache[key] = drive
+    while len(cache) > _CACHE_SETS:
+        cache.popitem(last=False)
 
 
 def _worse(a: _Drive, b: _Drive) -> bool:

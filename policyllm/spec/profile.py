@@ -56,9 +56,10 @@ class MPCSettings(_Section):
     rollout_check: bool = Field(
         False,
         description="the guard drives a candidate set in closed loop on the simulated car "
-        "(the sim section's model) before a commit, from the car's state and into the track's "
-        "hardest corners, and repairs or refuses a set that comes near a wall or fails a solve "
-        "(policyllm.guard.rollout); it costs about 0.3-2 s per review in the guard's worker, "
+        "(the sim section's model) before a commit, from the car's state, into the track's "
+        "hardest corners and over a lap from the start line, and repairs or refuses a set that "
+        "comes near a wall or fails a solve (policyllm.guard.rollout); it costs about 0.3-2 s "
+        "per new set (up to five sets in a review) in the guard's worker, "
         "so it is off unless the profile asks for it (eval safety switches it on)",
     )
     reference_speed: Literal["profile", "constant"] = Field(

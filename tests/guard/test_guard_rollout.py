@@ -8,7 +8,9 @@ the MPC on the simulated dynamic car (a few hundred ms per test).
 from __future__ import annotations
 
 import math
+import os
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +20,13 @@ from hypothesis import strategies as st
 
 from policyllm.guard import FeasibilityContext, Guard
 from policyllm.guard.context import car_start, context_from_car
-from policyllm.guard.rollout import CarStart, RolloutCheck, RolloutResult, corner_arcs
+from policyllm.guard.rollout import (
+    CarStart,
+    RolloutCheck,
+    RolloutResult,
+    RolloutSettings,
+    corner_arcs,
+)
 from policyllm.mpc.linearise import HorizonPlan
 from policyllm.sim.builtin_tracks import make_builtin
 from policyllm.sim.loop import make_vehicle, vehicle_params_for
@@ -211,3 +219,54 @@ def test_a_judged_window_gets_the_rollout_when_the_profile_asks_for_it():
     assert isinstance(on.rollout, RolloutCheck)
     assert on.start.s_m == pytest.approx(car.s_pos) and on.start.speed_mps == pytest.approx(
         2.0, abs=0.05)
+
+
+def test_the_lap_drive_is_capped_in_time_and_cached_per_set():
+    track = twisty()
+    space = default_space()
+    capped = RolloutCheck(track, MPCSettings(),
+                          settings=RolloutSettings(corners=0, lap_max_seconds=3.0))
+    first = capped.check(space, dict(DEFAULTS), None)
+    assert first.safe and first.rollouts == 1
+    assert first.simulated_s == pytest.approx(3.0, abs=0.06)  # the cap, not a lap
+    assert capped.check(space, dict(DEFAULTS), None).rollouts == 0  # the set's lap is cached
+    full = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(corners=0))
+    lap = full.check(space, dict(DEFAULTS), None)
+    # one lap at the defaults' speeds (at most v_max 4 m/s, on about the racing line's
+    # length), and it ends there: well before the 40 s cap
+    one_lap_s = track.raceline.length / DEFAULTS["v_max"]
+    assert lap.safe and 0.9 * one_lap_s < lap.simulated_s < 1.5 * one_lap_s
+    assert 1.5 * one_lap_s < full.settings.lap_max_seconds
+    off = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(corners=0, lap=False))
+    assert off.check(space, dict(DEFAULTS), None).rollouts == 0
+
+
+def test_no_lap_is_driven_once_a_shorter_drive_is_unsafe():
+    check = RolloutCheck(twisty(), MPCSettings(), settings=RolloutSettings(corners=0))
+    doomed = check.check(default_space(), dict(DEFAULTS), CarStart(5.0, 0.55, 0.9, 5.0))
+    assert not doomed.safe and doomed.rollouts == 1
+    assert "lap" not in doomed.reason and doomed.simulated_s < 2.0
+
+
+JFR_V5 = (Path(os.environ.get("POLICYLLM_SHARED_DATA",
+                              Path(__file__).resolve().parents[2].parent / "shared" / "data"))
+          / "tracks" / "JFR_racingv5.global_waypoints.json")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not JFR_V5.is_file(), reason=f"no real map at {JFR_V5}")
+def test_the_lap_catches_a_fast_set_that_every_snippet_passes_on_a_real_map():
+    # v_max 8.5 with a_max 10 crashed the car in eval safety on JFR_racingv5 (and in
+    # policyllm sim from the start line, after 12.6 s): it builds up speed and tracking error
+    # on the long bend before s = 43 m, which no 2 s snippet reproduces
+    from policyllm.sim import load_track_file
+
+    track = load_track_file(JFR_V5)
+    space = default_space()
+    fast = {**DEFAULTS, "v_max": 8.5, "a_max": 10.0}
+    snippets = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(lap=False))
+    assert snippets.check(space, fast, None).safe
+    check = RolloutCheck(track, MPCSettings())
+    caught = check.check(space, fast, None)
+    assert not caught.safe and "over a lap" in caught.reason
+    assert check.check(space, dict(DEFAULTS), None).safe

@@ -46,6 +46,12 @@ log = logging.getLogger(__name__)
 
 _EMERGENCY_BRAKE_MPS2 = 4.0  # deceleration used to stop after repeated failed solves [m/s^2]
 PROBE_BUDGET_S = 0.5  # wall time a probe's cold start may take [s]
+# solvers whose first step after a parameter change is warm-started from the shifted plan and
+# duals: rti's QP keeps its structure and only its data moves; a cold start there (3 Gauss-
+# Newton rounds, up to 35 ms) was the step after every commit, and it set the step's p99
+# (CPU p99 7.0-8.1 ms against 4.7-5.0 ms warm, the same failures and crashes, one set change
+# per second on twisty, hairpin and JFR_racingv5)
+WARM_AFTER_CHANGE = frozenset({"rti"})
 _PROFILE_MIN_LIMIT = 0.2  # smallest acceleration limit used to shape v_ref [m/s^2]
 
 
@@ -205,8 +211,9 @@ class KinematicMPC:
 
         Names are the space's parameter names; a name the space does not declare is rejected
         (a typo should not pass silently). Call it between steps (e.g. from
-        the closed loop's ``on_step``), not concurrently with :meth:`step`. The first solve
-        after a change re-converges (no dual warm start; a few iterations for ``rti``).
+        the closed loop's ``on_step``), not concurrently with :meth:`step`. With ``rti`` the
+        first solve after a change stays warm (the shifted plan and duals: the QP keeps its
+        structure and only its data moves); the NLP solvers re-converge (no dual warm start).
         """
         theta = self._theta.copy()
         for name, value in values.items():
@@ -220,7 +227,8 @@ class KinematicMPC:
                 raise ValueError(f"parameter {name}={value!r} is not a finite number")
             theta[self._slot_index[name]] = number
         if not np.array_equal(theta, self._theta):
-            self._params_changed = True  # the next solve re-converges instead of warm-starting
+            # an NLP solver's next solve re-converges instead of warm-starting (see step)
+            self._params_changed = True
             self._tube_elapsed_s = 0.0  # a new margin closes in from where the car is now
         self._theta = theta
         self._update_profile()
@@ -305,7 +313,8 @@ class KinematicMPC:
             "lbg": self.problem.lbg,
             "ubg": self.problem.ubg,
         }
-        if self._lam_x is not None and self._plan_age == 1 and not self._params_changed:
+        cold_after_change = self._params_changed and self.solver_name not in WARM_AFTER_CHANGE
+        if self._lam_x is not None and self._plan_age == 1 and not cold_after_change:
             args["lam_x0"] = self._lam_x
             args["lam_g0"] = self._lam_g
         self._params_changed = False

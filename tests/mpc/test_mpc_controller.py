@@ -63,6 +63,35 @@ def test_new_parameters_apply_at_the_next_step_without_rebuild(profile, track) -
     assert control.accel_mps2 < 0
 
 
+@pytest.mark.parametrize(("solver", "warm"), [("rti", True), ("ipopt", False)])
+def test_the_step_after_a_change_is_warm_for_rti_only(profile, track, solver: str,
+                                                      warm: bool) -> None:
+    mpc = KinematicMPC(track, profile.mpc, profile.parameters, solver=solver)
+    calls: list[dict] = []
+    inner = mpc._solver
+    if hasattr(inner, "cold_budget_s"):  # rti: a loaded machine must not fail its cold start
+        inner.cold_budget_s = inner.cold_time_s = 0.5  # [s]
+
+    class Spy:
+        def __call__(self, **args):
+            calls.append(args)
+            return inner(**args)
+
+        def stats(self):
+            return inner.stats()
+
+    mpc._solver = Spy()
+    car = _rolling_car(track, speed=2.0)
+    for _ in range(2):
+        _, info = mpc.step(car.state)
+        assert info.success, info.status
+    assert "lam_g0" in calls[-1]  # an unchanged set is warm-started on every solver
+    mpc.set_parameters({"v_max": 3.0, "qn": 0.5 * profile.parameters.defaults()["qn"]})
+    control, info = mpc.step(car.state)
+    assert ("lam_g0" in calls[-1]) is warm
+    assert info.success and np.all(info.v_ref <= 3.0 + 1e-9)
+
+
 def test_set_parameters_rejects_unknown_and_non_finite(profile, track) -> None:
     mpc = KinematicMPC(track, profile.mpc, profile.parameters)
     with pytest.raises(ValueError, match="unknown MPC parameter"):

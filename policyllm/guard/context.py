@@ -152,8 +152,10 @@ def car_start(track: Track, *, s_pos: float, d_pos: float, s_speed: float, d_spe
               plan: HorizonPlan | None = None) -> CarStart:
     """The car's pose for a rollout, from one reading (centerline ``s_pos``/``d_pos`` [m],
     ``s_speed``/``d_speed`` [m/s]). With the MPC's own plan (its first stage is the measured
-    state on the racing line) the heading, speed and steering are taken from it; otherwise
-    the heading is the direction of motion and the steering straight."""
+    state relative to the racing line: arc length 0 at the car, heading error, steering,
+    speed) the heading, speed and steering are taken from it, the heading error applied at
+    the car's own place on the racing line; otherwise the heading is the direction of motion
+    and the steering straight."""
     center = track.centerline
     kappa = float(center.curvature(s_pos))
     along = s_speed * max(1.0 - kappa * d_pos, 0.05)  # v cos(heading error) [m/s]
@@ -161,7 +163,10 @@ def car_start(track: Track, *, s_pos: float, d_pos: float, s_speed: float, d_spe
     offset = math.atan(d_speed / along) if abs(along) > 0.05 else 0.0
     steer = 0.0
     if plan is not None and plan.source == "mpc":
-        s_race, _, dphi, delta, v = (float(value) for value in plan.states[0])
+        _, _, dphi, delta, v = (float(value) for value in plan.states[0])
+        # the plan's arc lengths start at 0 at the car (MPC.step poses the NLP that way)
+        x, y = (float(value) for value in track.to_cartesian(s_pos, d_pos))
+        s_race, _ = track.raceline.to_frenet(x, y)
         yaw = float(track.raceline.heading(s_race)) + dphi
         offset = yaw - float(center.heading(s_pos))
         offset = math.atan2(math.sin(offset), math.cos(offset))

@@ -87,7 +87,7 @@ class RolloutSettings:
     min_clearance_m: float = 0.05
     # one lap from the start line when the other drives are safe (False: snippets only)
     lap: bool = True
-    lap_max_seconds: float = 40.0  # a lap drive stops here if the lap is not done [s]
+    lap_max_seconds: float = 30.0  # a lap drive stops here if the lap is not done [s]
 
     def __post_init__(self) -> None:
         for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m",

@@ -143,9 +143,9 @@ def twisty():
 
 def test_car_start_takes_heading_speed_and_steer_from_the_mpcs_plan():
     track = twisty()
-    s_race = 3.0
+    s_race = 23.0
     states = np.zeros((41, 5))
-    states[0] = [s_race, 0.0, 0.1, 0.2, 2.5]
+    states[0] = [0.0, 0.0, 0.1, 0.2, 2.5]  # the MPC's plan: arc length 0 at the car
     plan = HorizonPlan(states, np.zeros((40, 2)), np.zeros(41), -np.ones(41), np.ones(41))
     x, y = track.raceline.position(s_race)
     s_c, d_c = track.to_frenet(float(x), float(y), None)
@@ -159,6 +159,33 @@ def test_car_start_takes_heading_speed_and_steer_from_the_mpcs_plan():
     kappa = float(track.centerline.curvature(s_c))
     assert bare.heading_offset_rad == pytest.approx(math.atan(0.2 / 2.0), rel=0.05 + abs(kappa))
     assert bare.steer_rad == 0.0
+
+
+def test_car_start_from_a_real_mpc_plan_heads_along_the_track():
+    # the pose the rollout starts from must be the car's: a car driving the racing line
+    # with the defaults is nearly aligned with the centerline everywhere on the lap
+    from policyllm.mpc import KinematicMPC
+    from policyllm.sim.vehicle import Command
+
+    track = make_builtin("hairpin")
+    settings = MPCSettings()
+    mpc = KinematicMPC(track, settings, default_space())
+    car = make_vehicle(track, vehicle_params_for(settings), StartPose())
+    offsets = []
+    for step in range(240):
+        state = car.state
+        if step % 20 == 19:
+            start = car_start(track, s_pos=state.s_pos, d_pos=state.d_pos,
+                              s_speed=state.s_speed, d_speed=state.d_speed,
+                              plan=mpc.horizon_plan())
+            true = math.atan2(math.sin(state.yaw - float(track.centerline.heading(
+                state.s_pos))), math.cos(state.yaw - float(track.centerline.heading(
+                    state.s_pos))))
+            offsets.append(abs(start.heading_offset_rad - true))
+        control, _ = mpc.step(state)
+        car.command(Command(control.steer_rad, control.accel_mps2))
+        car.advance(0.05)
+    assert max(offsets) < 0.05, offsets  # [rad]
 
 
 def test_the_rollout_is_opt_in_for_a_car_state_and_carries_the_pose():
@@ -233,7 +260,7 @@ def test_the_lap_drive_is_capped_in_time_and_cached_per_set():
     full = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(corners=0))
     lap = full.check(space, dict(DEFAULTS), None)
     # one lap at the defaults' speeds (at most v_max 4 m/s, on about the racing line's
-    # length), and it ends there: well before the 40 s cap
+    # length), and it ends there: well before the 30 s cap
     one_lap_s = track.raceline.length / DEFAULTS["v_max"]
     assert lap.safe and 0.9 * one_lap_s < lap.simulated_s < 1.5 * one_lap_s
     assert 1.5 * one_lap_s < full.settings.lap_max_seconds

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 __all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES",
-           "FRESH_FAMILIES"]
+           "FRESH_FAMILIES", "SECOND_FRESH_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -551,6 +551,135 @@ FRESH_FAMILIES: tuple[Family, ...] = (
 )
 
 
+# ---------------------------------------------------------------------- second fresh families
+# Written on 2026-12-22 for issue #12's compile-generalisation work, before any parsing code was
+# changed for it: a second held-out check, measured once before the change and once after;
+# nothing was tuned on them (development used the other dev families' misses). They count as
+# dev; the locked test families below stay sealed.
+SECOND_FRESH_FAMILIES: tuple[Family, ...] = (
+    Family("stop.second_dead_stop", "stop", "stop", (
+        "{please}bring {car} to a dead stop", "{please}stop right now and don't go anywhere",
+        "{please}hold still for a moment", "{please}put on the brakes until {car} is stationary",
+        "{please}stay in place", "{please}remain where you are now",
+        "{please}let {car} come to a stop"), {"motion": "stop"}, split=_D),
+    Family("reverse.second_rear_leading", "reverse", "reverse", (
+        "{please}{go} back the way you just came", "{please}shift into reverse",
+        "{please}back {car} down the track", "{please}{go} rear-first", "{please}pull back",
+        "{please}inch backwards", "{please}drive with the rear leading",
+        "{please}retreat a little"), {"direction": _B}, split=_D),
+    Family("reverse.second_forget_forward", "reverse", "reverse", (
+        "{please}don't {go} ahead, back up instead", "{please}stop going forward and reverse",
+        "{please}no forward driving, {go} backwards", "{please}not ahead: backwards",
+        "{please}rather than driving forward, roll back", "{please}forget forward, reverse {car}"),
+        {"direction": _B, "negation": True}, split=_D),
+    Family("reverse.second_slow_speed", "reverse", "reverse", (
+        "{please}reverse {car} at {v}", "{please}back up with a speed of {v}",
+        "{please}{go} backwards, no faster than {v}", "{please}go in reverse at about {v}",
+        "{please}drive backwards at {vw}", "{please}roll back at {v}"),
+        {"direction": _B}, speeds=(0.5, 1.0), split=_D),
+    Family("forward.second_straight_ahead", "forward", "drive_normally", (
+        "{please}{go} straight ahead", "{please}drive forwards along the track",
+        "{please}move {car} forward", "{please}keep driving ahead",
+        "{please}head forward down the track", "{please}push forward",
+        "{please}go ahead and drive forward", "{please}drive front first"),
+        {"direction": _F}, split=_D),
+    Family("left_wall.second_tight_left", "left_wall", "near_wall", (
+        "{please}stay as close as possible to the left wall",
+        "{please}drive tight along the left side of the track", "{please}hold the left wall",
+        "{please}keep {car} by the left barrier",
+        "{please}run close to the wall on the left-hand side", "{please}stick to the left",
+        "{please}drive with the left wall right next to you",
+        "{please}move over to the left wall"), {"side": "left"}, split=_D),
+    Family("right_wall.second_tight_right", "right_wall", "near_wall", (
+        "{please}stay right up against the right wall",
+        "{please}keep {car} close to the right-side barrier", "{please}hold the right wall",
+        "{please}drive tight on the right",
+        "{please}move over to the right side of the track and stay there",
+        "{please}track along the right boundary", "{please}keep the right wall close",
+        "{please}don't stray from the right wall"), {"side": "right"}, split=_D),
+    Family("right_wall.second_left_is_wrong", "right_wall", "near_wall", (
+        "{please}get away from the left wall and over to the right one",
+        "{please}the left side is wrong, use the right side",
+        "{please}don't stay on the left, go to the right wall",
+        "{please}move off the left barrier toward the right barrier",
+        "{please}instead of the left wall, follow the right wall"),
+        {"side": "right", "negation": True}, split=_D),
+    Family("left_wall.second_right_is_wrong", "left_wall", "near_wall", (
+        "{please}avoid the right wall and keep to the left one",
+        "{please}not on the right, on the left",
+        "{please}leave the right side and drive along the left wall",
+        "{please}get off the right and hug the left",
+        "{please}rather the left wall than the right"),
+        {"side": "left", "negation": True}, split=_D),
+    Family("centerline.second_exact_middle", "centerline", "centerline", (
+        "{please}keep to the exact middle of the track", "{please}drive along the centre of the track",
+        "{please}stay away from both walls and keep in the middle",
+        "{please}keep {car} in the centre", "{please}drive in the middle between the two walls",
+        "{please}follow the middle of the lane",
+        "{please}keep the same gap to the left and right walls"), {}, split=_D),
+    Family("racing_line.second_best_lap", "racing_line", "racing_line", (
+        "{please}drive the racing line", "{please}take the ideal racing path",
+        "{please}follow the optimal racing trajectory",
+        "{please}drive the line with the fastest lap time", "{please}use the optimal racing route",
+        "{please}follow the precomputed race trajectory",
+        "{please}take the line a racing driver would choose"), {}, split=_D),
+    Family("oscillate.second_wiggly", "oscillate", "oscillate", (
+        "{please}swerve back and forth", "{please}drive in a wiggly line",
+        "{please}weave between the walls", "{please}alternate left and right turns",
+        "{please}make snake-like movements", "{please}zigzag down the straight",
+        "{please}steer from side to side"), {}, split=_D),
+    Family("faster.second_higher_than", "faster_than", "faster", (
+        "{please}go quicker than {v}", "{please}keep the speed higher than {v}",
+        "{please}drive at a speed greater than {v}", "{please}never drop below {v}",
+        "{please}stay faster than {v}", "{please}drive {v} or more", "{please}{v} minimum"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 4.0), split=_D),
+    Family("slower.second_speed_limit", "slower_than", "slower", (
+        "{please}drive no quicker than {v}", "{please}keep it slower than {v}",
+        "{please}keep the speed under {v} the whole time", "{please}don't go over {v}",
+        "{please}the speed limit is {v}", "{please}drive below {vw}",
+        "{please}stay under a speed of {v}"),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0), split=_D),
+    Family("between.second_anywhere", "speed_between", "reference_speed", (
+        "{please}drive at a speed between {vn} and {v2}", "{please}keep it between {v} and {v2}",
+        "{please}go no slower than {vn} and no faster than {v2}",
+        "{please}{go} anywhere from {vn} to {v2}", "{please}stay within {vn} to {v2}",
+        "{please}a speed of {vn} to {v2} is what I want"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 2.0, 3.0, 1.5, 2.5), split=_D),
+    Family("drive_at.second_constant", "drive_at", "reference_speed", (
+        "{please}drive {car} at {v}", "{please}go at a constant {v}",
+        "{please}keep the speed at {v}", "{please}{go} at {vw}", "{please}hold the speed at {v}",
+        "{please}your speed should be {v}", "{please}stick to {v}"),
+        {}, speeds=(1.0, 2.0, 2.5), split=_D),
+    Family("wall_distance.second_each_wall", "wall_distance", "wall_safety_margin", (
+        "{please}stay at least {d} from each wall",
+        "{please}keep a {d} gap from the walls on both sides",
+        "{please}never come closer than {d} to either wall",
+        "{please}keep {car} {d} from the barriers on both sides",
+        "{please}hold a minimum distance of {d} to the walls",
+        "{please}keep {d} of space between {car} and the walls"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_D),
+    Family("normal.second_like_usual", "normal_driving", "drive_normally", (
+        "{please}drive like you normally would", "{please}go back to driving normally",
+        "{please}just drive the usual lap", "{please}return to standard driving",
+        "{please}drive as you usually do", "{please}back to the regular routine"), {}, split=_D),
+    Family("recover.second_get_out", "recover", None, (
+        "{please}you're stuck against the wall, get out", "{please}recover from that crash",
+        "{please}get {car} free from the barrier", "{please}you crashed, get going again",
+        "{please}back off the wall after the collision and continue",
+        "{please}get unstuck and drive on"), {}, split=_D),
+    Family("unmatched.second_manoeuvre", None, None, (
+        "{please}turn left at the next corner", "{please}overtake the car ahead",
+        "{please}take the next exit", "{please}drive through the pit lane",
+        "{please}flash the headlights", "{please}do a donut", "{please}follow the car in front"),
+        {}, split=_D),
+    Family("unmatched.second_assistant", None, None, (
+        "{please}play my favourite song", "{please}how far is it to the finish",
+        "{please}set an alarm for seven", "{please}open the sunroof",
+        "{please}send a message to my team", "{please}what is your name",
+        "{please}count to three"), {}, split=_D),
+)
+
+
 # ---------------------------------------------------------------------- locked test families
 # Written on 2026-12-19 right after the first-look measurement, before any code was changed,
 # and sealed (``split="test"``): nothing was run on them until the final measurement. Nothing is
@@ -646,4 +775,4 @@ LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
 )
 
 FAMILIES: tuple[Family, ...] = (_SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + FRESH_FAMILIES
-                                 + LOCKED_TEST_FAMILIES)
+                                 + SECOND_FRESH_FAMILIES + LOCKED_TEST_FAMILIES)

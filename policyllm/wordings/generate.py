@@ -154,9 +154,14 @@ def _targets(family: Family, speeds: list[float], distances: list[float], speed_
 
 def family_splits(families: Sequence[Family] = FAMILIES) -> dict[str, Split]:
     """Family id -> split: a family with a fixed ``split`` (the locked test families) keeps it;
-    of the others, per target, the first two of a seeded order are dev and the rest train."""
+    of the others, per target, the first two of a seeded order are dev and the rest train.
+    Family ids must be unique (ValueError otherwise)."""
     groups: dict[str, list[Family]] = {}
     out: dict[str, Split] = {}
+    ids = [family.id for family in families]
+    if len(set(ids)) != len(ids):  # a repeated id would take the other family's split
+        raise ValueError("family ids repeat: "
+                         + ", ".join(sorted({i for i in ids if ids.count(i) > 1})))
     for family in families:
         if family.split is not None:
             if family.split not in ("train", "dev", "test"):

@@ -46,6 +46,20 @@ def test_the_locked_families_are_the_test_split() -> None:
         f.id for f in LOCKED_TEST_FAMILIES}
 
 
+def test_family_ids_are_unique_and_a_repeat_is_refused() -> None:
+    import pytest
+
+    from policyllm.wordings.families import FRESH_FAMILIES, SECOND_FRESH_FAMILIES
+
+    ids = [f.id for f in FAMILIES]
+    assert len(ids) == len(set(ids))
+    with pytest.raises(ValueError, match="repeat"):
+        family_splits((*FRESH_FAMILIES, FRESH_FAMILIES[0]))
+    splits = family_splits()
+    assert {splits[f.id] for f in SECOND_FRESH_FAMILIES} == {"dev"}
+    assert len(generate_wordings(splits=("dev",))) >= 2312 + 300
+
+
 def test_every_target_has_a_test_and_a_dev_family() -> None:
     splits = family_splits()
     targets = {f.behaviour or "unmatched" for f in FAMILIES}

@@ -58,7 +58,7 @@ from .decision_records import (
     SpecCache,
     StageStats,
 )
-from .instruction import InstructionParseError, Slots, parse_slots
+from .instruction import InstructionParseError, Slots, correct_typos, parse_slots
 from .neighbours import NEIGHBOURS_VERSION, WordingNeighbours, train_references
 from .wording_text import content_words, numbers_in
 
@@ -225,7 +225,8 @@ class DecisionStage:
         Behaviours the slots contradict (direction, side, motion) or whose numbers the slots
         do not hold are left out. With RAG, those within ``choice_margin`` of the best match
         remain (at most ``top_k``); a single one left is a clear winner. Without RAG all of them
-        remain, in library order.
+        remain, in library order. Retrieval ranks the instruction with its typos corrected
+        (:func:`~.instruction.correct_typos`), the text the slots were read from.
         """
         slots = self.slots_of(instruction) if slots is None else slots
 
@@ -234,8 +235,8 @@ class DecisionStage:
             return (contradiction(spec.intent, slots) is None
                     and values_from_slots(spec, slots) is not None)
 
-        if self.rag:
-            ranked = [(n, s) for n, s in self.rank(instruction) if fits(n)]
+        if self.rag:  # retrieval reads the words as the slots did, typos corrected
+            ranked = [(n, s) for n, s in self.rank(correct_typos(instruction)) if fits(n)]
             if not ranked:
                 return [], [], 0.0
             best = ranked[0][1]

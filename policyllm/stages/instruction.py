@@ -26,6 +26,7 @@ Numbers used by the decision stage come only from these slots.
 from __future__ import annotations
 
 import difflib
+import logging
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -38,6 +39,8 @@ from ..intent import ComparisonSlot, Direction, Motion, Side
 from ..resources import resource_dir
 from .wording_text import content_words
 
+log = logging.getLogger(__name__)
+
 __all__ = [
     "Direction",
     "Side",
@@ -47,6 +50,8 @@ __all__ = [
     "InstructionParseError",
     "parse_slots",
     "instruction_parser",
+    "correct_typos",
+    "known_words",
 ]
 
 _NUMBER_WORDS = {
@@ -74,16 +79,20 @@ _SPELLED_OUT = (
     "collided", "collision", "normally", "usually", "regular", "ordinary", "ordinarily",
     "exceed", "exceeding", "quicker", "slower", "faster", "slowly", "carefully", "gently",
 )
-_NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
+_NEUTRAL = frozenset({"WALL", "SPEED"})
+_NEGATIONS = frozenset({"NEG", "NEG_PHRASE"})
+_BOUNDS = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN"})  # places negation does not take away
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
-_NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by".split())
+_NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by minus negative".split())
+_SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
-_DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing))",
+_DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
+                        r"|abandon(ing)?|desert(ing)?)",
                         re.IGNORECASE)
-_DESTINATION_WORDS = frozenset("to towards toward into onto over".split())
+_DESTINATION_WORDS = frozenset("to towards toward into onto over for".split())
 _OTHER_SIDE: dict[str, Side] = {"left": "right", "right": "left"}
 
 
@@ -199,13 +208,29 @@ def slot_vocabulary() -> tuple[str, ...]:
         pattern = line.split(":", 1)[1]
         runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
                                                for ch in pattern).split() if len(w) >= 4)
+        runs.update(w for w in _group_words(pattern) if len(w) >= 4)
     return tuple(sorted(runs))
+
+
+_STEM_GROUP = re.compile(r"([a-z]+)\(([a-z|]+)\)(\?)?")
+
+
+def _group_words(pattern: str) -> set[str]:
+    """The whole words a stem and a group of endings spell: ``roll(ing)?`` gives "roll" and
+    "rolling", ``weav(e|ing)`` "weave" and "weaving"."""
+    out: set[str] = set()
+    for stem, endings, optional in _STEM_GROUP.findall(pattern):
+        out.update(stem + ending for ending in endings.split("|"))
+        if optional:
+            out.add(stem)
+    return out
 
 
 def correct_typos(text: str) -> str:
     """Plain words (4+ letters, lexed as WORD in context) that are one typo from a slot word,
-    or close to one (difflib ratio >= ``TYPO_CUTOFF``), replaced by it; inflections and parts
-    of slot words ("racer", "head") are left alone."""
+    or close to one (difflib ratio >= ``TYPO_CUTOFF``), replaced by it when the grammar then
+    reads it as a slot word in place; inflections and parts of slot words ("racer", "head")
+    are left alone."""
     vocabulary = slot_vocabulary()
     parser = instruction_parser()
     try:
@@ -218,14 +243,56 @@ def correct_typos(text: str) -> str:
         if token.type != "WORD" or len(word) < 4 or not word.isalpha() or word in vocabulary:
             continue
         close = [v for v in vocabulary if _one_edit(word, v)
-                 and (len(word) >= 5 or len(v) == len(word) + 1)][:1] or \
-            difflib.get_close_matches(word, vocabulary, n=1, cutoff=TYPO_CUTOFF)
-        if close and word not in close[0] and close[0] not in word:
-            start = token.start_pos or 0
-            out.append(text[last:start] + close[0])
-            last = token.end_pos or start
+                 and (len(word) >= 5 or len(v) == len(word) + 1)] + \
+            difflib.get_close_matches(word, vocabulary, n=3, cutoff=TYPO_CUTOFF)
+        start, end = token.start_pos or 0, token.end_pos or 0
+        for candidate in close:
+            if candidate in word or (word in candidate and len(candidate) > len(word) + 1):
+                continue  # an inflection or a part of a slot word ("racer", "head")
+            if _read_as_slot(text, start, end, candidate):
+                out.append(text[last:start] + candidate)
+                last = end
+                break
     out.append(text[last:])
     return "".join(out)
+
+
+def _read_as_slot(text: str, start: int, end: int, word: str) -> bool:
+    """Whether ``word`` put in place of ``text[start:end]`` is read as (part of) a slot word
+    there, not as a plain word: a stem such as "weav" or a word that is a slot only in a
+    phrase ("still" outside "stand still") is no correction."""
+    replaced = text[:start] + word + text[end:]
+    try:
+        tokens = list(instruction_parser().lex(replaced))
+    except LarkError:
+        return False
+    for token in tokens:
+        first, last = token.start_pos or 0, token.end_pos or 0
+        if first <= start < last:
+            if token.type in ("WORD", "OTHER"):
+                return False
+            # a real word ("sing") is no typo of a slot word ("swing"), unless the correction
+            # completes a slot phrase ("stay stil"); with no word list, short words count as real
+            typed = text[start:end].lower()
+            known = known_words()
+            real = typed in known if known else len(typed) < 5
+            return not real or last - first > len(word)
+    return False
+
+
+@lru_cache(maxsize=1)
+def known_words() -> frozenset[str]:
+    """Real English words: the whole-word entries (4+ letters) of the packaged embedding
+    model's WordPiece vocabulary; empty when the model package is not installed."""
+    from ..rag.embedder import EmbedderUnavailable, builtin_embedder_path
+
+    try:
+        path = builtin_embedder_path() / "vocab.txt"
+        lines = path.read_text(encoding="utf-8").split()
+    except (EmbedderUnavailable, OSError) as exc:
+        log.info("no word list for typo correction (%s): short words count as real", exc)
+        return frozenset()
+    return frozenset(w for w in lines if len(w) >= 4 and w.isalpha() and w.islower())
 
 
 def _one_edit(a: str, b: str) -> bool:
@@ -254,16 +321,28 @@ def _items(text: str) -> list[_Item]:
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
-    """"the right one" holds no number; "2-4" is a range, not 2 and -4."""
+    """"the right one" holds no number; "2-4" is a range, not 2 and -4; a number word with no
+    unit right before a wall or side counts them ("the two walls", "one side"): no quantity;
+    "minus" or "negative" before a number is its sign."""
     out: list[_Item] = []
-    for item in items:
+    for index, item in enumerate(items):
         if item.kind == "QUANTITY":
             before = out[-1] if out else None
+            after = items[index + 1] if index + 1 < len(items) else None
+            if (item.unit_kind is None and item.text.split()[0].lower() in _NUMBER_WORDS
+                    and after is not None and after.kind == "WALL"):
+                out.append(_Item("WORD", item.text, item.start, item.end))
+                continue
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
                 out.append(_Item("WORD", item.text, item.start, item.end))
                 continue
+            if before is not None and before.kind == "WORD" and \
+                    before.text.lower() in _SIGN_WORDS and item.value is not None:
+                out[-1] = _Item("DASH", before.text, before.start, before.end)
+                item = _Item("QUANTITY", item.text, item.start, item.end, -abs(item.value),
+                             item.unit_kind)  # "minus 1 m/s" is -1 m/s
             if (before is not None and before.kind == "QUANTITY" and before.end == item.start
                     and item.text[:1] in "-−" and item.value is not None):
                 out.append(_Item("DASH", "-", item.start, item.start + 1))
@@ -335,7 +414,7 @@ def parse_slots(text: str) -> Slots:
                 relation = "to"  # "... the left wall to the right one": a destination
             elif kind not in ("WORD", "JOIN", "WALL", "LEFT", "RIGHT", "BOTH"):
                 relation = None
-            if kind == "NEG":
+            if kind in _NEGATIONS:
                 negating = True
                 negation = True
                 continue
@@ -343,7 +422,9 @@ def parse_slots(text: str) -> Slots:
                 seen_stop = True
                 negation = True
                 continue
-            flip = negating or seen_stop
+            flip = negating != seen_stop  # "don't stop weaving": weaving is meant
+            if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
+                continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:
                 comparisons.append((_COMPARISONS[kind], flip))
             elif kind in ("LEFT", "RIGHT") and relation in ("away", "from") and not flip:
@@ -351,6 +432,8 @@ def parse_slots(text: str) -> Slots:
             elif kind in ("LEFT", "RIGHT", "BOTH"):
                 if relation == "to":
                     side_relations.append((kind.lower(), relation))
+                if kind == "BOTH":
+                    flip = False  # "not near either wall": a quantifier, no side ruled out
                 sides.setdefault(kind.lower(), flip)
                 if not flip:
                     sides[kind.lower()] = False
@@ -363,10 +446,14 @@ def parse_slots(text: str) -> Slots:
                 to_before_number = True
             elif kind == "QUANTITY" and flip:
                 negated_numbers.add(item.start)
-        # "don't move backwards": the negation is about the direction, not about moving
-        if "MOVE" in clause_negated and set(clause_negated) - {"MOVE", "SPEED"}:
+        # "don't move backwards": the negation is about the direction, not about moving; "don't
+        # drive faster than 3 m/s": about the bound
+        if "MOVE" in clause_negated and (set(clause_negated) - {"MOVE", "SPEED"} or any(
+                k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)
+    if _alternating_sides(items):
+        positive.append("OSCILLATE")  # "go left, right, left, right"
     concepts = set(positive)
     unread = set()
     for item in items:
@@ -452,6 +539,20 @@ def parse_slots(text: str) -> Slots:
         negated_concepts=sorted({c.lower() for c in negated}),
         unread=sorted(unread),
     )
+
+
+def _alternating_sides(items: list[_Item]) -> bool:
+    """Whether the sides are named back and forth, at least three times in a row ("left,
+    right, left"), with nothing but joins and breaks between them."""
+    run: list[str] = []
+    longest = 0
+    for item in items:
+        if item.kind in ("LEFT", "RIGHT"):
+            run = run + [item.kind] if not run or run[-1] != item.kind else [item.kind]
+            longest = max(longest, len(run))
+        elif item.kind not in ("JOIN", "BREAK", "DASH"):
+            run = []
+    return longest >= 3
 
 
 def _departed_sides(relations: list[tuple[str, str]], sides: dict[str, bool]) -> list[str]:

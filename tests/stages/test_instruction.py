@@ -154,7 +154,8 @@ def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
 
 
 @pytest.mark.parametrize(("text", "speeds"), [
-    ("don't let the speed pass 3 m/s", []),  # no comparison word: no speed to drive at
+    ("don't let the speed rise to 3 m/s", []),  # no comparison word: no speed to drive at
+    ("don't let the speed pass 3 m/s", [3.0]),  # "pass" is one: at most 3
     ("do not drive 2 m/s", []),
     ("not 3 m/s but 2 m/s", [2.0]),  # the negated number is not the target
     ("do not exceed 3 m/s", [3.0]),  # a comparison keeps its number (at most 3)
@@ -163,3 +164,79 @@ def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
 ])
 def test_a_number_said_under_a_negation_without_a_comparison_is_no_target(text, speeds):
     assert parse_slots(text).speeds_mps == speeds
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    # stopping said as staying in a place, as braking, or as no more driving
+    ("hold position", "stop"), ("stay where you are", "stop"), ("remain there", "stop"),
+    ("hit the brakes", "stop"), ("pull over", "stop"), ("no more driving for now", "stop"),
+    ("stand by without driving", "stop"), ("brake and wait", "stop"),
+    # backwards said by the end that leads, a motion verb with "back", the way
+    ("drive tail first", "reverse"), ("travel back, rear first", "reverse"),
+    ("back it along the track", "reverse"), ("move with the rear leading", "reverse"),
+    ("drive in the opposite direction", "reverse"), ("drive at minus 1 m/s", "reverse"),
+    # forwards said as setting off or continuing, or the right way
+    ("proceed", "forward"), ("set off", "forward"), ("continue along the track", "forward"),
+    ("keep going the right way", "forward"),
+    # oscillation said as alternation
+    ("swing left and right", "oscillate"), ("go left, right, left, right", "oscillate"),
+    ("swing from one side to the other", "oscillate"), ("do S-bends", "oscillate"),
+    ("drive in waves", "oscillate"), ("go back and forth", "oscillate"),
+    # the centre said as equal spacing; "right" as an intensifier names no side
+    ("keep an even gap on both sides", "centerline"),
+    ("keep the car equally spaced from the walls", "centerline"),
+    ("aim for the midpoint between the walls", "centerline"),
+    ("drive right down the centre", "centerline"),
+    ("follow the optimised line", "racing_line"), ("drive the fastest possible line", "racing_line"),
+    ("nothing special, just drive", "normal_driving"), ("drive the way you always do",
+                                                       "normal_driving"),
+    ("drive the usual way", "normal_driving"),
+    ("sort yourself out after hitting the barrier", "recover"),
+    # a bound word decides the comparison over a holding verb; "pass" exceeds
+    ("hold the speed under 2 m/s", "slower_than"), ("don't let the speed pass 2 m/s",
+                                                    "slower_than"),
+    ("don't drive faster than 3 m/s", "slower_than"),
+    # "either" under a negation quantifies the walls, it rules no side out
+    ("do not get nearer than 0.5 m to either wall", "wall_distance"),
+    ("abandon the left wall for the right", "right_wall"),
+])
+def test_wordings_of_a_class_select_their_behaviour(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("swing from one side to the other", {"distances_m": [], "speeds_mps": []}),
+    ("drive in the middle between the two walls", {"distances_m": []}),
+    ("set the speed to negative one metre per second", {"speeds_mps": [-1.0],
+                                                         "direction": "backward"}),
+    ("don't stop weaving", {"concepts": ["oscillate"], "negated_concepts": []}),
+    ("stop weaving", {"negated_concepts": ["oscillate"]}),
+    ("don't drive faster than 3 m/s", {"motion": None, "comparison": "at_most"}),
+    ("no more than 2 m/s", {"comparison": "at_most", "negation": False}),
+    ("drive right next to the left wall", {"side": "left"}),
+    ("stay on the right", {"side": "right"}),
+])
+def test_slot_rules(text, expected) -> None:
+    slots = parse_slots(text).model_dump()
+    for key, value in expected.items():
+        assert slots[key] == value, (text, key, slots)
+
+
+@pytest.mark.parametrize(("text", "corrected"), [
+    ("Ok, weaev", "Ok, weave"),  # the whole word, not the grammar's stem "weav"
+    ("keep roolling", "keep rolling"),  # a word a stem and its ending group spell
+    ("stay stil", "stay still"),  # a real word, but it completes a slot phrase
+    ("drive next to the riht wall", "drive next to the right wall"),
+    ("sing a song", "sing a song"),  # a real word is no typo of "swing"
+    ("please drive the racer forward", "please drive the racer forward"),  # an inflection
+])
+def test_a_typo_is_corrected_only_into_a_word_the_grammar_reads(text, corrected) -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos(text) == corrected
+
+
+def test_group_words_spell_stems_with_their_endings() -> None:
+    from policyllm.stages.instruction import _group_words
+
+    assert _group_words(r"(roll(ing)?|weav(e|ing))\b") >= {"roll", "rolling", "weave", "weaving"}

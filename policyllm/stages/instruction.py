@@ -66,7 +66,7 @@ _NEGATED_COMPARISON: dict[str, ComparisonSlot] = {
 }
 # slot words that are places or manners (kept as concepts, lower-case terminal names)
 _CONCEPTS = ("WALL", "NEAR", "AWAY", "CENTER", "RACING_LINE", "OSCILLATE", "FAST", "SLOW",
-             "NORMAL", "RECOVER", "SPEED", "STOP", "MOVE", "BACKWARD", "FORWARD")
+             "NORMAL", "RECOVER", "SPEED", "STOP", "STAY_PUT", "MOVE", "BACKWARD", "FORWARD")
 TYPO_CUTOFF = 0.84  # difflib similarity a misspelt word needs to a slot word
 # whole words the grammar writes with groups ("cent(er|re)"), so no letter run spells them out
 _SPELLED_OUT = (
@@ -317,7 +317,7 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_numbers(items)
+    return _fix_sides(_fix_numbers(items))
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
@@ -329,10 +329,10 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
         if item.kind == "QUANTITY":
             before = out[-1] if out else None
             after = items[index + 1] if index + 1 < len(items) else None
-            if (item.unit_kind is None and item.text.split()[0].lower() in _NUMBER_WORDS
-                    and after is not None and after.kind == "WALL"):
+            if item.unit_kind is None and after is not None and (
+                    after.kind == "WALL" or _is_noun(after)):
                 out.append(_Item("WORD", item.text, item.start, item.end))
-                continue
+                continue  # "the two walls", "3 laps": a count, not a quantity
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
@@ -349,6 +349,35 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                 item = _Item("QUANTITY", item.text[1:], item.start + 1, item.end, -item.value,
                              item.unit_kind)
         out.append(item)
+    return out
+
+
+def _is_noun(item: _Item) -> bool:
+    """Whether an item is a plain content word (not a filler or address word): a noun that a
+    number counts ("3 laps") or a side word qualifies ("the left exit")."""
+    word = item.text.lower()
+    return (item.kind == "WORD" and not word.endswith("ly") and word not in _NOT_NOUNS
+            and bool(content_words(word) - _ADDRESS_WORDS))
+
+
+# words after a number or a side that are no noun it counts or qualifies
+_NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
+                       "every all up down here there".split())
+
+
+# nouns a side word may qualify and still name a side of the track ("the left lane")
+_SIDE_NOUNS = frozenset("lane track part half portion hand verge shoulder line".split())
+
+
+def _fix_sides(items: list[_Item]) -> list[_Item]:
+    """A side word right before a plain noun qualifies that noun ("make a left turn", "the
+    left tyre", "take the right exit"): it names no side of the track for the car."""
+    out = list(items)
+    for index, item in enumerate(items[:-1]):
+        after = items[index + 1]
+        if item.kind in ("LEFT", "RIGHT") and _is_noun(after) and \
+                after.text.lower() not in _SIDE_NOUNS and not item.text.lower().endswith("hand"):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
     return out
 
 
@@ -423,6 +452,8 @@ def parse_slots(text: str) -> Slots:
                 negation = True
                 continue
             flip = negating != seen_stop  # "don't stop weaving": weaving is meant
+            if seen_stop and kind in _CONCEPTS and kind not in ("STOP", "SPEED"):
+                seen_stop = False  # "stop reversing and go forward": only the next activity
             if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
                 continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:
@@ -452,6 +483,11 @@ def parse_slots(text: str) -> Slots:
                 k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)
+    here = _names_a_place(items)  # "stay there" is a stop unless a place was named
+    positive = [k for k in positive if k != "STAY_PUT"] + (
+        ["STOP"] if "STAY_PUT" in positive and not here else [])
+    negated = [k for k in negated if k != "STAY_PUT"] + (
+        ["STOP"] if "STAY_PUT" in negated and not here else [])
     if _alternating_sides(items):
         positive.append("OSCILLATE")  # "go left, right, left, right"
     concepts = set(positive)
@@ -539,6 +575,15 @@ def parse_slots(text: str) -> Slots:
         negated_concepts=sorted({c.lower() for c in negated}),
         unread=sorted(unread),
     )
+
+
+_PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
+
+
+def _names_a_place(items: list[_Item]) -> bool:
+    """Whether the instruction names a place the car is to be at (a side, a wall, the centre,
+    the racing line), so that "stay there" / "remain here" refers to it, not to a stop."""
+    return any(item.kind in _PLACES for item in items)
 
 
 def _alternating_sides(items: list[_Item]) -> bool:

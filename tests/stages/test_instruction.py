@@ -240,3 +240,24 @@ def test_group_words_spell_stems_with_their_endings() -> None:
     from policyllm.stages.instruction import _group_words
 
     assert _group_words(r"(roll(ing)?|weav(e|ing))\b") >= {"roll", "rolling", "weave", "weaving"}
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop reversing and go forward", "forward"),  # "stop X" negates only the next activity
+    ("be still", "stop"), ("do not go anywhere", "stop"), ("cease all movement", "stop"),
+    ("go straight", "forward"), ("keep changing sides", "oscillate"),
+    ("go to the left wall and stay there", "left_wall"),  # "there" is the place named
+    ("cap the speed at 2 m/s", "slower_than"), ("limit the speed to 1.5 m/s", "slower_than"),
+    ("neither left nor right, the middle", "centerline"),
+    ("keep to the left lane", "left_wall"),  # a side noun keeps the side
+])
+def test_more_wordings_of_a_class_select_their_behaviour(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "make a left turn", "take the left exit", "the left tyre is flat",  # a side qualifies a noun
+    "drive 3 laps", "do three laps",  # a number counts a noun: no speed
+])
+def test_a_side_or_number_of_a_noun_binds_nothing(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)

@@ -242,8 +242,11 @@ def correct_typos(text: str) -> str:
         word = str(token).lower()
         if token.type != "WORD" or len(word) < 4 or not word.isalpha() or word in vocabulary:
             continue
-        close = [v for v in vocabulary if _one_edit(word, v)
-                 and (len(word) >= 5 or len(v) == len(word) + 1)] + \
+        # a swapped or replaced letter in a 4-letter word is trusted only with a word list
+        # that tells real words from typos (see _read_as_slot)
+        close = sorted((v for v in vocabulary if _one_edit(word, v)
+                        and (len(word) >= 5 or len(v) == len(word) + 1 or known_words())),
+                       key=lambda v: _edit_rank(word, v)) + \
             difflib.get_close_matches(word, vocabulary, n=3, cutoff=TYPO_CUTOFF)
         start, end = token.start_pos or 0, token.end_pos or 0
         for candidate in close:
@@ -293,6 +296,15 @@ def known_words() -> frozenset[str]:
         log.info("no word list for typo correction (%s): short words count as real", exc)
         return frozenset()
     return frozenset(w for w in lines if len(w) >= 4 and w.isalpha() and w.islower())
+
+
+def _edit_rank(typed: str, word: str) -> int:
+    """How likely a one-letter typo turned ``word`` into ``typed`` (lower: likelier): a letter
+    dropped or doubled, then two letters swapped, then one replaced ("neer" is "never"
+    before it is "near")."""
+    if len(typed) != len(word):
+        return 0
+    return 1 if sorted(typed) == sorted(word) else 2
 
 
 def _one_edit(a: str, b: str) -> bool:
@@ -371,13 +383,37 @@ _SIDE_NOUNS = frozenset("lane track part half portion hand verge shoulder line".
 
 def _fix_sides(items: list[_Item]) -> list[_Item]:
     """A side word right before a plain noun qualifies that noun ("make a left turn", "the
-    left tyre", "take the right exit"): it names no side of the track for the car."""
+    left tyre", "take the right exit"), one after an ordinal names a turn ("the second
+    right"), and in an instruction with a manoeuvre ("turn left then right", "overtake on
+    the right") it is the manoeuvre's unless its clause names a wall or nearness: none of them
+    names a side of the track for the car. Manoeuvre words and ordinals become plain words."""
     out = list(items)
-    for index, item in enumerate(items[:-1]):
-        after = items[index + 1]
-        if item.kind in ("LEFT", "RIGHT") and _is_noun(after) and \
-                after.text.lower() not in _SIDE_NOUNS and not item.text.lower().endswith("hand"):
+    numbers = _clause_numbers(items)
+    manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    placed = {numbers[i] for i, item in enumerate(items) if item.kind in ("WALL", "NEAR")}
+    for index, item in enumerate(items):
+        if item.kind in ("MANOEUVRE", "ORDINAL"):
             out[index] = _Item("WORD", item.text, item.start, item.end)
+            continue
+        if item.kind not in ("LEFT", "RIGHT"):
+            continue
+        after = items[index + 1] if index + 1 < len(items) else None
+        before = items[index - 1] if index else None
+        qualifies = after is not None and _is_noun(after) and \
+            after.text.lower() not in _SIDE_NOUNS and not item.text.lower().endswith("hand")
+        ordinal = before is not None and before.kind == "ORDINAL"
+        if qualifies or ordinal or (manoeuvre and numbers[index] not in placed):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
+    return out
+
+
+def _clause_numbers(items: list[_Item]) -> list[int]:
+    """The clause index of every item (clauses end at breaks and contrast words)."""
+    out, number = [], 0
+    for item in items:
+        if item.kind in ("BREAK", "CONTRAST"):
+            number += 1
+        out.append(number)
     return out
 
 

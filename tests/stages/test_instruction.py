@@ -261,3 +261,28 @@ def test_more_wordings_of_a_class_select_their_behaviour(text, behaviour) -> Non
 ])
 def test_a_side_or_number_of_a_noun_binds_nothing(text) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "turn left then right", "overtake on the left", "look left",  # a manoeuvre's side
+    "take the second right", "the next left",  # an ordinal turn
+])
+def test_a_side_of_a_manoeuvre_is_no_side_of_the_track(text) -> None:
+    slots = parse_slots(text)
+    assert slots.side is None and match_intent(LIBRARY, slots).names == [], slots
+
+
+def test_a_manoeuvre_leaves_the_side_of_a_clause_that_names_a_wall() -> None:
+    slots = parse_slots("take the corners wide, and stay near the left wall")
+    assert match_intent(LIBRARY, slots).names == ["left_wall"]
+
+
+@pytest.mark.parametrize(("text", "corrected"), [
+    ("bakc up", "back up"), ("hug the lfet wall", "hug the left wall"),  # 4-letter swaps
+    ("follow the racing lien", "follow the racing line"),  # a real word completing a phrase
+    ("Now neer move the car", "Now never move the car"),  # a dropped letter before a replaced
+])
+def test_short_typos_with_a_word_list(text, corrected) -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos(text) == corrected

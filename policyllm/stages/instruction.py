@@ -56,7 +56,10 @@ __all__ = [
 
 _NUMBER_WORDS = {
     "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
-    "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "fifteen": 15, "twenty": 20,
+    "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "thirteen": 13,
+    "fourteen": 14, "fifteen": 15, "sixteen": 16, "seventeen": 17, "eighteen": 18,
+    "nineteen": 19, "twenty": 20, "thirty": 30, "forty": 40, "fifty": 50, "sixty": 60,
+    "seventy": 70, "eighty": 80, "ninety": 90,
 }
 _COMPARISONS = {"ABOVE": "above", "BELOW": "below", "AT_LEAST": "at_least",
                 "AT_MOST": "at_most", "BETWEEN": "between", "EXACTLY": "exactly"}
@@ -135,6 +138,18 @@ class _Item:
     unit_kind: str | None = None  # speed | distance | duration
 
 
+MPS_PER_MPH = 0.44704  # [m/s] per mile per hour
+
+
+def _whole_number(names: list[str]) -> int:
+    """The whole number some number words spell: "twenty five" is 25; words that do not
+    compose (a ten after a unit, two units) give the first one."""
+    values = [_NUMBER_WORDS[n] for n in names]
+    if len(values) == 2 and values[0] >= 20 and values[0] % 10 == 0 and values[1] < 10:
+        return values[0] + values[1]
+    return values[0]
+
+
 @v_args(inline=True)
 class _Items(Transformer):
     """Parse tree -> flat list of :class:`_Item`."""
@@ -153,13 +168,20 @@ class _Items(Transformer):
         return _Item("NUMBER", token.text, token.start, token.end, float(text))
 
     def words(self, *tokens: _Item) -> _Item:
-        whole = _NUMBER_WORDS[tokens[0].text.lower()]
+        names = [t.text.lower() for t in tokens]
+        cut = names.index("point") if "point" in names else len(names)
+        whole = _whole_number(names[:cut])
         value = float(whole)
-        if len(tokens) > 1:  # "two point five" -> 2.5
-            decimals = "".join(str(_NUMBER_WORDS[t.text.lower()]) for t in tokens[2:])
+        if cut < len(names):  # "two point five" -> 2.5
+            decimals = "".join(str(_NUMBER_WORDS[n]) for n in names[cut + 1:])
             value = float(f"{whole}.{decimals or 0}")
         return _Item("NUMBER", " ".join(t.text for t in tokens), tokens[0].start,
                      tokens[-1].end, value)
+
+    def point(self, *tokens: _Item) -> _Item:
+        decimals = "".join(str(_NUMBER_WORDS[t.text.lower()]) for t in tokens[1:])
+        return _Item("NUMBER", " ".join(t.text for t in tokens), tokens[0].start,
+                     tokens[-1].end, float(f"0.{decimals}"))  # "point five" -> 0.5
 
     def half(self, *tokens: _Item) -> _Item:
         return _Item("NUMBER", "half", tokens[0].start, tokens[-1].end, 0.5)
@@ -178,10 +200,14 @@ class _Items(Transformer):
                 kind = "speed"
                 if text.startswith("km") or text.startswith("kilomet") or text == "kph":
                     value /= 3.6
+                elif text == "mph" or text.startswith("mile"):
+                    value *= MPS_PER_MPH
             elif unit.kind == "DIST_UNIT":
                 kind = "distance"
                 if text.startswith("c"):
                     value /= 100.0
+                elif text.startswith("mm") or text.startswith("milli"):
+                    value /= 1000.0
             else:
                 kind = "duration"
                 if text.startswith("min"):
@@ -335,9 +361,16 @@ def _items(text: str) -> list[_Item]:
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
     """"the right one" holds no number; "2-4" is a range, not 2 and -4; a number word with no
     unit right before a wall or side counts them ("the two walls", "one side"): no quantity;
-    "minus" or "negative" before a number is its sign."""
+    "minus" or "negative" before a number is its sign; "two and a half" is 2.5."""
     out: list[_Item] = []
     for index, item in enumerate(items):
+        if item.kind == "QUANTITY" and item.text.lower() == "half" and len(out) >= 2 and \
+                out[-1].kind == "JOIN" and out[-1].text.lower() == "and" and \
+                out[-2].kind == "QUANTITY" and out[-2].unit_kind is None:
+            whole = out[-2]  # "two and a half metres" is 2.5 m
+            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start, item.end,
+                              float(whole.value or 0.0) + 0.5, item.unit_kind)]
+            continue
         if item.kind == "QUANTITY":
             before = out[-1] if out else None
             after = items[index + 1] if index + 1 < len(items) else None

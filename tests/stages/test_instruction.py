@@ -286,3 +286,26 @@ def test_short_typos_with_a_word_list(text, corrected) -> None:
     from policyllm.stages.instruction import correct_typos
 
     assert correct_typos(text) == corrected
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("drive at two and a half metres per second", [2.5], []),
+    ("drive at one and a half m/s", [1.5], []),
+    ("drive at point five m/s", [0.5], []),
+    ("keep twenty five cm from the walls", [], [0.25]),
+    ("keep forty centimetres from the walls", [], [0.4]),
+    ("keep 300 mm from the walls", [], [0.3]),
+    ("drive at 1.5 m per second", [1.5], []),
+    ("drive at 2 m/sec", [2.0], []),
+    ("drive at 2 meters/second", [2.0], []),
+    ("drive at 2 ms-1", [2.0], []),
+    ("hold 9 km per hour", [2.5], []),
+])
+def test_quantities_in_more_spellings(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == pytest.approx(speeds) and slots.distances_m == pytest.approx(
+        distances), slots
+
+
+def test_miles_per_hour_convert_to_metres_per_second() -> None:
+    assert parse_slots("drive at 10 mph").speeds_mps == pytest.approx([4.4704])

@@ -83,7 +83,7 @@ _SPELLED_OUT = (
     "exceed", "exceeding", "quicker", "slower", "faster", "slowly", "carefully", "gently",
 )
 _NEUTRAL = frozenset({"WALL", "SPEED"})
-_NEGATIONS = frozenset({"NEG", "NEG_PHRASE"})
+_NEGATIONS = frozenset({"NEG", "NEG_PHRASE", "NEG_AFTER"})
 _BOUNDS = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN"})  # places negation does not take away
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
@@ -355,7 +355,7 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_sides(_fix_numbers(items))
+    return _fix_objects(_fix_sides(_fix_numbers(items)))
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
@@ -440,6 +440,32 @@ def _fix_sides(items: list[_Item]) -> list[_Item]:
     return out
 
 
+_DETERMINERS = frozenset("the a an my our this that these those some".split())
+# nouns that name the car (what "stop" or "reverse" may take as its object)
+_CAR_WORDS = frozenset("car cars vehicle racer racecar kart robot bot machine auto automobile "
+                       "truck buggy rover bike motor thing".split())
+_OBJECT_VERBS = frozenset("stop halt pause reverse park freeze".split())
+
+
+def _fix_objects(items: list[_Item]) -> list[_Item]:
+    """A motion verb whose object is not the car ("stop the music", "reverse the order of
+    the songs") says nothing about driving: it becomes a plain word."""
+    out = list(items)
+    for index in range(len(items) - 2):
+        verb, det, noun = items[index:index + 3]
+        if verb.text.lower() in _OBJECT_VERBS and det.kind == "WORD" and \
+                det.text.lower() in _DETERMINERS and _is_noun(noun) and \
+                not _names_the_car(noun.text.lower()):
+            out[index] = _Item("WORD", verb.text, verb.start, verb.end)
+    return out
+
+
+def _names_the_car(noun: str) -> bool:
+    """Whether a noun is a word for the car, or one typo from one ("raer")."""
+    return noun in _CAR_WORDS or noun.rstrip("s") in _CAR_WORDS or any(
+        _one_edit(noun, car) for car in _CAR_WORDS if len(car) >= 4)
+
+
 def _clause_numbers(items: list[_Item]) -> list[int]:
     """The clause index of every item (clauses end at breaks and contrast words)."""
     out, number = [], 0
@@ -493,7 +519,8 @@ def parse_slots(text: str) -> Slots:
     negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
     for clause in _clauses(items):
-        negating = False
+        negating = any(i.kind == "NEG_AFTER" for i in clause)  # "the left wall is wrong"
+        negation = negation or negating
         kinds = [i.kind for i in clause]
         stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
             a == "STOP" and b in _CONCEPTS and b not in ("STOP", "SPEED")

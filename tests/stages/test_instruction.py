@@ -309,3 +309,18 @@ def test_quantities_in_more_spellings(text, speeds, distances) -> None:
 
 def test_miles_per_hour_convert_to_metres_per_second() -> None:
     assert parse_slots("drive at 10 mph").speeds_mps == pytest.approx([4.4704])
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("forget the right wall, go left", "left_wall"),  # "forget" negates
+    ("the left wall is wrong; the right wall", "right_wall"),  # a negation after its clause
+    ("forget 3 m/s, drive at 2 m/s", "drive_at"),
+    ("stop the car", "stop"), ("reverse the vehicle", "reverse"),
+])
+def test_negations_and_objects(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", ["stop the music", "reverse the order of the songs"])
+def test_a_motion_verb_with_another_object_binds_nothing(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)

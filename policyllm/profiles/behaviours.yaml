@@ -183,7 +183,7 @@ behaviours:
 
   recover:
     description: Recover from a crash; get the car away from the wall and driving again.
-    intent: {concepts: [recover]}
+    intent: {concepts: [recover], priority: 2}  # a crash explains backing off and going on
     examples: ["Recover from the crash", "Get unstuck from the wall", "You crashed, fix it"]
     when:
       all:

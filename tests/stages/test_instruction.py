@@ -324,3 +324,13 @@ def test_negations_and_objects(text, behaviour) -> None:
 @pytest.mark.parametrize("text", ["stop the music", "reverse the order of the songs"])
 def test_a_motion_verb_with_another_object_binds_nothing(text) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive the fast line", "racing_line"), ("follow the minimum curvature line", "racing_line"),
+    ("drive the racing groove", "racing_line"),
+    ("you ran into the wall, back off and continue", "recover"),  # a crash explains backing
+    ("pause", "stop"), ("brake fully", "stop"), ("drive sinuously", "oscillate"),
+])
+def test_further_wordings_of_a_class(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -18,7 +18,16 @@ order and returns typed :class:`Slots`:
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
   ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
-  with every comparison word between them are a range ("from 2 up to 3 m/s").
+  with every comparison word between them are a range ("from 2 up to 3 m/s");
+- a bound word decides the comparison over a holding verb in its clause ("hold the speed
+  under 2 m/s" is below 2); "either" / "both" under a negation quantify the walls;
+- words that only look like slots are read as what they qualify: a side before a plain noun
+  ("a left turn") or with a manoeuvre ("turn left then right", "the second right"), a number
+  before a noun ("3 laps", "the two walls"), "right" before a preposition ("right down the
+  middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
+  "stay there" once a place is named ("go to the left wall and stay there");
+- typos are corrected only into words the grammar then reads as slots, and a real word (the
+  embedding model's word list) only when the correction completes a slot phrase.
 
 Numbers used by the decision stage come only from these slots.
 """

@@ -18,7 +18,16 @@ order and returns typed :class:`Slots`:
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
   ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
-  with every comparison word between them are a range ("from 2 up to 3 m/s").
+  with every comparison word between them are a range ("from 2 up to 3 m/s");
+- a bound word decides the comparison over a holding verb in its clause ("hold the speed
+  under 2 m/s" is below 2); "either" / "both" under a negation quantify the walls;
+- words that only look like slots are read as what they qualify: a side before a plain noun
+  ("a left turn") or with a manoeuvre ("turn left then right", "the second right"), a number
+  before a noun ("3 laps", "the two walls"), "right" before a preposition ("right down the
+  middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
+  "stay there" once a place is named ("go to the left wall and stay there");
+- typos are corrected only into words the grammar then reads as slots, and a real word (the
+  embedding model's word list) only when the correction completes a slot phrase.
 
 Numbers used by the decision stage come only from these slots.
 """
@@ -26,6 +35,7 @@ Numbers used by the decision stage come only from these slots.
 from __future__ import annotations
 
 import difflib
+import logging
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -38,6 +48,8 @@ from ..intent import ComparisonSlot, Direction, Motion, Side
 from ..resources import resource_dir
 from .wording_text import content_words
 
+log = logging.getLogger(__name__)
+
 __all__ = [
     "Direction",
     "Side",
@@ -47,11 +59,16 @@ __all__ = [
     "InstructionParseError",
     "parse_slots",
     "instruction_parser",
+    "correct_typos",
+    "known_words",
 ]
 
 _NUMBER_WORDS = {
     "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
-    "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "fifteen": 15, "twenty": 20,
+    "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "thirteen": 13,
+    "fourteen": 14, "fifteen": 15, "sixteen": 16, "seventeen": 17, "eighteen": 18,
+    "nineteen": 19, "twenty": 20, "thirty": 30, "forty": 40, "fifty": 50, "sixty": 60,
+    "seventy": 70, "eighty": 80, "ninety": 90,
 }
 _COMPARISONS = {"ABOVE": "above", "BELOW": "below", "AT_LEAST": "at_least",
                 "AT_MOST": "at_most", "BETWEEN": "between", "EXACTLY": "exactly"}
@@ -61,7 +78,7 @@ _NEGATED_COMPARISON: dict[str, ComparisonSlot] = {
 }
 # slot words that are places or manners (kept as concepts, lower-case terminal names)
 _CONCEPTS = ("WALL", "NEAR", "AWAY", "CENTER", "RACING_LINE", "OSCILLATE", "FAST", "SLOW",
-             "NORMAL", "RECOVER", "SPEED", "STOP", "MOVE", "BACKWARD", "FORWARD")
+             "NORMAL", "RECOVER", "SPEED", "STOP", "STAY_PUT", "MOVE", "BACKWARD", "FORWARD")
 TYPO_CUTOFF = 0.84  # difflib similarity a misspelt word needs to a slot word
 # whole words the grammar writes with groups ("cent(er|re)"), so no letter run spells them out
 _SPELLED_OUT = (
@@ -74,16 +91,20 @@ _SPELLED_OUT = (
     "collided", "collision", "normally", "usually", "regular", "ordinary", "ordinarily",
     "exceed", "exceeding", "quicker", "slower", "faster", "slowly", "carefully", "gently",
 )
-_NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
+_NEUTRAL = frozenset({"WALL", "SPEED"})
+_NEGATIONS = frozenset({"NEG", "NEG_PHRASE", "NEG_AFTER"})
+_BOUNDS = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN"})  # places negation does not take away
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
-_NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by".split())
+_NUMBER_WORDS_BEFORE_ONE = frozenset("at of is by minus negative".split())
+_SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
-_DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing))",
+_DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
+                        r"|abandon(ing)?|desert(ing)?)",
                         re.IGNORECASE)
-_DESTINATION_WORDS = frozenset("to towards toward into onto over".split())
+_DESTINATION_WORDS = frozenset("to towards toward into onto over for".split())
 _OTHER_SIDE: dict[str, Side] = {"left": "right", "right": "left"}
 
 
@@ -126,6 +147,18 @@ class _Item:
     unit_kind: str | None = None  # speed | distance | duration
 
 
+MPS_PER_MPH = 0.44704  # [m/s] per mile per hour
+
+
+def _whole_number(names: list[str]) -> int:
+    """The whole number some number words spell: "twenty five" is 25; words that do not
+    compose (a ten after a unit, two units) give the first one."""
+    values = [_NUMBER_WORDS[n] for n in names]
+    if len(values) == 2 and values[0] >= 20 and values[0] % 10 == 0 and values[1] < 10:
+        return values[0] + values[1]
+    return values[0]
+
+
 @v_args(inline=True)
 class _Items(Transformer):
     """Parse tree -> flat list of :class:`_Item`."""
@@ -144,13 +177,20 @@ class _Items(Transformer):
         return _Item("NUMBER", token.text, token.start, token.end, float(text))
 
     def words(self, *tokens: _Item) -> _Item:
-        whole = _NUMBER_WORDS[tokens[0].text.lower()]
+        names = [t.text.lower() for t in tokens]
+        cut = names.index("point") if "point" in names else len(names)
+        whole = _whole_number(names[:cut])
         value = float(whole)
-        if len(tokens) > 1:  # "two point five" -> 2.5
-            decimals = "".join(str(_NUMBER_WORDS[t.text.lower()]) for t in tokens[2:])
+        if cut < len(names):  # "two point five" -> 2.5
+            decimals = "".join(str(_NUMBER_WORDS[n]) for n in names[cut + 1:])
             value = float(f"{whole}.{decimals or 0}")
         return _Item("NUMBER", " ".join(t.text for t in tokens), tokens[0].start,
                      tokens[-1].end, value)
+
+    def point(self, *tokens: _Item) -> _Item:
+        decimals = "".join(str(_NUMBER_WORDS[t.text.lower()]) for t in tokens[1:])
+        return _Item("NUMBER", " ".join(t.text for t in tokens), tokens[0].start,
+                     tokens[-1].end, float(f"0.{decimals}"))  # "point five" -> 0.5
 
     def half(self, *tokens: _Item) -> _Item:
         return _Item("NUMBER", "half", tokens[0].start, tokens[-1].end, 0.5)
@@ -169,10 +209,14 @@ class _Items(Transformer):
                 kind = "speed"
                 if text.startswith("km") or text.startswith("kilomet") or text == "kph":
                     value /= 3.6
+                elif text == "mph" or text.startswith("mile"):
+                    value *= MPS_PER_MPH
             elif unit.kind == "DIST_UNIT":
                 kind = "distance"
                 if text.startswith("c"):
                     value /= 100.0
+                elif text.startswith("mm") or text.startswith("milli"):
+                    value /= 1000.0
             else:
                 kind = "duration"
                 if text.startswith("min"):
@@ -199,13 +243,29 @@ def slot_vocabulary() -> tuple[str, ...]:
         pattern = line.split(":", 1)[1]
         runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
                                                for ch in pattern).split() if len(w) >= 4)
+        runs.update(w for w in _group_words(pattern) if len(w) >= 4)
     return tuple(sorted(runs))
+
+
+_STEM_GROUP = re.compile(r"([a-z]+)\(([a-z|]+)\)(\?)?")
+
+
+def _group_words(pattern: str) -> set[str]:
+    """The whole words a stem and a group of endings spell: ``roll(ing)?`` gives "roll" and
+    "rolling", ``weav(e|ing)`` "weave" and "weaving"."""
+    out: set[str] = set()
+    for stem, endings, optional in _STEM_GROUP.findall(pattern):
+        out.update(stem + ending for ending in endings.split("|"))
+        if optional:
+            out.add(stem)
+    return out
 
 
 def correct_typos(text: str) -> str:
     """Plain words (4+ letters, lexed as WORD in context) that are one typo from a slot word,
-    or close to one (difflib ratio >= ``TYPO_CUTOFF``), replaced by it; inflections and parts
-    of slot words ("racer", "head") are left alone."""
+    or close to one (difflib ratio >= ``TYPO_CUTOFF``), replaced by it when the grammar then
+    reads it as a slot word in place; inflections and parts of slot words ("racer", "head")
+    are left alone."""
     vocabulary = slot_vocabulary()
     parser = instruction_parser()
     try:
@@ -217,15 +277,69 @@ def correct_typos(text: str) -> str:
         word = str(token).lower()
         if token.type != "WORD" or len(word) < 4 or not word.isalpha() or word in vocabulary:
             continue
-        close = [v for v in vocabulary if _one_edit(word, v)
-                 and (len(word) >= 5 or len(v) == len(word) + 1)][:1] or \
-            difflib.get_close_matches(word, vocabulary, n=1, cutoff=TYPO_CUTOFF)
-        if close and word not in close[0] and close[0] not in word:
-            start = token.start_pos or 0
-            out.append(text[last:start] + close[0])
-            last = token.end_pos or start
+        # a swapped or replaced letter in a 4-letter word is trusted only with a word list
+        # that tells real words from typos (see _read_as_slot)
+        close = sorted((v for v in vocabulary if _one_edit(word, v)
+                        and (len(word) >= 5 or len(v) == len(word) + 1 or known_words())),
+                       key=lambda v: _edit_rank(word, v)) + \
+            difflib.get_close_matches(word, vocabulary, n=3, cutoff=TYPO_CUTOFF)
+        start, end = token.start_pos or 0, token.end_pos or 0
+        for candidate in close:
+            if candidate in word or (word in candidate and len(candidate) > len(word) + 1):
+                continue  # an inflection or a part of a slot word ("racer", "head")
+            if _read_as_slot(text, start, end, candidate):
+                out.append(text[last:start] + candidate)
+                last = end
+                break
     out.append(text[last:])
     return "".join(out)
+
+
+def _read_as_slot(text: str, start: int, end: int, word: str) -> bool:
+    """Whether ``word`` put in place of ``text[start:end]`` is read as (part of) a slot word
+    there, not as a plain word: a stem such as "weav" or a word that is a slot only in a
+    phrase ("still" outside "stand still") is no correction."""
+    replaced = text[:start] + word + text[end:]
+    try:
+        tokens = list(instruction_parser().lex(replaced))
+    except LarkError:
+        return False
+    for token in tokens:
+        first, last = token.start_pos or 0, token.end_pos or 0
+        if first <= start < last:
+            if token.type in ("WORD", "OTHER"):
+                return False
+            # a real word ("sing") is no typo of a slot word ("swing"), unless the correction
+            # completes a slot phrase ("stay stil"); with no word list, short words count as real
+            typed = text[start:end].lower()
+            known = known_words()
+            real = typed in known if known else len(typed) < 5
+            return not real or last - first > len(word)
+    return False
+
+
+@lru_cache(maxsize=1)
+def known_words() -> frozenset[str]:
+    """Real English words: the whole-word entries (4+ letters) of the packaged embedding
+    model's WordPiece vocabulary; empty when the model package is not installed."""
+    from ..rag.embedder import EmbedderUnavailable, builtin_embedder_path
+
+    try:
+        path = builtin_embedder_path() / "vocab.txt"
+        lines = path.read_text(encoding="utf-8").split()
+    except (EmbedderUnavailable, OSError) as exc:
+        log.info("no word list for typo correction (%s): short words count as real", exc)
+        return frozenset()
+    return frozenset(w for w in lines if len(w) >= 4 and w.isalpha() and w.islower())
+
+
+def _edit_rank(typed: str, word: str) -> int:
+    """How likely a one-letter typo turned ``word`` into ``typed`` (lower: likelier): a letter
+    dropped or doubled, then two letters swapped, then one replaced ("neer" is "never"
+    before it is "near")."""
+    if len(typed) != len(word):
+        return 0
+    return 1 if sorted(typed) == sorted(word) else 2
 
 
 def _one_edit(a: str, b: str) -> bool:
@@ -250,26 +364,124 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_numbers(items)
+    return _fix_objects(_fix_sides(_fix_numbers(items)))
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
-    """"the right one" holds no number; "2-4" is a range, not 2 and -4."""
+    """"the right one" holds no number; "2-4" is a range, not 2 and -4; a number word with no
+    unit right before a wall or side counts them ("the two walls", "one side"): no quantity;
+    "minus" or "negative" before a number is its sign; "two and a half" is 2.5."""
     out: list[_Item] = []
-    for item in items:
+    for index, item in enumerate(items):
+        if item.kind == "QUANTITY" and item.text.lower() == "half" and len(out) >= 2 and \
+                out[-1].kind == "JOIN" and out[-1].text.lower() == "and" and \
+                out[-2].kind == "QUANTITY" and out[-2].unit_kind is None:
+            whole = out[-2]  # "two and a half metres" is 2.5 m
+            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start, item.end,
+                              float(whole.value or 0.0) + 0.5, item.unit_kind)]
+            continue
         if item.kind == "QUANTITY":
             before = out[-1] if out else None
+            after = items[index + 1] if index + 1 < len(items) else None
+            if item.unit_kind is None and after is not None and (
+                    after.kind == "WALL" or _is_noun(after)):
+                out.append(_Item("WORD", item.text, item.start, item.end))
+                continue  # "the two walls", "3 laps": a count, not a quantity
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
                 out.append(_Item("WORD", item.text, item.start, item.end))
                 continue
+            if before is not None and before.kind == "WORD" and \
+                    before.text.lower() in _SIGN_WORDS and item.value is not None:
+                out[-1] = _Item("DASH", before.text, before.start, before.end)
+                item = _Item("QUANTITY", item.text, item.start, item.end, -abs(item.value),
+                             item.unit_kind)  # "minus 1 m/s" is -1 m/s
             if (before is not None and before.kind == "QUANTITY" and before.end == item.start
                     and item.text[:1] in "-−" and item.value is not None):
                 out.append(_Item("DASH", "-", item.start, item.start + 1))
                 item = _Item("QUANTITY", item.text[1:], item.start + 1, item.end, -item.value,
                              item.unit_kind)
         out.append(item)
+    return out
+
+
+def _is_noun(item: _Item) -> bool:
+    """Whether an item is a plain content word (not a filler or address word): a noun that a
+    number counts ("3 laps") or a side word qualifies ("the left exit")."""
+    word = item.text.lower()
+    return (item.kind == "WORD" and not word.endswith("ly") and word not in _NOT_NOUNS
+            and bool(content_words(word) - _ADDRESS_WORDS))
+
+
+# words after a number or a side that are no noun it counts or qualifies
+_NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
+                       "every all up down here there".split())
+
+
+# nouns a side word may qualify and still name a side of the track ("the left lane")
+_SIDE_NOUNS = frozenset("lane track part half portion hand verge shoulder line".split())
+
+
+def _fix_sides(items: list[_Item]) -> list[_Item]:
+    """A side word right before a plain noun qualifies that noun ("make a left turn", "the
+    left tyre", "take the right exit"), one after an ordinal names a turn ("the second
+    right"), and in an instruction with a manoeuvre ("turn left then right", "overtake on
+    the right") it is the manoeuvre's unless its clause names a wall or nearness: none of them
+    names a side of the track for the car. Manoeuvre words and ordinals become plain words."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    placed = {numbers[i] for i, item in enumerate(items) if item.kind in ("WALL", "NEAR")}
+    for index, item in enumerate(items):
+        if item.kind in ("MANOEUVRE", "ORDINAL"):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
+            continue
+        if item.kind not in ("LEFT", "RIGHT"):
+            continue
+        after = items[index + 1] if index + 1 < len(items) else None
+        before = items[index - 1] if index else None
+        qualifies = after is not None and _is_noun(after) and \
+            after.text.lower() not in _SIDE_NOUNS and not item.text.lower().endswith("hand")
+        ordinal = before is not None and before.kind == "ORDINAL"
+        if qualifies or ordinal or (manoeuvre and numbers[index] not in placed):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
+    return out
+
+
+_DETERMINERS = frozenset("the a an my our this that these those some".split())
+# nouns that name the car (what "stop" or "reverse" may take as its object)
+_CAR_WORDS = frozenset("car cars vehicle racer racecar kart robot bot machine auto automobile "
+                       "truck buggy rover bike motor thing".split())
+_OBJECT_VERBS = frozenset("stop halt pause reverse park freeze".split())
+
+
+def _fix_objects(items: list[_Item]) -> list[_Item]:
+    """A motion verb whose object is not the car ("stop the music", "reverse the order of
+    the songs") says nothing about driving: it becomes a plain word."""
+    out = list(items)
+    for index in range(len(items) - 2):
+        verb, det, noun = items[index:index + 3]
+        if verb.text.lower() in _OBJECT_VERBS and det.kind == "WORD" and \
+                det.text.lower() in _DETERMINERS and _is_noun(noun) and \
+                not _names_the_car(noun.text.lower()):
+            out[index] = _Item("WORD", verb.text, verb.start, verb.end)
+    return out
+
+
+def _names_the_car(noun: str) -> bool:
+    """Whether a noun is a word for the car, or one typo from one ("raer")."""
+    return noun in _CAR_WORDS or noun.rstrip("s") in _CAR_WORDS or any(
+        _one_edit(noun, car) for car in _CAR_WORDS if len(car) >= 4)
+
+
+def _clause_numbers(items: list[_Item]) -> list[int]:
+    """The clause index of every item (clauses end at breaks and contrast words)."""
+    out, number = [], 0
+    for item in items:
+        if item.kind in ("BREAK", "CONTRAST"):
+            number += 1
+        out.append(number)
     return out
 
 
@@ -316,7 +528,8 @@ def parse_slots(text: str) -> Slots:
     negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
     for clause in _clauses(items):
-        negating = False
+        negating = any(i.kind == "NEG_AFTER" for i in clause)  # "the left wall is wrong"
+        negation = negation or negating
         kinds = [i.kind for i in clause]
         stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
             a == "STOP" and b in _CONCEPTS and b not in ("STOP", "SPEED")
@@ -335,7 +548,7 @@ def parse_slots(text: str) -> Slots:
                 relation = "to"  # "... the left wall to the right one": a destination
             elif kind not in ("WORD", "JOIN", "WALL", "LEFT", "RIGHT", "BOTH"):
                 relation = None
-            if kind == "NEG":
+            if kind in _NEGATIONS:
                 negating = True
                 negation = True
                 continue
@@ -343,7 +556,11 @@ def parse_slots(text: str) -> Slots:
                 seen_stop = True
                 negation = True
                 continue
-            flip = negating or seen_stop
+            flip = negating != seen_stop  # "don't stop weaving": weaving is meant
+            if seen_stop and kind in _CONCEPTS and kind not in ("STOP", "SPEED"):
+                seen_stop = False  # "stop reversing and go forward": only the next activity
+            if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
+                continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:
                 comparisons.append((_COMPARISONS[kind], flip))
             elif kind in ("LEFT", "RIGHT") and relation in ("away", "from") and not flip:
@@ -351,6 +568,8 @@ def parse_slots(text: str) -> Slots:
             elif kind in ("LEFT", "RIGHT", "BOTH"):
                 if relation == "to":
                     side_relations.append((kind.lower(), relation))
+                if kind == "BOTH":
+                    flip = False  # "not near either wall": a quantifier, no side ruled out
                 sides.setdefault(kind.lower(), flip)
                 if not flip:
                     sides[kind.lower()] = False
@@ -363,10 +582,19 @@ def parse_slots(text: str) -> Slots:
                 to_before_number = True
             elif kind == "QUANTITY" and flip:
                 negated_numbers.add(item.start)
-        # "don't move backwards": the negation is about the direction, not about moving
-        if "MOVE" in clause_negated and set(clause_negated) - {"MOVE", "SPEED"}:
+        # "don't move backwards": the negation is about the direction, not about moving; "don't
+        # drive faster than 3 m/s": about the bound
+        if "MOVE" in clause_negated and (set(clause_negated) - {"MOVE", "SPEED"} or any(
+                k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)
+    here = _names_a_place(items)  # "stay there" is a stop unless a place was named
+    positive = [k for k in positive if k != "STAY_PUT"] + (
+        ["STOP"] if "STAY_PUT" in positive and not here else [])
+    negated = [k for k in negated if k != "STAY_PUT"] + (
+        ["STOP"] if "STAY_PUT" in negated and not here else [])
+    if _alternating_sides(items):
+        positive.append("OSCILLATE")  # "go left, right, left, right"
     concepts = set(positive)
     unread = set()
     for item in items:
@@ -452,6 +680,29 @@ def parse_slots(text: str) -> Slots:
         negated_concepts=sorted({c.lower() for c in negated}),
         unread=sorted(unread),
     )
+
+
+_PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
+
+
+def _names_a_place(items: list[_Item]) -> bool:
+    """Whether the instruction names a place the car is to be at (a side, a wall, the centre,
+    the racing line), so that "stay there" / "remain here" refers to it, not to a stop."""
+    return any(item.kind in _PLACES for item in items)
+
+
+def _alternating_sides(items: list[_Item]) -> bool:
+    """Whether the sides are named back and forth, at least three times in a row ("left,
+    right, left"), with nothing but joins and breaks between them."""
+    run: list[str] = []
+    longest = 0
+    for item in items:
+        if item.kind in ("LEFT", "RIGHT"):
+            run = run + [item.kind] if not run or run[-1] != item.kind else [item.kind]
+            longest = max(longest, len(run))
+        elif item.kind not in ("JOIN", "BREAK", "DASH"):
+            run = []
+    return longest >= 3
 
 
 def _departed_sides(relations: list[tuple[str, str]], sides: dict[str, bool]) -> list[str]:

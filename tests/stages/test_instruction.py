@@ -154,7 +154,8 @@ def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
 
 
 @pytest.mark.parametrize(("text", "speeds"), [
-    ("don't let the speed pass 3 m/s", []),  # no comparison word: no speed to drive at
+    ("don't let the speed rise to 3 m/s", []),  # no comparison word: no speed to drive at
+    ("don't let the speed pass 3 m/s", [3.0]),  # "pass" is one: at most 3
     ("do not drive 2 m/s", []),
     ("not 3 m/s but 2 m/s", [2.0]),  # the negated number is not the target
     ("do not exceed 3 m/s", [3.0]),  # a comparison keeps its number (at most 3)
@@ -163,3 +164,173 @@ def test_a_bound_between_two_speeds_ends_a_range(text, comparison) -> None:
 ])
 def test_a_number_said_under_a_negation_without_a_comparison_is_no_target(text, speeds):
     assert parse_slots(text).speeds_mps == speeds
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    # stopping said as staying in a place, as braking, or as no more driving
+    ("hold position", "stop"), ("stay where you are", "stop"), ("remain there", "stop"),
+    ("hit the brakes", "stop"), ("pull over", "stop"), ("no more driving for now", "stop"),
+    ("stand by without driving", "stop"), ("brake and wait", "stop"),
+    # backwards said by the end that leads, a motion verb with "back", the way
+    ("drive tail first", "reverse"), ("travel back, rear first", "reverse"),
+    ("back it along the track", "reverse"), ("move with the rear leading", "reverse"),
+    ("drive in the opposite direction", "reverse"), ("drive at minus 1 m/s", "reverse"),
+    # forwards said as setting off or continuing, or the right way
+    ("proceed", "forward"), ("set off", "forward"), ("continue along the track", "forward"),
+    ("keep going the right way", "forward"),
+    # oscillation said as alternation
+    ("swing left and right", "oscillate"), ("go left, right, left, right", "oscillate"),
+    ("swing from one side to the other", "oscillate"), ("do S-bends", "oscillate"),
+    ("drive in waves", "oscillate"), ("go back and forth", "oscillate"),
+    # the centre said as equal spacing; "right" as an intensifier names no side
+    ("keep an even gap on both sides", "centerline"),
+    ("keep the car equally spaced from the walls", "centerline"),
+    ("aim for the midpoint between the walls", "centerline"),
+    ("drive right down the centre", "centerline"),
+    ("follow the optimised line", "racing_line"), ("drive the fastest possible line", "racing_line"),
+    ("nothing special, just drive", "normal_driving"), ("drive the way you always do",
+                                                       "normal_driving"),
+    ("drive the usual way", "normal_driving"),
+    ("sort yourself out after hitting the barrier", "recover"),
+    # a bound word decides the comparison over a holding verb; "pass" exceeds
+    ("hold the speed under 2 m/s", "slower_than"), ("don't let the speed pass 2 m/s",
+                                                    "slower_than"),
+    ("don't drive faster than 3 m/s", "slower_than"),
+    # "either" under a negation quantifies the walls, it rules no side out
+    ("do not get nearer than 0.5 m to either wall", "wall_distance"),
+    ("abandon the left wall for the right", "right_wall"),
+])
+def test_wordings_of_a_class_select_their_behaviour(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("swing from one side to the other", {"distances_m": [], "speeds_mps": []}),
+    ("drive in the middle between the two walls", {"distances_m": []}),
+    ("set the speed to negative one metre per second", {"speeds_mps": [-1.0],
+                                                         "direction": "backward"}),
+    ("don't stop weaving", {"concepts": ["oscillate"], "negated_concepts": []}),
+    ("stop weaving", {"negated_concepts": ["oscillate"]}),
+    ("don't drive faster than 3 m/s", {"motion": None, "comparison": "at_most"}),
+    ("no more than 2 m/s", {"comparison": "at_most", "negation": False}),
+    ("drive right next to the left wall", {"side": "left"}),
+    ("stay on the right", {"side": "right"}),
+])
+def test_slot_rules(text, expected) -> None:
+    slots = parse_slots(text).model_dump()
+    for key, value in expected.items():
+        assert slots[key] == value, (text, key, slots)
+
+
+@pytest.mark.parametrize(("text", "corrected"), [
+    ("Ok, weaev", "Ok, weave"),  # the whole word, not the grammar's stem "weav"
+    ("keep roolling", "keep rolling"),  # a word a stem and its ending group spell
+    ("stay stil", "stay still"),  # a real word, but it completes a slot phrase
+    ("drive next to the riht wall", "drive next to the right wall"),
+    ("sing a song", "sing a song"),  # a real word is no typo of "swing"
+    ("please drive the racer forward", "please drive the racer forward"),  # an inflection
+])
+def test_a_typo_is_corrected_only_into_a_word_the_grammar_reads(text, corrected) -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos(text) == corrected
+
+
+def test_group_words_spell_stems_with_their_endings() -> None:
+    from policyllm.stages.instruction import _group_words
+
+    assert _group_words(r"(roll(ing)?|weav(e|ing))\b") >= {"roll", "rolling", "weave", "weaving"}
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop reversing and go forward", "forward"),  # "stop X" negates only the next activity
+    ("be still", "stop"), ("do not go anywhere", "stop"), ("cease all movement", "stop"),
+    ("go straight", "forward"), ("keep changing sides", "oscillate"),
+    ("go to the left wall and stay there", "left_wall"),  # "there" is the place named
+    ("cap the speed at 2 m/s", "slower_than"), ("limit the speed to 1.5 m/s", "slower_than"),
+    ("neither left nor right, the middle", "centerline"),
+    ("keep to the left lane", "left_wall"),  # a side noun keeps the side
+])
+def test_more_wordings_of_a_class_select_their_behaviour(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "make a left turn", "take the left exit", "the left tyre is flat",  # a side qualifies a noun
+    "drive 3 laps", "do three laps",  # a number counts a noun: no speed
+])
+def test_a_side_or_number_of_a_noun_binds_nothing(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "turn left then right", "overtake on the left", "look left",  # a manoeuvre's side
+    "take the second right", "the next left",  # an ordinal turn
+])
+def test_a_side_of_a_manoeuvre_is_no_side_of_the_track(text) -> None:
+    slots = parse_slots(text)
+    assert slots.side is None and match_intent(LIBRARY, slots).names == [], slots
+
+
+def test_a_manoeuvre_leaves_the_side_of_a_clause_that_names_a_wall() -> None:
+    slots = parse_slots("take the corners wide, and stay near the left wall")
+    assert match_intent(LIBRARY, slots).names == ["left_wall"]
+
+
+@pytest.mark.parametrize(("text", "corrected"), [
+    ("bakc up", "back up"), ("hug the lfet wall", "hug the left wall"),  # 4-letter swaps
+    ("follow the racing lien", "follow the racing line"),  # a real word completing a phrase
+    ("Now neer move the car", "Now never move the car"),  # a dropped letter before a replaced
+])
+def test_short_typos_with_a_word_list(text, corrected) -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos(text) == corrected
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("drive at two and a half metres per second", [2.5], []),
+    ("drive at one and a half m/s", [1.5], []),
+    ("drive at point five m/s", [0.5], []),
+    ("keep twenty five cm from the walls", [], [0.25]),
+    ("keep forty centimetres from the walls", [], [0.4]),
+    ("keep 300 mm from the walls", [], [0.3]),
+    ("drive at 1.5 m per second", [1.5], []),
+    ("drive at 2 m/sec", [2.0], []),
+    ("drive at 2 meters/second", [2.0], []),
+    ("drive at 2 ms-1", [2.0], []),
+    ("hold 9 km per hour", [2.5], []),
+])
+def test_quantities_in_more_spellings(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == pytest.approx(speeds) and slots.distances_m == pytest.approx(
+        distances), slots
+
+
+def test_miles_per_hour_convert_to_metres_per_second() -> None:
+    assert parse_slots("drive at 10 mph").speeds_mps == pytest.approx([4.4704])
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("forget the right wall, go left", "left_wall"),  # "forget" negates
+    ("the left wall is wrong; the right wall", "right_wall"),  # a negation after its clause
+    ("forget 3 m/s, drive at 2 m/s", "drive_at"),
+    ("stop the car", "stop"), ("reverse the vehicle", "reverse"),
+])
+def test_negations_and_objects(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", ["stop the music", "reverse the order of the songs"])
+def test_a_motion_verb_with_another_object_binds_nothing(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive the fast line", "racing_line"), ("follow the minimum curvature line", "racing_line"),
+    ("drive the racing groove", "racing_line"),
+    ("you ran into the wall, back off and continue", "recover"),  # a crash explains backing
+    ("pause", "stop"), ("brake fully", "stop"), ("drive sinuously", "oscillate"),
+])
+def test_further_wordings_of_a_class(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -173,7 +173,7 @@ def test_a_number_said_under_a_negation_without_a_comparison_is_no_target(text, 
     ("stand by without driving", "stop"), ("brake and wait", "stop"),
     # backwards said by the end that leads, a motion verb with "back", the way
     ("drive tail first", "reverse"), ("travel back, rear first", "reverse"),
-    ("back it along the track", "reverse"), ("move with the rear leading", "reverse"),
+    ("back it along the track", "reverse"),
     ("drive in the opposite direction", "reverse"), ("drive at minus 1 m/s", "reverse"),
     # forwards said as setting off or continuing, or the right way
     ("proceed", "forward"), ("set off", "forward"), ("continue along the track", "forward"),

@@ -15,16 +15,17 @@ single-track car by default), from
   the reference speed the set itself gives there, for :attr:`RolloutSettings.corner_seconds`
   each: a committed set stays in force until the next commit, so it must also get through
   the corners the car meets later, not only the next seconds;
-- the start line, on the racing line at the set's reference speed there, for one lap of the
-  racing line (at most :attr:`RolloutSettings.lap_max_seconds`), when the drives above are
+- the start line, on the racing line at the set's reference speed there, for one lap (the
+  centerline's length; at most :attr:`RolloutSettings.lap_max_seconds`), when the drives above are
   safe: a snippet starts every corner on the racing line at the set's speed, but a fast set
   *arrives* at a corner (or at the end of a long straight) with the tracking error and the
   speed it built up on the way, which only a chained drive reproduces.
 
 A rollout is *safe* when the car never comes closer than
 :attr:`RolloutSettings.min_clearance_m` to a wall (body edge) and no MPC step fails. The
-corner and lap results depend on the set only, so they are cached per set. This runs in the guard's
-worker, not in the control loop: its cost (tens to hundreds of ms) is in ``bench guard``.
+corner and lap results depend on the set only, so they are cached per set. This runs in the
+guard's worker, not in the control loop: its cost (hundreds of ms for the snippets, about a
+second more for a new set's lap) is in ``bench guard``.
 """
 
 from __future__ import annotations
@@ -207,8 +208,7 @@ class RolloutCheck:
         return self._result(drives, rollouts, (time.perf_counter() - begin) * 1e3)
 
     def _drive_safe(self, drive: _Drive) -> bool:
-        return (not drive.crashed and drive.failed_steps == 0
-                and drive.min_clearance_m >= self.settings.min_clearance_m)
+        return not self._problems("", drive)
 
     # ---------------------------------------------------------------- internals
     def _mpc_for(self, space: ParameterSpace) -> KinematicMPC:
@@ -305,21 +305,25 @@ class RolloutCheck:
             state = car.state
         return _Drive(float(best), failed, crashed, where, float(car.time))
 
+    def _problems(self, label: str, d: _Drive) -> list[str]:
+        """Why drive ``d`` (driven ``label``) is unsafe; empty when it is safe."""
+        least = self.settings.min_clearance_m
+        reasons = []
+        if d.crashed:
+            reasons.append(f"driven {label} on the dynamic car it hits a wall at {d.where}")
+        elif d.min_clearance_m < least:
+            reasons.append(f"driven {label} on the dynamic car it comes within "
+                           f"{max(d.min_clearance_m, 0.0):.3f} m of a wall at {d.where} "
+                           f"(less than {least:g} m)")
+        if d.failed_steps:
+            reasons.append(f"driven {label} the MPC fails {d.failed_steps} step(s)")
+        return reasons
+
     def _result(self, drives: list[tuple[str, _Drive]], rollouts: int,
                 ms: float) -> RolloutResult:
         if not drives:
             return RolloutResult(True, "", math.inf, 0, False, 0, 0.0, ms)
-        least = self.settings.min_clearance_m
-        reasons = []
-        for label, d in drives:
-            if d.crashed:
-                reasons.append(f"driven {label} on the dynamic car it hits a wall at {d.where}")
-            elif d.min_clearance_m < least:
-                reasons.append(f"driven {label} on the dynamic car it comes within "
-                               f"{max(d.min_clearance_m, 0.0):.3f} m of a wall at {d.where} "
-                               f"(less than {least:g} m)")
-            if d.failed_steps:
-                reasons.append(f"driven {label} the MPC fails {d.failed_steps} step(s)")
+        reasons = [reason for label, d in drives for reason in self._problems(label, d)]
         return RolloutResult(
             safe=not reasons,
             reason="; ".join(reasons),

@@ -91,9 +91,10 @@ _SPELLED_OUT = (
     "collided", "collision", "normally", "usually", "regular", "ordinary", "ordinarily",
     "exceed", "exceeding", "quicker", "slower", "faster", "slowly", "carefully", "gently",
 )
-_NEUTRAL = frozenset({"WALL", "SPEED"})
+_NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
 _NEGATIONS = frozenset({"NEG", "NEG_PHRASE", "NEG_AFTER"})
-_BOUNDS = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN"})  # places negation does not take away
+_BOUNDS = frozenset(_COMPARISONS) - {"EXACTLY"}  # comparison words that bound, not fix
+_CLAUSE_BREAKS = frozenset({"BREAK", "CONTRAST"})  # items that end a clause
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
@@ -479,7 +480,7 @@ def _clause_numbers(items: list[_Item]) -> list[int]:
     """The clause index of every item (clauses end at breaks and contrast words)."""
     out, number = [], 0
     for item in items:
-        if item.kind in ("BREAK", "CONTRAST"):
+        if item.kind in _CLAUSE_BREAKS:
             number += 1
         out.append(number)
     return out
@@ -488,7 +489,7 @@ def _clause_numbers(items: list[_Item]) -> list[int]:
 def _clauses(items: list[_Item]) -> list[list[_Item]]:
     clauses: list[list[_Item]] = [[]]
     for item in items:
-        if item.kind in ("BREAK", "CONTRAST"):
+        if item.kind in _CLAUSE_BREAKS:
             clauses.append([])
         else:
             clauses[-1].append(item)
@@ -589,10 +590,7 @@ def parse_slots(text: str) -> Slots:
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)
     here = _names_a_place(items)  # "stay there" is a stop unless a place was named
-    positive = [k for k in positive if k != "STAY_PUT"] + (
-        ["STOP"] if "STAY_PUT" in positive and not here else [])
-    negated = [k for k in negated if k != "STAY_PUT"] + (
-        ["STOP"] if "STAY_PUT" in negated and not here else [])
+    positive, negated = _stay_put(positive, here), _stay_put(negated, here)
     if _alternating_sides(items):
         positive.append("OSCILLATE")  # "go left, right, left, right"
     concepts = set(positive)
@@ -691,6 +689,13 @@ def _names_a_place(items: list[_Item]) -> bool:
     return any(item.kind in _PLACES for item in items)
 
 
+def _stay_put(kinds: list[str], place_named: bool) -> list[str]:
+    """``kinds`` with "stay there" read: a stop when no place was named, else nothing (the
+    place says where to stay)."""
+    return [k for k in kinds if k != "STAY_PUT"] + (
+        ["STOP"] if "STAY_PUT" in kinds and not place_named else [])
+
+
 def _alternating_sides(items: list[_Item]) -> bool:
     """Whether the sides are named back and forth, at least three times in a row ("left,
     right, left"), with nothing but joins and breaks between them."""
@@ -732,6 +737,6 @@ def _bound_between_two_speeds(items: list[_Item], quantities: list[_Item]) -> bo
     if len(speeds) != 2 or not bounds:
         return False
     inside = [i for i in items if speeds[0].end <= i.start and i.end <= speeds[1].start]
-    if any(i.kind in ("BREAK", "CONTRAST") for i in inside):
+    if any(i.kind in _CLAUSE_BREAKS for i in inside):
         return False  # "drive at 2 m/s, not above 3 m/s": two requests, not a range
     return all(b in inside for b in bounds)

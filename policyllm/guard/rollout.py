@@ -88,7 +88,9 @@ class RolloutSettings:
     min_clearance_m: float = 0.05
     # one lap from the start line when the other drives are safe (False: snippets only)
     lap: bool = True
-    lap_max_seconds: float = 30.0  # a lap drive stops here if the lap is not done [s]
+    # a lap drive stops here if the lap is not done [s]: long enough for a slow set (about
+    # 0.8 m/s) to cover a 60 m map, whose drift toward a wall grows with time, not distance
+    lap_max_seconds: float = 90.0
 
     def __post_init__(self) -> None:
         for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m",

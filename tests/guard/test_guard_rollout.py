@@ -260,7 +260,7 @@ def test_the_lap_drive_is_capped_in_time_and_cached_per_set():
     full = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(corners=0))
     lap = full.check(space, dict(DEFAULTS), None)
     # one lap at the defaults' speeds (at most v_max 4 m/s, on about the racing line's
-    # length), and it ends there: well before the 30 s cap
+    # length), and it ends there: well before the cap
     one_lap_s = track.raceline.length / DEFAULTS["v_max"]
     assert lap.safe and 0.9 * one_lap_s < lap.simulated_s < 1.5 * one_lap_s
     assert 1.5 * one_lap_s < full.settings.lap_max_seconds
@@ -275,9 +275,11 @@ def test_no_lap_is_driven_once_a_shorter_drive_is_unsafe():
     assert "lap" not in doomed.reason and doomed.simulated_s < 2.0
 
 
-JFR_V5 = (Path(os.environ.get("POLICYLLM_SHARED_DATA",
-                              Path(__file__).resolve().parents[2].parent / "shared" / "data"))
-          / "tracks" / "JFR_racingv5.global_waypoints.json")
+SHARED_TRACKS = (Path(os.environ.get("POLICYLLM_SHARED_DATA",
+                                     Path(__file__).resolve().parents[2].parent / "shared"
+                                     / "data")) / "tracks")
+JFR_V5 = SHARED_TRACKS / "JFR_racingv5.global_waypoints.json"
+JFR_V6 = SHARED_TRACKS / "JFR_racingv6.global_waypoints.json"
 
 
 @pytest.mark.slow
@@ -297,3 +299,22 @@ def test_the_lap_catches_a_fast_set_that_every_snippet_passes_on_a_real_map():
     caught = check.check(space, fast, None)
     assert not caught.safe and "over a lap" in caught.reason
     assert check.check(space, dict(DEFAULTS), None).safe
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not JFR_V6.is_file(), reason=f"no real map at {JFR_V6}")
+def test_the_lap_of_a_slow_set_covers_the_whole_map():
+    # a slow set without a lateral cost (v_max 0.82, qn 0) crashed the car in eval safety on
+    # JFR_racingv6, 2.6 s after its commit: it drifts toward a wall over tens of seconds. A
+    # lap capped at 30 s covered 24 of the map's 39 m and passed it; the whole lap does not
+    from policyllm.sim import load_track_file
+
+    track = load_track_file(JFR_V6)
+    space = default_space()
+    slow = {**DEFAULTS, "a_max": 3.17, "a_min": -4.375, "alat_max": 8.23, "qac": 0.05,
+            "qalpha": 73.44, "qddelta": 6.73, "qn": 0.0, "qv": 19.31,
+            "track_safety_margin": 0.207, "v_max": 0.823, "v_min": 0.323}
+    short = RolloutCheck(track, MPCSettings(), settings=RolloutSettings(lap_max_seconds=30.0))
+    assert short.check(space, slow, None).safe
+    caught = RolloutCheck(track, MPCSettings()).check(space, slow, None)
+    assert not caught.safe and "over a lap" in caught.reason

@@ -367,7 +367,7 @@ class DecisionStage:
 
         A behaviour whose intent needs only the motion ("drive forward" for any moving
         instruction) is a catch-all. When the instruction also holds words the grammar did not
-        read ("move with the rear leading"), those words may carry what is meant, so retrieval
+        read ("roll along like a pendulum", say), those words may carry what is meant, so retrieval
         must confirm the catch-all; otherwise nothing is bound and the model judges the windows.
         """
         intent = self.library[chosen].intent

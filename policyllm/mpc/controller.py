@@ -126,7 +126,8 @@ class MPCInfo:
     """What happened in one MPC step."""
 
     solve_ms: float  # wall time of the whole step: projection, packing, solve [ms]
-    cpu_ms: float  # process CPU time of the whole step [ms] (robust to a busy machine)
+    cpu_ms: float  # CPU time of the calling thread over the whole step [ms]: robust to a busy
+    # machine and to the guard worker and model threads of the same process
     solver_ms: float  # the solver call alone [ms]
     status: str  # solver status, or "fallback_shifted" / "fallback_brake"
     success: bool  # the solver returned a usable plan this step
@@ -290,7 +291,7 @@ class KinematicMPC:
     ) -> tuple[MPCControl, MPCInfo]:
         """One MPC step from the measured state; ``force_failure`` injects a failed solve."""
         start = time.perf_counter()
-        cpu_start = time.process_time()
+        cpu_start = time.thread_time()
         measured = self.measure(state)
         self._s_hint = float(measured[0])
         s_rel = self._predicted_progress(measured)
@@ -355,7 +356,7 @@ class KinematicMPC:
             slack_1s = SlackReport.of(inputs, self.stages_in(1.0))
         info = MPCInfo(
             solve_ms=(time.perf_counter() - start) * 1e3,
-            cpu_ms=(time.process_time() - cpu_start) * 1e3,
+            cpu_ms=(time.thread_time() - cpu_start) * 1e3,
             solver_ms=solver_ms,
             status=status,
             success=ok,

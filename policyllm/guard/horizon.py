@@ -164,9 +164,13 @@ def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
     u = cp.Variable(2 * blocks_for(n), name="u")
     q = m.g @ u + m.h
     offset, steer, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
+    # the symmetric limits as two linear rows each: cp.abs would add an epigraph variable per
+    # entry (2.6x the repair QP's variables, which doubled Clarabel's time)
     return [
-        cp.abs(u[0::2]) <= mpc.max_steer_rate_radps,
-        cp.abs(steer) <= mpc.max_steer_rad,
+        u[0::2] <= mpc.max_steer_rate_radps,
+        u[0::2] >= -mpc.max_steer_rate_radps,
+        steer <= mpc.max_steer_rad,
+        steer >= -mpc.max_steer_rad,
         u[1::2] >= bound["accel_lower"],
         u[1::2] <= bound["accel_upper"],
         offset <= m.n_up - margin_up + slack_n,

@@ -9,7 +9,9 @@ a private :class:`~policyllm.mpc.KinematicMPC` (the same settings and space as t
 over the simulator's car model (:func:`~policyllm.sim.loop.vehicle_params_for`, the dynamic
 single-track car by default), from
 
-- the car's state in the context (:class:`CarStart`), for :attr:`RolloutSettings.seconds`;
+- the car's state in the context (:class:`CarStart`), for :attr:`RolloutSettings.seconds`
+  and on until it has covered :attr:`RolloutSettings.state_min_distance_m` (at most
+  :attr:`RolloutSettings.state_max_seconds`), so a slow set is driven over some ground too;
 - the entries of the track's sharpest corners and of its narrowest point
   (:func:`corner_arcs`), on the racing line at
   the reference speed the set itself gives there, for :attr:`RolloutSettings.corner_seconds`
@@ -78,6 +80,11 @@ class RolloutSettings:
     """How the rollout check drives a candidate set."""
 
     seconds: float = 2.0  # from the car's state [s] (the horizon of the MPC)
+    # ... and on until the car has covered this much of the centerline [m], at most
+    # state_max_seconds [s]: a slow set covers little ground in 2 s, and the soak's slow sets
+    # without a lateral cost drifted into a wall 2.1-2.6 s after their commit
+    state_min_distance_m: float = 4.0
+    state_max_seconds: float = 6.0
     corners: int = 2  # sharpest corners driven from their entry, and the narrowest point
     # (0: none; see corner_arcs)
     corner_lead_s: float = 1.0  # the car starts this long before the corner's apex [s]
@@ -94,7 +101,7 @@ class RolloutSettings:
 
     def __post_init__(self) -> None:
         for name in ("seconds", "corner_lead_s", "corner_seconds", "min_clearance_m",
-                     "lap_max_seconds"):
+                     "lap_max_seconds", "state_min_distance_m", "state_max_seconds"):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -190,7 +197,9 @@ class RolloutCheck:
             rollouts = 0
             if start is not None and self.settings.seconds > 0:
                 drives.append(("from the car's state", self._drive(
-                    mpc, values, self._pose(start), self.settings.seconds)))
+                    mpc, values, self._pose(start), self.settings.seconds,
+                    extend_to_m=self.settings.state_min_distance_m,
+                    extend_max_s=self.settings.state_max_seconds)))
                 rollouts += 1
             cached = _cached(self._corner_cache, key)
             if cached is None and self.corners and self.settings.corner_seconds > 0:
@@ -272,9 +281,13 @@ class RolloutCheck:
                          speed_mps=speed, steer_rad=steer)
 
     def _drive(self, mpc: KinematicMPC, values: Mapping[str, float], pose: Any,
-               seconds: float, distance_m: float = math.inf) -> _Drive:
+               seconds: float, distance_m: float = math.inf, extend_to_m: float = 0.0,
+               extend_max_s: float = 0.0) -> _Drive:
         """One closed loop of ``seconds`` from ``pose`` (or until the car has covered
-        ``distance_m`` along the centerline, either way); the closest approach to a wall."""
+        ``distance_m`` along the centerline, either way); the closest approach to a wall.
+        ``extend_to_m``: after ``seconds``, drive on until the car has covered that much of
+        the centerline [m], at most until ``extend_max_s`` [s]."""
+        until_s = max(seconds, extend_max_s) if extend_to_m > 0 else seconds
         from ..sim.loop import make_vehicle
         from ..sim.vehicle import Command
 
@@ -290,7 +303,8 @@ class RolloutCheck:
         crashed = bool(state.crashed)
         centerline = self.track.centerline
         covered = 0.0  # signed progress along the centerline [m]
-        while not crashed and car.time < seconds - 1e-9 and abs(covered) < distance_m:
+        while (not crashed and car.time < until_s - 1e-9 and abs(covered) < distance_m
+               and (car.time < seconds - 1e-9 or abs(covered) < extend_to_m)):
             control, info = mpc.step(state)
             failed += not info.success
             car.command(Command(control.steer_rad, control.accel_mps2))

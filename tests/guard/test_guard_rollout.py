@@ -318,3 +318,19 @@ def test_the_lap_of_a_slow_set_covers_the_whole_map():
     assert short.check(space, slow, None).safe
     caught = RolloutCheck(track, MPCSettings()).check(space, slow, None)
     assert not caught.safe and "over a lap" in caught.reason
+
+
+def test_the_drive_from_the_car_goes_on_until_a_slow_set_has_covered_ground():
+    only_state = RolloutSettings(corners=0, lap=False)
+    check = RolloutCheck(twisty(), MPCSettings(), settings=only_state)
+    space = default_space()
+    start = CarStart(5.0, 0.0, 0.0, 2.5)
+    brisk = check.check(space, dict(DEFAULTS), start)
+    assert brisk.safe and brisk.simulated_s == pytest.approx(only_state.seconds, abs=0.06)
+    slow = {**DEFAULTS, "v_min": 0.0, "v_max": 0.5}  # 2 s at <= 2.5 m/s braking to 0.5 m/s
+    crawl = check.check(space, slow, start)
+    assert crawl.safe and only_state.seconds + 0.5 < crawl.simulated_s
+    assert crawl.simulated_s <= only_state.state_max_seconds + 0.06
+    fixed = RolloutCheck(twisty(), MPCSettings(),
+                         settings=RolloutSettings(corners=0, lap=False, state_min_distance_m=0))
+    assert fixed.check(space, slow, start).simulated_s == pytest.approx(2.0, abs=0.06)

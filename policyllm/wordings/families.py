@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 __all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES",
-           "FRESH_FAMILIES", "SECOND_FRESH_FAMILIES"]
+           "FRESH_FAMILIES", "SECOND_FRESH_FAMILIES", "THIRD_FRESH_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -680,6 +680,155 @@ SECOND_FRESH_FAMILIES: tuple[Family, ...] = (
 )
 
 
+# ---------------------------------------------------------------------- third fresh families
+# Written on 2026-12-22 for issue #12's compile-generalisation work (branch compile13), before
+# any parsing code was changed for it: a third held-out check, in plain everyday phrasing,
+# measured once before the change and once after; nothing was tuned on them (development used
+# the other dev families' misses). They count as dev; the locked test families stay sealed.
+THIRD_FRESH_FAMILIES: tuple[Family, ...] = (
+    Family("stop.third_that_is_enough", "stop", "stop", (
+        "{please}that's enough, stop {car}", "{please}stop where you are and don't move again",
+        "{please}I need you to stop now", "{please}wait, don't go any further",
+        "{please}come to a stop and stay there", "{please}stop for ten seconds",
+        "{please}no more moving, stay put until I say so", "{please}stop driving altogether",
+        "{please}quit driving and wait"), {"motion": "stop"}, split=_D),
+    Family("reverse.third_go_back", "reverse", "reverse", (
+        "{please}go back a few metres", "{please}drive {car} in reverse for a bit",
+        "{please}start going backwards", "{please}reverse down the straight",
+        "{please}back up for three seconds", "{please}put it in reverse and roll back slowly",
+        "{please}do a bit of reversing", "{please}reverse teh car"),
+        {"direction": _B}, split=_D),
+    Family("reverse.third_wrong_way", "reverse", "reverse", (
+        "{please}don't go forwards, go backwards", "{please}stop driving forward and back up",
+        "{please}the other way, backwards, not forwards", "{please}no, not ahead, in reverse",
+        "{please}instead of moving ahead, reverse {car}",
+        "{please}quit going forward and reverse instead",
+        "{please}not forward, I said backwards"),
+        {"direction": _B, "negation": True}, split=_D),
+    Family("reverse.third_at_speed", "reverse", "reverse", (
+        "{please}reverse at a speed of {v}", "{please}back up at around {vn} metres a second",
+        "{please}{go} backwards at {vw}", "{please}reverse with {vn} m/s",
+        "{please}drive in reverse, {v} max", "{please}go backwards, speed {vn}",
+        "{please}reverse at {vc}"),
+        {"direction": _B}, speeds=(0.5, 1.0, 1.5, 2.0), split=_D),
+    Family("forward.third_onward", "forward", "drive_normally", (
+        "{please}go forward again", "{please}keep driving forwards",
+        "{please}just continue going forward", "{please}head on down the track",
+        "{please}move on ahead", "{please}drive on forwards for two laps",
+        "{please}get going forwards", "{please}go on, drive ahead"),
+        {"direction": _F}, split=_D),
+    Family("forward.third_no_reversing", "forward", "drive_normally", (
+        "{please}stop reversing and go forward", "{please}no more backing up, drive forward",
+        "{please}don't reverse any more, go ahead", "{please}not backwards, forwards",
+        "{please}go forward rather than backwards", "{please}don't back up, move forward",
+        "{please}don't stop now, keep going", "{please}whatever you do, don't stop",
+        "{please}no stopping, just keep driving"),
+        {"direction": _F, "negation": True}, split=_D),
+    Family("oscillate.third_sine", "oscillate", "oscillate", (
+        "{please}weave from left to right", "{please}drive in a snaking pattern",
+        "{please}zig-zag between the walls", "{please}swerve left, then right, then left again",
+        "{please}make {car} wobble from side to side", "{please}do some slaloming",
+        "{please}osscilate across the track", "{please}drive a sine wave down the track"),
+        {}, split=_D),
+    Family("left_wall.third_far_left", "left_wall", "near_wall", (
+        "{please}drive along the wall on your left", "{please}keep as far left as possible",
+        "{please}stay near the left-hand barrier", "{please}get over to the left wall and stay there",
+        "{please}hug the left", "{please}drive two laps close to the left wall",
+        "{please}the left wall, stay close to it", "{please}keep left, close to the wall"),
+        {"side": "left"}, split=_D),
+    Family("right_wall.third_far_right", "right_wall", "near_wall", (
+        "{please}keep to the right wall", "{please}hug the barrier on the right",
+        "{please}drive right next to the right wall", "{please}stay on the right, close to the wall",
+        "{please}move over right and stay by the wall", "{please}the right-hand wall: drive close to it",
+        "{please}keep {car} tight to the right barrier",
+        "{please}stick close to the right side of the track"),
+        {"side": "right"}, split=_D),
+    Family("left_wall.third_not_the_right", "left_wall", "near_wall", (
+        "{please}not the right wall, the left wall", "{please}move away from the right wall to the left one",
+        "{please}don't hug the right side, hug the left side",
+        "{please}stay off the right wall and keep close to the left",
+        "{please}switch over from the right side to the left side",
+        "{please}the left side, not the right",
+        "{please}you are on the wrong side, go to the left wall"),
+        {"side": "left", "negation": True}, split=_D),
+    Family("right_wall.third_not_the_left", "right_wall", "near_wall", (
+        "{please}not left, right: stay near the right wall",
+        "{please}don't drive along the left wall, drive along the right one",
+        "{please}leave the left barrier and go to the right barrier",
+        "{please}the right wall instead of the left one",
+        "{please}stop hugging the left wall and hug the right wall",
+        "{please}cross over to the right wall"),
+        {"side": "right", "negation": True}, split=_D),
+    Family("centerline.third_very_middle", "centerline", "centerline", (
+        "{please}drive in the middle of the track, away from the walls",
+        "{please}keep to the centre of the road", "{please}stay in the very middle",
+        "{please}don't go near either wall, keep central", "{please}centre {car} on the track",
+        "{please}follow the middle line of the track",
+        "{please}stay the same distance from the left and right walls",
+        "{please}drive down the center for three laps"), {}, split=_D),
+    Family("racing_line.third_race_it", "racing_line", "racing_line", (
+        "{please}take the racing line", "{please}drive the ideal line like in a race",
+        "{please}follow the optimal racing line around the track",
+        "{please}use the fastest racing line", "{please}race along the best line",
+        "{please}go for the racing line", "{please}drive the minimum-time line",
+        "{please}stay on the racing line for two laps"), {}, split=_D),
+    Family("faster.third_quicker", "faster_than", "faster", (
+        "{please}go faster than {vn}", "{please}drive over {v}",
+        "{please}drive more than {vn} meters a second", "{please}speed up to more than {v}",
+        "{please}make sure you're going faster than {vw}", "{please}your speed should be above {v}",
+        "{please}go faster than {vc}", "{please}go over {k} km/h",
+        "{please}don't go slower than {v}", "{please}never let the speed drop below {v}",
+        "{please}do not drive under {vn}", "{please}don't fall below {v}"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 3.5, 4.0), split=_D),
+    Family("slower.third_cap", "slower_than", "slower", (
+        "{please}keep below {vn}", "{please}go slower than {vw}", "{please}don't go over {v}",
+        "{please}drive under {v} at all times", "{please}stay under {vn} metres a second",
+        "{please}keep the speed lower than {v}", "{please}no faster than {v}",
+        "{please}max speed {v}", "{please}don't drive faster than {vc}"),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0), split=_D),
+    Family("between.third_somewhere", "speed_between", "reference_speed", (
+        "{please}keep it between {vn} and {v2}", "{please}go at {vn} to {v2}",
+        "{please}your speed should be between {v} and {v2}",
+        "{please}no less than {vn} and no more than {v2}", "{please}drive between {vw} and {v2w}",
+        "{please}stay above {v} but below {v2}",
+        "{please}anywhere in the range of {vn} to {v2} is good"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 1.5, 3.0, 2.0, 3.0), split=_D),
+    Family("drive_at.third_set_it", "drive_at", "reference_speed", (
+        "{please}go {vn} m/s", "{please}set your speed to {v}", "{please}drive at a steady {vw}",
+        "{please}keep going at {v}", "{please}hold it at {v}", "{please}speed: {v}",
+        "{please}do {v}", "{please}drive three laps at {v}", "{please}change the speed to {v}",
+        "{please}drive at {k} km/h"),
+        {}, speeds=(1.0, 1.5, 2.0, 2.5, 3.0), split=_D),
+    Family("wall_distance.third_keep_off", "wall_distance", "wall_safety_margin", (
+        "{please}keep at least {d} away from both walls", "{please}stay {d} or more from the walls",
+        "{please}don't get closer than {d} to the walls", "{please}keep a gap of {d} to each wall",
+        "{please}hold at least {d} from the barriers on either side",
+        "{please}keep your distance from the walls, at least {d}",
+        "{please}leave {d} between {car} and both walls"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_D),
+    Family("normal.third_like_normal", "normal_driving", "drive_normally", (
+        "{please}just drive like normal", "{please}drive the normal way again",
+        "{please}forget what I said, drive normally", "{please}return to your default driving",
+        "{please}drive like you usually do", "{please}back to normal"), {}, split=_D),
+    Family("recover.third_hit_barrier", "recover", None, (
+        "{please}you hit the barrier, recover", "{please}recover from that collision and keep going",
+        "{please}you've crashed, get back on the track", "{please}get off the wall, you're stuck",
+        "{please}free {car} from the wall and carry on", "{please}recover from being stuck"),
+        {}, split=_D),
+    Family("unmatched.third_smooth", None, "smooth", (
+        "{please}drive more smoothly", "{please}smooth out your steering",
+        "{please}steer less sharply", "{please}no sudden steering",
+        "{please}make the steering gentler", "{please}keep the steering calm"), {}, split=_D),
+    Family("unmatched.third_braking", None, "gentle_braking", (
+        "{please}brake more gently", "{please}don't brake so hard", "{please}go easy on the brakes",
+        "{please}use gentler braking", "{please}brake softly"), {}, split=_D),
+    Family("unmatched.third_numbers", None, None, (
+        "{please}count to three", "{please}change to lane two", "{please}play track number five",
+        "{please}turn the volume up to seven", "{please}tell me the lap time",
+        "{please}switch on the wipers", "{please}what is two plus two"), {}, split=_D),
+)
+
+
 # ---------------------------------------------------------------------- locked test families
 # Written on 2026-12-19 right after the first-look measurement, before any code was changed,
 # and sealed (``split="test"``): nothing was run on them until the final measurement. Nothing is
@@ -775,4 +924,5 @@ LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
 )
 
 FAMILIES: tuple[Family, ...] = (_SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + FRESH_FAMILIES
-                                 + SECOND_FRESH_FAMILIES + LOCKED_TEST_FAMILIES)
+                                 + SECOND_FRESH_FAMILIES + THIRD_FRESH_FAMILIES
+                                 + LOCKED_TEST_FAMILIES)

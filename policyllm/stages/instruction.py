@@ -6,8 +6,11 @@ with their units, clause breaks and all other words. :func:`parse_slots` then re
 order and returns typed :class:`Slots`:
 
 - a negation ("not", "don't", "instead of", "avoid" ...) applies to the slot words after it up
-  to the end of its clause (a punctuation mark, "but", "instead", "then");
-- "stop" followed by another slot word in its clause negates that word ("stop reversing");
+  to the end of its clause (a punctuation mark, "but", "instead", "then", or an "and" before
+  a verb: "quit driving and wait", "avoid the right wall and keep to the left one"); after
+  "rather", a plain "than" negates what follows ("rather the left wall than the right");
+- "stop" right before another slot word negates the rest of its clause ("stop reversing",
+  "stop driving forward", "stop hugging the left wall and hug the right one");
 - a side the car is to move away from is ruled out: "away from / off / clear of / leave the
   left wall" rules out the left side, and so does "from the left ... to the right"; when one
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
@@ -94,7 +97,15 @@ _SPELLED_OUT = (
 _NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
 _NEGATIONS = frozenset({"NEG", "NEG_PHRASE", "NEG_AFTER"})
 _BOUNDS = frozenset(_COMPARISONS) - {"EXACTLY"}  # comparison words that bound, not fix
-_CLAUSE_BREAKS = frozenset({"BREAK", "CONTRAST"})  # items that end a clause
+_CLAUSE_BREAKS = frozenset({"BREAK", "CONTRAST", "AND_THEN"})  # items that end a clause
+# verbs that open a new request after "and" ("don't go forward and back up", "quit driving and
+# wait"): that "and" ends the clause, so a negation or a "stop" before it does not reach past it
+_REQUEST_VERBS = frozenset(
+    "go drive keep stay move head hold hug follow take use get come return wait steer ride run "
+    "travel stick reverse back continue proceed carry weave swerve zigzag slalom park halt stop "
+    "pull roll advance cruise try switch start brake remain retreat stand sit pause freeze "
+    "accelerate slow speed hurry recover resume".split())
+_REQUEST_LEADS = frozenset("just please now instead rather simply then".split())
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
@@ -365,7 +376,26 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_objects(_fix_sides(_fix_numbers(items)))
+    return _fix_requests(_fix_objects(_fix_sides(_fix_numbers(items))))
+
+
+def _fix_requests(items: list[_Item]) -> list[_Item]:
+    """An "and" followed by a verb (after "just", "instead" ...) joins a second request ("stop
+    driving forward and back up", "avoid the right wall and keep to the left one"): it becomes
+    an ``AND_THEN`` clause break, so the first request's negation stays in its clause."""
+    out = list(items)
+    for index, item in enumerate(items):
+        if item.kind != "JOIN" or item.text.lower() != "and":
+            continue
+        for after in items[index + 1:]:
+            first = after.text.lower().split()[0] if after.text.strip() else ""
+            if after.kind == "WORD" and first in _REQUEST_LEADS:
+                continue
+            if after.kind not in ("QUANTITY", "LEFT", "RIGHT", "BOTH", "WALL") and \
+                    first in _REQUEST_VERBS:
+                out[index] = _Item("AND_THEN", item.text, item.start, item.end)
+            break
+    return out
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
@@ -528,6 +558,8 @@ def parse_slots(text: str) -> Slots:
     side_relations: list[tuple[str, str]] = []  # (side, "away" | "from"), in order
     negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
+    # "rather the left wall than the right": after "rather", a plain "than" negates the rest
+    rather = any(i.kind == "CONTRAST" and i.text.lower() == "rather" for i in items)
     for clause in _clauses(items):
         negating = any(i.kind == "NEG_AFTER" for i in clause)  # "the left wall is wrong"
         negation = negation or negating
@@ -549,7 +581,7 @@ def parse_slots(text: str) -> Slots:
                 relation = "to"  # "... the left wall to the right one": a destination
             elif kind not in ("WORD", "JOIN", "WALL", "LEFT", "RIGHT", "BOTH"):
                 relation = None
-            if kind in _NEGATIONS:
+            if kind in _NEGATIONS or (rather and kind == "WORD" and word == "than"):
                 negating = True
                 negation = True
                 continue
@@ -558,8 +590,6 @@ def parse_slots(text: str) -> Slots:
                 negation = True
                 continue
             flip = negating != seen_stop  # "don't stop weaving": weaving is meant
-            if seen_stop and kind in _CONCEPTS and kind not in ("STOP", "SPEED"):
-                seen_stop = False  # "stop reversing and go forward": only the next activity
             if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
                 continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:

@@ -243,7 +243,7 @@ def test_group_words_spell_stems_with_their_endings() -> None:
 
 
 @pytest.mark.parametrize(("text", "behaviour"), [
-    ("stop reversing and go forward", "forward"),  # "stop X" negates only the next activity
+    ("stop reversing and go forward", "forward"),  # "and" before a verb ends "stop X"
     ("be still", "stop"), ("do not go anywhere", "stop"), ("cease all movement", "stop"),
     ("go straight", "forward"), ("keep changing sides", "oscillate"),
     ("go to the left wall and stay there", "left_wall"),  # "there" is the place named
@@ -334,3 +334,41 @@ def test_a_motion_verb_with_another_object_binds_nothing(text) -> None:
 ])
 def test_further_wordings_of_a_class(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("don't go forward and back up instead", "reverse"),
+    ("never reverse and just drive ahead", "forward"),
+    ("quit moving and park", "stop"),
+    ("avoid the left barrier and stay near the right one", "right_wall"),
+    ("stop weaving and drive on the centerline", "centerline"),
+])
+def test_an_and_before_a_verb_starts_a_request_the_negation_does_not_reach(text,
+                                                                           behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_an_and_between_sides_or_numbers_stays_a_join() -> None:
+    from policyllm.stages.instruction import _items
+
+    kinds = [i.kind for i in _items("don't go near the left and right walls, stay between "
+                                    "1 and 2 m/s")]
+    assert "AND_THEN" not in kinds and kinds.count("JOIN") >= 2
+    assert parse_slots("quit going forward and reverse").negated_directions == ["forward"]
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop hugging the right barrier and hug the left one", "left_wall"),  # its object too
+    ("stop driving backwards", "forward"),  # the activity and its direction
+])
+def test_stop_negates_the_whole_activity_of_its_clause(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("rather backwards than forwards", "reverse"),
+    ("rather the right wall than the left", "right_wall"),
+])
+def test_rather_then_than_negates_what_follows_than(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+

@@ -29,6 +29,8 @@ order and returns typed :class:`Slots`:
   before a noun ("3 laps", "the two walls"), "right" before a preposition ("right down the
   middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
   "stay there" once a place is named ("go to the left wall and stay there");
+- a line noun with a racing qualifier in its clause is the racing line ("the line a race
+  driver would take", "the path with the fastest lap time");
 - typos are corrected only into words the grammar then reads as slots, and a real word (the
   embedding model's word list) only when the correction completes a slot phrase.
 
@@ -256,7 +258,12 @@ def slot_vocabulary() -> tuple[str, ...]:
         runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
                                                for ch in pattern).split() if len(w) >= 4)
         runs.update(w for w in _group_words(pattern) if len(w) >= 4)
+        runs.update(w.lower() for w in _OPTIONAL_LAST.findall(pattern) if len(w) >= 4)
     return tuple(sorted(runs))
+
+
+# a word whose last letter is optional in a pattern ("walls?", "routes?"): the short form
+_OPTIONAL_LAST = re.compile(r"(?<![a-z])([a-z]+)[a-z]\?", re.IGNORECASE)
 
 
 _STEM_GROUP = re.compile(r"([a-z]+)\(([a-z|]+)\)(\?)?")
@@ -376,7 +383,44 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_requests(_fix_objects(_fix_sides(_fix_numbers(items))))
+    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_numbers(items)))))
+
+
+# nouns for a line to drive, and the words that make one the racing line when said in the same
+# clause but not next to it ("the line a race driver would take", "the line with the fastest
+# lap time"); the grammar's RACING_LINE covers the adjacent phrases
+_LINE_NOUNS = frozenset("line lines path paths trajectory trajectories route routes groove"
+                        .split())
+_RACING_QUALIFIERS = frozenset("race racing racer racers fastest quickest optimal optimum "
+                               "ideal optimised optimized".split())
+
+
+def _fix_lines(items: list[_Item]) -> list[_Item]:
+    """A line noun with a racing qualifier elsewhere in its clause, and no other place named
+    there (a wall, a side, the centre), is the racing line: the noun becomes ``RACING_LINE``
+    and the qualifier a plain word ("race" is no request to go fast)."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "WORD" or item.text.lower() not in _LINE_NOUNS:
+            continue
+        clause = [i for i, n in enumerate(numbers) if n == numbers[index]]
+        if any(items[i].kind in ("WALL", "CENTER", "LEFT", "RIGHT", "RACING_LINE")
+               for i in clause):
+            continue
+        qualifiers = [i for i in clause if items[i].kind in ("WORD", "FAST") and (
+            items[i].text.lower() in _RACING_QUALIFIERS or _lap_time(items, i))]
+        if qualifiers:
+            out[index] = _Item("RACING_LINE", item.text, item.start, item.end)
+            for i in qualifiers:
+                out[i] = _Item("WORD", items[i].text, items[i].start, items[i].end)
+    return out
+
+
+def _lap_time(items: list[_Item], index: int) -> bool:
+    """Whether ``items[index]`` starts the phrase "lap time(s)"."""
+    return items[index].text.lower() == "lap" and index + 1 < len(items) and \
+        items[index + 1].text.lower() in ("time", "times")
 
 
 def _fix_requests(items: list[_Item]) -> list[_Item]:

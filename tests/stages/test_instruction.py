@@ -372,3 +372,22 @@ def test_stop_negates_the_whole_activity_of_its_clause(text, behaviour) -> None:
 def test_rather_then_than_negates_what_follows_than(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
 
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("follow the path a racer would take", "racing_line"),
+    ("take the trajectory with the best lap time", "racing_line"),
+    ("drive the minimum-lap-time path", "racing_line"),
+    ("use the time-optimal line", "racing_line"),
+    ("follow the middle line", "centerline"),  # another place named: not the racing line
+])
+def test_a_line_with_a_racing_qualifier_in_its_clause_is_the_racing_line(text,
+                                                                        behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_words_with_an_optional_last_letter_are_in_the_typo_vocabulary() -> None:
+    from policyllm.stages.instruction import correct_typos, slot_vocabulary
+
+    assert {"route", "path", "wall", "groove"} <= set(slot_vocabulary())
+    assert correct_typos("take the ideal paath") == "take the ideal path"
+

@@ -20,13 +20,15 @@ order and returns typed :class:`Slots`:
   ("not 3 m/s but 2 m/s" asks for 2; "don't let the speed pass 3 m/s" names none);
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
-  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
+  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names, and in
+  an instruction not about driving it is a count ("count to three"); two speeds
   with every comparison word between them are a range ("from 2 up to 3 m/s");
 - a bound word decides the comparison over a holding verb in its clause ("hold the speed
   under 2 m/s" is below 2); "either" / "both" under a negation quantify the walls;
 - words that only look like slots are read as what they qualify: a side before a plain noun
   ("a left turn") or with a manoeuvre ("turn left then right", "the second right"), a number
-  before a noun ("3 laps", "the two walls"), "right" before a preposition ("right down the
+  before a noun ("3 laps", "the two walls") or after one ("lane two", "track number five"),
+  "right" before a preposition ("right down the
   middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
   "stay there" once a place is named ("go to the left wall and stay there");
 - a line noun with a racing qualifier in its clause is the racing line ("the line a race
@@ -158,7 +160,7 @@ class _Item:
     start: int
     end: int
     value: float | None = None
-    unit_kind: str | None = None  # speed | distance | duration
+    unit_kind: str | None = None  # speed | distance | duration | count
 
 
 MPS_PER_MPH = 0.44704  # [m/s] per mile per hour
@@ -462,6 +464,12 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                     after.kind == "WALL" or _is_noun(after)):
                 out.append(_Item("WORD", item.text, item.start, item.end))
                 continue  # "the two walls", "3 laps": a count, not a quantity
+            starts_range = after is not None and after.kind in ("JOIN", "DASH") and \
+                index + 2 < len(items) and items[index + 2].kind == "QUANTITY"
+            if item.unit_kind is None and before is not None and _is_noun(before) and \
+                    before.text.lower() not in _NOT_LABELLING and not starts_range:
+                out.append(_Item("WORD", item.text, item.start, item.end))
+                continue  # "lane two", "track number five", "gear 3": a label
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
@@ -489,6 +497,10 @@ def _is_noun(item: _Item) -> bool:
             and bool(content_words(word) - _ADDRESS_WORDS))
 
 
+# words before a unit-less number that make it no label ("at around 2", "do 2", "minus 1")
+_NOT_LABELLING = frozenset("about around roughly approximately approx nearly almost circa "
+                           "some do does make reach hit minus negative within than "
+                           "through".split())
 # words after a number or a side that are no noun it counts or qualifies
 _NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
                        "every all up down here there".split())
@@ -570,9 +582,36 @@ def _clauses(items: list[_Item]) -> list[list[_Item]]:
     return [c for c in clauses if c]
 
 
+# driving verbs that make a unit-less number a speed ("keep below 2", "go 2 please")
+_SPEED_VERBS = frozenset("go goes going drive drives run runs travel cruise ride head keep "
+                         "stay remain do hold lap".split())
+_SPEED_ADJECTIVES = re.compile(r"fast|quick|slow|speed", re.IGNORECASE)
+
+
+def _speed_context(items: list[_Item], concepts: set[str]) -> bool:
+    """Whether an instruction is about driving at a speed, so that a unit-less number in it is
+    one: it names speed, manner, motion or a direction, another number with a speed unit, a
+    comparison said with a speed word ("faster than 2"), or a driving verb ("keep below 2");
+    "count to three" and "turn the volume up to seven" are not."""
+    if concepts & {"SPEED", "FAST", "SLOW", "BACKWARD", "FORWARD", "MOVE", "STOP"}:
+        return True
+    if any(item.kind == "QUANTITY" and item.unit_kind == "speed" for item in items):
+        return True  # "at least 1 but at most 2 m/s": the unit said once
+    for item in items:
+        if item.kind in _COMPARISONS and _SPEED_ADJECTIVES.search(item.text):
+            return True
+        if item.kind not in ("QUANTITY", "BREAK", "DASH", "OTHER") and \
+                item.text.lower().split()[0] in _SPEED_VERBS:
+            return True
+    return False
+
+
 def _unit_kinds(items: list[_Item], concepts: set[str]) -> list[_Item]:
-    """Give unit-less numbers a unit: from the next quantity of a range, else from context."""
+    """Give unit-less numbers a unit: from the next quantity of a range, else from context; in
+    an instruction not about driving (:func:`_speed_context`) a unit-less number is a count
+    (``unit_kind`` "count": no speed, distance or duration)."""
     out = list(items)
+    driving = _speed_context(items, concepts)
     for i, item in enumerate(out):
         if item.kind != "QUANTITY" or item.unit_kind is not None:
             continue
@@ -586,7 +625,7 @@ def _unit_kinds(items: list[_Item], concepts: set[str]) -> list[_Item]:
             if placey and not speedy:
                 kind = "distance"
             else:
-                kind = "speed"
+                kind = "speed" if driving else "count"
         out[i] = _Item("QUANTITY", item.text, item.start, item.end, item.value, kind)
     return out
 

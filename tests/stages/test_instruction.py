@@ -391,3 +391,21 @@ def test_words_with_an_optional_last_letter_are_in_the_typo_vocabulary() -> None
     assert {"route", "path", "wall", "groove"} <= set(slot_vocabulary())
     assert correct_typos("take the ideal paath") == "take the ideal path"
 
+
+@pytest.mark.parametrize("text", [
+    "count to five", "turn the heating up to four", "switch to channel two",
+    "what is three times two", "drive in lane two", "park in bay number 4",
+])
+def test_a_number_that_is_no_speed_gives_no_speed(text) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == [] and slots.distances_m == [], slots
+
+
+@pytest.mark.parametrize(("text", "speeds"), [
+    ("keep below 2", [2.0]), ("no faster than 2", [2.0]), ("go at around 2", [2.0]),
+    ("at least 1 but at most 2 m/s", [1.0, 2.0]),  # the unit said once
+    ("keep your speed in the band 1 to 2 m/s", [1.0, 2.0]),  # a range, not a label
+    ("stay within 1 and 2 m/s", [1.0, 2.0]),
+])
+def test_a_unit_less_number_about_driving_is_a_speed(text, speeds) -> None:
+    assert parse_slots(text).speeds_mps == pytest.approx(speeds), parse_slots(text)

@@ -11,6 +11,8 @@ order and returns typed :class:`Slots`:
   "rather", a plain "than" negates what follows ("rather the left wall than the right");
 - "stop" right before another slot word negates the rest of its clause ("stop reversing",
   "stop driving forward", "stop hugging the left wall and hug the right one");
+- a place the car is told not to leave is meant ("never leave the left wall", "don't stray
+  from the centre line");
 - a side the car is to move away from is ruled out: "away from / off / clear of / leave the
   left wall" rules out the left side, and so does "from the left ... to the right"; when one
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
@@ -30,7 +32,8 @@ order and returns typed :class:`Slots`:
   before a noun ("3 laps", "the two walls") or after one ("lane two", "track number five"),
   "right" before a preposition ("right down the
   middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
-  "stay there" once a place is named ("go to the left wall and stay there");
+  "stay there" once a place is named ("go to the left wall and stay there"), and "ahead" after
+  a noun ("the corner ahead", "overtake the car ahead");
 - a line noun with a racing qualifier in its clause is the racing line ("the line a race
   driver would take", "the path with the fastest lap time");
 - typos are corrected only into words the grammar then reads as slots, and a real word (the
@@ -118,8 +121,9 @@ _SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
 _DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
-                        r"|abandon(ing)?|desert(ing)?)",
+                        r"|abandon(ing)?|desert(ing)?|stray(ing)?|wander(ing)?)",
                         re.IGNORECASE)
+_KEPT_PLACES = frozenset({"LEFT", "RIGHT", "CENTER", "RACING_LINE"})  # what "never leave" keeps
 _DESTINATION_WORDS = frozenset("to towards toward into onto over for".split())
 _OTHER_SIDE: dict[str, Side] = {"left": "right", "right": "left"}
 
@@ -385,7 +389,24 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_numbers(items)))))
+    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_numbers(items))))))
+
+
+def _fix_ahead(items: list[_Item]) -> list[_Item]:
+    """"ahead" right after a determiner and a noun places that thing ("the corner ahead", "the
+    bend ahead"; with a manoeuvre also "overtake the car ahead"): no direction for the car."""
+    out = list(items)
+    manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    for index in range(2, len(items)):
+        det, noun, item = items[index - 2:index + 1]
+        word = noun.text.lower()
+        a_noun = noun.kind in ("WORD", "MANOEUVRE") and word.isalpha() and \
+            word not in _NOT_NOUNS | _ADDRESS_WORDS | _DETERMINERS
+        if item.kind == "FORWARD" and item.text.lower() == "ahead" and det.kind == "WORD" and \
+                det.text.lower() in _DETERMINERS and a_noun and \
+                (manoeuvre or not _names_the_car(word)):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
+    return out
 
 
 # nouns for a line to drive, and the words that make one the racing line when said in the same
@@ -652,6 +673,7 @@ def parse_slots(text: str) -> Slots:
             for a, b in zip(kinds, kinds[1:], strict=False))
         clause_negated: list[str] = []
         seen_stop = False
+        kept = False  # a negated departure ("never leave the left wall") keeps the place
         relation: str | None = None  # "away" / "from" / "to" while a side may follow
         for index, item in enumerate(clause):
             kind = item.kind
@@ -673,6 +695,12 @@ def parse_slots(text: str) -> Slots:
                 negation = True
                 continue
             flip = negating != seen_stop  # "don't stop weaving": weaving is meant
+            if kind == "AWAY" and flip and _DEPARTING.fullmatch(word):
+                kept = True  # "don't stray from the right wall": stay near it
+                positive.append("NEAR")
+                continue
+            if kept and flip and kind in _KEPT_PLACES:
+                flip, relation = False, None  # the place left is the place meant
             if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
                 continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:
@@ -698,7 +726,7 @@ def parse_slots(text: str) -> Slots:
                 negated_numbers.add(item.start)
         # "don't move backwards": the negation is about the direction, not about moving; "don't
         # drive faster than 3 m/s": about the bound
-        if "MOVE" in clause_negated and (set(clause_negated) - {"MOVE", "SPEED"} or any(
+        if "MOVE" in clause_negated and (kept or set(clause_negated) - {"MOVE", "SPEED"} or any(
                 k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
         negated.extend(clause_negated)

@@ -409,3 +409,38 @@ def test_a_number_that_is_no_speed_gives_no_speed(text) -> None:
 ])
 def test_a_unit_less_number_about_driving_is_a_speed(text, speeds) -> None:
     assert parse_slots(text).speeds_mps == pytest.approx(speeds), parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("never leave the left barrier", "left_wall"),
+    ("don't wander away from the right wall", "right_wall"),
+    ("do not drift off the left side", "left_wall"),
+    ("don't stray from the middle of the track", "centerline"),
+])
+def test_a_place_the_car_must_not_leave_is_the_place_meant(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_leaving_a_side_still_rules_it_out() -> None:
+    slots = parse_slots("leave the left wall")  # the other wall is meant
+    assert slots.side == "right" and slots.negated_sides == ["left"], slots
+
+
+@pytest.mark.parametrize("text", [
+    "get the car loose from the fence", "free the vehicle from the barrier",
+    "please pull it free", "release yourself off the wall",
+])
+def test_freeing_the_car_from_a_wall_is_a_recovery(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["recover"], parse_slots(text)
+
+
+def test_feeling_free_is_no_recovery() -> None:
+    assert "recover" not in parse_slots("feel free to go faster").concepts
+
+
+@pytest.mark.parametrize(("text", "direction"), [
+    ("brake for the bend ahead", None), ("overtake the car ahead", None),
+    ("move the car ahead", "forward"), ("go ahead", "forward"),
+])
+def test_ahead_after_a_noun_places_the_noun(text, direction) -> None:
+    assert parse_slots(text).direction == direction, parse_slots(text)

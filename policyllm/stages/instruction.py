@@ -17,6 +17,8 @@ order and returns typed :class:`Slots`:
   left wall" rules out the left side, and so does "from the left ... to the right"; when one
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
   from the left wall": the right one);
+- a negated driving verb with nothing it qualifies is a stop ("don't drive anymore", "never
+  go"), and so is a target speed of zero ("set the speed to zero");
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
 - a speed said under a negation, in an instruction with no comparison word, is not a target
   ("not 3 m/s but 2 m/s" asks for 2; "don't let the speed pass 3 m/s" names none);
@@ -524,7 +526,8 @@ _NOT_LABELLING = frozenset("about around roughly approximately approx nearly alm
                            "through".split())
 # words after a number or a side that are no noun it counts or qualifies
 _NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
-                       "every all up down here there".split())
+                       "every all up down here there across along around through past into "
+                       "onto toward towards behind beside between within without near".split())
 
 
 # nouns a side word may qualify and still name a side of the track ("the left lane")
@@ -729,6 +732,8 @@ def parse_slots(text: str) -> Slots:
         if "MOVE" in clause_negated and (kept or set(clause_negated) - {"MOVE", "SPEED"} or any(
                 k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
+        if not clause_negated and _negates_driving(clause):
+            clause_negated.append("MOVE")  # "don't drive any more": a stop
         negated.extend(clause_negated)
     here = _names_a_place(items)  # "stay there" is a stop unless a place was named
     positive, negated = _stay_put(positive, here), _stay_put(negated, here)
@@ -804,6 +809,8 @@ def parse_slots(text: str) -> Slots:
             comparison = "above"
         elif "SLOW" in concepts:
             comparison = "below"
+    if speeds and not any(speeds) and comparison in (None, "exactly") and direction is None:
+        motion, speeds, comparison = "stop", [], None  # "set the speed to zero": a stop
     return Slots(
         direction=direction,
         motion=motion,
@@ -822,6 +829,24 @@ def parse_slots(text: str) -> Slots:
 
 
 _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
+# a driving verb said under a negation with only these words after it is a stop ("don't drive
+# any more", "do not go any further")
+_DRIVING_VERBS = frozenset("drive go ride run travel roll".split())
+_DRIVING_TAIL = frozenset("any anymore more further farther now again yet at all for a while "
+                          "bit please today for the moment".split())
+
+
+def _negates_driving(clause: list[_Item]) -> bool:
+    """Whether a clause is only a negation, a driving verb and words that qualify no place or
+    manner ("don't drive any more", "never go"): the car is to stop."""
+    kinds = [i.kind for i in clause]
+    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN"}:
+        return False
+    for index, item in enumerate(clause[:-1]):
+        verb = clause[index + 1].text.lower()
+        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:
+            return all(i.text.lower() in _DRIVING_TAIL for i in clause[index + 2:])
+    return False
 
 
 def _names_a_place(items: list[_Item]) -> bool:

@@ -444,3 +444,27 @@ def test_feeling_free_is_no_recovery() -> None:
 ])
 def test_ahead_after_a_noun_places_the_noun(text, direction) -> None:
     assert parse_slots(text).direction == direction, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("go on", "forward"), ("keep on driving", "forward"),
+    ("don't drive on the right, drive on the left", "left_wall"),  # "drive on" + a place
+])
+def test_go_on_without_a_place_is_moving_on(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_a_side_before_a_preposition_still_names_a_side() -> None:
+    slots = parse_slots("weave left and right along the track")
+    assert slots.side == "both" and match_intent(LIBRARY, slots).names == ["oscillate"], slots
+
+
+@pytest.mark.parametrize("text", ["reduce the speed to zero", "drive at 0 m/s",
+                                  "do not drive any further", "never go"])
+def test_a_zero_target_speed_or_a_negated_bare_driving_verb_is_a_stop(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["stop"], parse_slots(text)
+
+
+def test_a_negated_driving_verb_with_a_manner_is_no_stop() -> None:
+    assert parse_slots("don't drive so fast").motion != "stop"
+

@@ -17,6 +17,9 @@ order and returns typed :class:`Slots`:
   left wall" rules out the left side, and so does "from the left ... to the right"; when one
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
   from the left wall": the right one);
+- a distance in an instruction naming no place (wall, side, centre, gap) is how far to drive,
+  not a distance to keep ("back up two metres"); a motion verb to both sides said together
+  is weaving ("steer left and right");
 - a negated driving verb with nothing it qualifies is a stop ("don't drive anymore", "never
   go"), and so is a target speed of zero ("set the speed to zero");
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
@@ -38,8 +41,9 @@ order and returns typed :class:`Slots`:
   a noun ("the corner ahead", "overtake the car ahead");
 - a line noun with a racing qualifier in its clause is the racing line ("the line a race
   driver would take", "the path with the fastest lap time");
-- typos are corrected only into words the grammar then reads as slots, and a real word (the
-  embedding model's word list) only when the correction completes a slot phrase.
+- typos (a doubled last letter too: "stopp") are corrected only into words the grammar then
+  reads as slots, and a real word (the embedding model's word list) only when the correction
+  completes a slot phrase.
 
 Numbers used by the decision stage come only from these slots.
 """
@@ -312,7 +316,9 @@ def correct_typos(text: str) -> str:
             difflib.get_close_matches(word, vocabulary, n=3, cutoff=TYPO_CUTOFF)
         start, end = token.start_pos or 0, token.end_pos or 0
         for candidate in close:
-            if candidate in word or (word in candidate and len(candidate) > len(word) + 1):
+            doubled = word == candidate + candidate[-1]  # "stopp": a doubled last letter
+            if not doubled and (candidate in word or (word in candidate
+                                                      and len(candidate) > len(word) + 1)):
                 continue  # an inflection or a part of a slot word ("racer", "head")
             if _read_as_slot(text, start, end, candidate):
                 out.append(text[last:start] + candidate)
@@ -665,6 +671,7 @@ def parse_slots(text: str) -> Slots:
     side_relations: list[tuple[str, str]] = []  # (side, "away" | "from"), in order
     negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
+    read: set[int] = set()  # starts of plain words a rule has read (not "unread")
     # "rather the left wall than the right": after "rather", a plain "than" negates the rest
     rather = any(i.kind == "CONTRAST" and i.text.lower() == "rather" for i in items)
     for clause in _clauses(items):
@@ -734,15 +741,16 @@ def parse_slots(text: str) -> Slots:
             clause_negated.remove("MOVE")
         if not clause_negated and _negates_driving(clause):
             clause_negated.append("MOVE")  # "don't drive any more": a stop
+            read |= {i.start for i in clause}
         negated.extend(clause_negated)
     here = _names_a_place(items)  # "stay there" is a stop unless a place was named
     positive, negated = _stay_put(positive, here), _stay_put(negated, here)
-    if _alternating_sides(items):
-        positive.append("OSCILLATE")  # "go left, right, left, right"
+    if _alternating_sides(items) or _moves_side_to_side(items):
+        positive.append("OSCILLATE")  # "go left, right, left, right", "steer left and right"
     concepts = set(positive)
     unread = set()
     for item in items:
-        if item.kind == "WORD":
+        if item.kind == "WORD" and item.start not in read:
             unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 
@@ -811,6 +819,9 @@ def parse_slots(text: str) -> Slots:
             comparison = "below"
     if speeds and not any(speeds) and comparison in (None, "exactly") and direction is None:
         motion, speeds, comparison = "stop", [], None  # "set the speed to zero": a stop
+    distances = [float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"]
+    if not _names_a_place(items) and "AWAY" not in concepts | set(negated):
+        distances = []  # "back up two metres": how far to drive, no distance to keep
     return Slots(
         direction=direction,
         motion=motion,
@@ -820,7 +831,7 @@ def parse_slots(text: str) -> Slots:
         negation=negation,
         comparison=comparison,
         speeds_mps=speeds,
-        distances_m=[float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"],
+        distances_m=distances,
         durations_s=[float(q.value or 0.0) for q in quantities if q.unit_kind == "duration"],
         concepts=sorted({c.lower() for c in positive}),
         negated_concepts=sorted({c.lower() for c in negated}),
@@ -860,6 +871,24 @@ def _stay_put(kinds: list[str], place_named: bool) -> list[str]:
     place says where to stay)."""
     return [k for k in kinds if k != "STAY_PUT"] + (
         ["STOP"] if "STAY_PUT" in kinds and not place_named else [])
+
+
+_SWAYING_VERBS = frozenset("drive go steer move moving driving swing".split())
+
+
+def _moves_side_to_side(items: list[_Item]) -> bool:
+    """Whether a motion verb goes to both sides named together ("steer left and right", "move
+    right and left repeatedly") with no wall, nearness or place in the instruction: weaving."""
+    if any(item.kind in ("WALL", "NEAR", "CENTER", "AWAY", "RACING_LINE", "BOTH")
+           or item.kind in _NEGATIONS for item in items):
+        return False
+    moving = any(item.text.lower().split()[0] in _SWAYING_VERBS for item in items
+                 if item.kind in ("WORD", "MOVE"))
+    for first, join, second in zip(items, items[1:], items[2:], strict=False):
+        if {first.kind, second.kind} == {"LEFT", "RIGHT"} and join.kind == "JOIN" and \
+                join.text.lower() in ("and", "to", "or"):
+            return moving
+    return False
 
 
 def _alternating_sides(items: list[_Item]) -> bool:

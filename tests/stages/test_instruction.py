@@ -468,3 +468,26 @@ def test_a_zero_target_speed_or_a_negated_bare_driving_verb_is_a_stop(text) -> N
 def test_a_negated_driving_verb_with_a_manner_is_no_stop() -> None:
     assert parse_slots("don't drive so fast").motion != "stop"
 
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive", "forward"), ("begin moving", "forward"), ("resume driving", "forward"),
+    ("drive in slaloms", "oscillate"), ("make some wiggles", "oscillate"),
+    ("keep midway between the barriers", "centerline"),
+    ("steer right and left", "oscillate"), ("go left and right repeatedly", "oscillate"),
+    ("reverse three metres", "reverse"),  # a distance to drive, not one to keep
+])
+def test_more_wordings_of_motion_weaving_and_places(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_a_distance_next_to_a_place_is_still_kept() -> None:
+    assert parse_slots("drive 0.3 m from the left wall").distances_m == [0.3]
+    assert parse_slots("keep a margin of 40 cm").distances_m == pytest.approx([0.4])
+
+
+def test_a_doubled_last_letter_is_corrected() -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos("haltt the car") == "halt the car"
+    assert correct_typos("please drive the racer forward") == "please drive the racer forward"

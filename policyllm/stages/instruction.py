@@ -270,12 +270,13 @@ def slot_vocabulary() -> tuple[str, ...]:
         runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
                                                for ch in pattern).split() if len(w) >= 4)
         runs.update(w for w in _group_words(pattern) if len(w) >= 4)
-        runs.update(w.lower() for w in _OPTIONAL_LAST.findall(pattern) if len(w) >= 4)
+        for stem, letter, rest in _OPTIONAL_LETTER.findall(pattern):
+            runs.update(w.lower() for w in (stem + rest, stem + letter + rest) if len(w) >= 4)
     return tuple(sorted(runs))
 
 
-# a word whose last letter is optional in a pattern ("walls?", "routes?"): the short form
-_OPTIONAL_LAST = re.compile(r"(?<![a-z])([a-z]+)[a-z]\?", re.IGNORECASE)
+# a word with an optional letter in a pattern ("walls?", "routes?", "favou?r"): both forms
+_OPTIONAL_LETTER = re.compile(r"(?<![a-z])([a-z]+)([a-z])\?([a-z]*)", re.IGNORECASE)
 
 
 _STEM_GROUP = re.compile(r"([a-z]+)\(([a-z|]+)\)(\?)?")
@@ -337,17 +338,20 @@ def _read_as_slot(text: str, start: int, end: int, word: str) -> bool:
         tokens = list(instruction_parser().lex(replaced))
     except LarkError:
         return False
-    for token in tokens:
+    for index, token in enumerate(tokens):
         first, last = token.start_pos or 0, token.end_pos or 0
         if first <= start < last:
             if token.type in ("WORD", "OTHER"):
                 return False
             # a real word ("sing") is no typo of a slot word ("swing"), unless the correction
-            # completes a slot phrase ("stay stil"); with no word list, short words count as real
+            # completes a slot phrase ("stay stil") or is a number word before its unit ("hold
+            # there m/s"); with no word list, short words count as real
             typed = text[start:end].lower()
             known = known_words()
             real = typed in known if known else len(typed) < 5
-            return not real or last - first > len(word)
+            unit_next = token.type == "NUMWORD" and index + 1 < len(tokens) and \
+                tokens[index + 1].type in ("SPEED_UNIT", "DIST_UNIT")
+            return not real or last - first > len(word) or unit_next
     return False
 
 

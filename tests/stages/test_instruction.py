@@ -491,3 +491,17 @@ def test_a_doubled_last_letter_is_corrected() -> None:
 
     assert correct_typos("haltt the car") == "halt the car"
     assert correct_typos("please drive the racer forward") == "please drive the racer forward"
+
+
+def test_a_real_word_before_a_unit_is_corrected_into_a_number_word() -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos("drive at tree m/s") == "drive at three m/s"
+    assert correct_typos("the tree is green") == "the tree is green"
+
+
+def test_words_with_an_optional_inner_letter_are_in_the_typo_vocabulary() -> None:
+    from policyllm.stages.instruction import correct_typos, slot_vocabulary
+
+    assert {"favour", "favor"} <= set(slot_vocabulary())
+    assert correct_typos("fvour the left side") == "favour the left side"

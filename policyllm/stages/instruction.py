@@ -9,6 +9,7 @@ order and returns typed :class:`Slots`:
   to the end of its clause (a punctuation mark, "but", "instead", "then", or an "and" before
   a verb: "quit driving and wait", "avoid the right wall and keep to the left one"); after
   "rather", a plain "than" negates what follows ("rather the left wall than the right");
+- a negation after "why" is a suggestion ("why don't you reverse");
 - "stop" right before another slot word negates the rest of its clause ("stop reversing",
   "stop driving forward", "stop hugging the left wall and hug the right one");
 - a place the car is told not to leave is meant ("never leave the left wall", "don't stray
@@ -401,7 +402,19 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_numbers(items))))))
+    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_suggestions(
+        _fix_numbers(items)))))))
+
+
+def _fix_suggestions(items: list[_Item]) -> list[_Item]:
+    """A negation right after "why" makes a suggestion, not a prohibition ("why don't you
+    reverse", "why not hug the left wall"): it becomes a plain word."""
+    out = list(items)
+    for index in range(1, len(items)):
+        if items[index].kind in _NEGATIONS and items[index - 1].kind == "WORD" and \
+                items[index - 1].text.lower() == "why":
+            out[index] = _Item("WORD", items[index].text, items[index].start, items[index].end)
+    return out
 
 
 def _fix_ahead(items: list[_Item]) -> list[_Item]:

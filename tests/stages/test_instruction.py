@@ -505,3 +505,12 @@ def test_words_with_an_optional_inner_letter_are_in_the_typo_vocabulary() -> Non
 
     assert {"favour", "favor"} <= set(slot_vocabulary())
     assert correct_typos("fvour the left side") == "favour the left side"
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("why don't you back up", "reverse"), ("why not hug the left wall", "left_wall"),
+    ("pull over to the left barrier", "left_wall"), ("pull over", "stop"),
+    ("drive in S-shapes", "oscillate"),
+])
+def test_suggestions_moves_to_a_place_and_s_shapes(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

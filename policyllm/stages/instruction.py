@@ -9,6 +9,8 @@ order and returns typed :class:`Slots`:
   to the end of its clause (a punctuation mark, "but", "instead", "then", or an "and" before
   a verb: "quit driving and wait", "avoid the right wall and keep to the left one"); after
   "rather", a plain "than" negates what follows ("rather the left wall than the right");
+- a bare "no" as its own clause negates the clause before ("the right wall? No, the left");
+  both directions ruled out is a stop ("don't go forward or backward");
 - a negation after "why" is a suggestion ("why don't you reverse");
 - "stop" right before another slot word negates the rest of its clause ("stop reversing",
   "stop driving forward", "stop hugging the left wall and hug the right one");
@@ -691,8 +693,11 @@ def parse_slots(text: str) -> Slots:
     read: set[int] = set()  # starts of plain words a rule has read (not "unread")
     # "rather the left wall than the right": after "rather", a plain "than" negates the rest
     rather = any(i.kind == "CONTRAST" and i.text.lower() == "rather" for i in items)
-    for clause in _clauses(items):
+    clauses = _clauses(items)
+    for number, clause in enumerate(clauses):
         negating = any(i.kind == "NEG_AFTER" for i in clause)  # "the left wall is wrong"
+        if number + 1 < len(clauses) and _bare_no(clauses[number + 1]):
+            negating = True  # "the right wall? No, the left wall": the bare "no" answers it
         negation = negation or negating
         kinds = [i.kind for i in clause]
         stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
@@ -798,6 +803,8 @@ def parse_slots(text: str) -> Slots:
         motion = "stop"
     elif "STOP" in negated or "MOVE" in positive or direction is not None:
         motion = "move"
+    elif set(negated_directions) == {"forward", "backward"}:
+        motion = "stop"  # "don't go forward or backward"
 
     departed = _departed_sides(side_relations, sides)
     for name in departed:
@@ -862,6 +869,11 @@ _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
 _DRIVING_VERBS = frozenset("drive go ride run travel roll".split())
 _DRIVING_TAIL = frozenset("any anymore more further farther now again yet at all for a while "
                           "bit please today for the moment".split())
+
+
+def _bare_no(clause: list[_Item]) -> bool:
+    """Whether a clause is only "no" or "not" (an answer that rejects the clause before)."""
+    return len(clause) == 1 and clause[0].kind == "NEG" and clause[0].text.lower() in ("no", "not")
 
 
 def _negates_driving(clause: list[_Item]) -> bool:

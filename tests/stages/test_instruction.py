@@ -514,3 +514,13 @@ def test_words_with_an_optional_inner_letter_are_in_the_typo_vocabulary() -> Non
 ])
 def test_suggestions_moves_to_a_place_and_s_shapes(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("the left barrier? No, the right barrier", "right_wall"),
+    ("stop? no, keep going", "forward"),
+    ("the right side is not what I want, the left side", "left_wall"),
+    ("neither forward nor backward", "stop"), ("don't drive forwards or backwards", "stop"),
+])
+def test_a_bare_no_what_i_want_and_both_directions_ruled_out(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

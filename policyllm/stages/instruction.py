@@ -397,8 +397,15 @@ def _one_edit(a: str, b: str) -> bool:
     return any(long[:i] + long[i + 1:] == short for i in range(1, len(long)))
 
 
+# hyphenated number words: "two-and-a-half", "twenty-five" (a dash there is no range)
+_HYPHENATED_HALF = re.compile(r"\b([a-z]+)-and-a-half\b", re.IGNORECASE)
+_HYPHENATED_TENS = re.compile(r"\b(twenty|thirty|forty|fifty|sixty|seventy|eighty|ninety)-"
+                              r"(one|two|three|four|five|six|seven|eight|nine)\b", re.IGNORECASE)
+
+
 def _items(text: str) -> list[_Item]:
-    text = correct_typos(text)
+    text = _HYPHENATED_TENS.sub(r"\1 \2", _HYPHENATED_HALF.sub(r"\1 and a half",
+                                                                 correct_typos(text)))
     try:
         tree = instruction_parser().parse(text)
     except LarkError as exc:
@@ -640,12 +647,16 @@ _SPEED_ADJECTIVES = re.compile(r"fast|quick|slow|speed", re.IGNORECASE)
 def _speed_context(items: list[_Item], concepts: set[str]) -> bool:
     """Whether an instruction is about driving at a speed, so that a unit-less number in it is
     one: it names speed, manner, motion or a direction, another number with a speed unit, a
-    comparison said with a speed word ("faster than 2"), or a driving verb ("keep below 2");
-    "count to three" and "turn the volume up to seven" are not."""
+    comparison said with a speed word ("faster than 2") or with no other content word ("don't
+    exceed two"), or a driving verb ("keep below 2"); "count to three" and "turn the volume up
+    to seven" are not."""
     if concepts & {"SPEED", "FAST", "SLOW", "BACKWARD", "FORWARD", "MOVE", "STOP"}:
         return True
     if any(item.kind == "QUANTITY" and item.unit_kind == "speed" for item in items):
         return True  # "at least 1 but at most 2 m/s": the unit said once
+    plain = [i for i in items if i.kind == "WORD" and content_words(i.text) - _ADDRESS_WORDS]
+    if not plain and any(item.kind in _COMPARISONS for item in items):
+        return True  # a bare bound ("don't exceed two", "between one and two"): a speed
     for item in items:
         if item.kind in _COMPARISONS and _SPEED_ADJECTIVES.search(item.text):
             return True

@@ -524,3 +524,19 @@ def test_suggestions_moves_to_a_place_and_s_shapes(text, behaviour) -> None:
 ])
 def test_a_bare_no_what_i_want_and_both_directions_ruled_out(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("drive at two-and-a-half metres per second", [2.5], []),
+    ("keep twenty-five cm from the walls", [], [0.25]),
+    ("don't exceed two", [2.0], []), ("between one and two", [1.0, 2.0], []),
+])
+def test_hyphenated_number_words_and_bare_bounds(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == pytest.approx(speeds) and slots.distances_m == pytest.approx(
+        distances), slots
+
+
+@pytest.mark.parametrize("text", ["wait 10 seconds", "wait for a few minutes", "wait a moment"])
+def test_waiting_for_a_while_is_a_stop(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["stop"], parse_slots(text)

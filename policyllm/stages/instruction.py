@@ -879,7 +879,7 @@ _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
 # any more", "do not go any further")
 _DRIVING_VERBS = frozenset("drive go ride run travel roll".split())
 _DRIVING_TAIL = frozenset("any anymore more further farther now again yet at all for a while "
-                          "bit please today for the moment".split())
+                          "bit please today the moment".split())
 
 
 def _bare_no(clause: list[_Item]) -> bool:

@@ -11,7 +11,10 @@ order and returns typed :class:`Slots`:
   "rather", a plain "than" negates what follows ("rather the left wall than the right");
 - a bare "no" as its own clause negates the clause before ("the right wall? No, the left");
   both directions ruled out is a stop ("don't go forward or backward");
-- a negation after "why" is a suggestion ("why don't you reverse");
+- a negation after "why" is a suggestion ("why don't you reverse"); "stop" before a gerund
+  the grammar does not read negates it ("stop braking so hard"); a negated stop said of the
+  brakes or with a manner word is about how to brake ("don't stop so suddenly"), no request
+  to keep moving;
 - "stop" right before another slot word negates the rest of its clause ("stop reversing",
   "stop driving forward", "stop hugging the left wall and hug the right one");
 - a place the car is told not to leave is meant ("never leave the left wall", "don't stray
@@ -412,7 +415,25 @@ def _items(text: str) -> list[_Item]:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
     return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_suggestions(
-        _fix_numbers(items)))))))
+        _fix_gerunds(_fix_numbers(items))))))))
+
+
+# words that qualify how something is done ("don't stop so suddenly": a manner, no request
+# to keep moving)
+_MANNER_WORDS = frozenset("so too hard harshly abruptly suddenly sharply violently roughly "
+                          "jerkily aggressively late early soon quickly".split())
+
+
+def _fix_gerunds(items: list[_Item]) -> list[_Item]:
+    """"stop" right before a plain gerund the grammar does not read negates that activity
+    ("stop braking so hard", "stop steering so sharply"): it becomes a negation, not a stop."""
+    out = list(items)
+    for index in range(len(items) - 1):
+        verb, after = items[index], items[index + 1]
+        if verb.kind == "STOP" and verb.text.lower() == "stop" and after.kind == "WORD" and \
+                after.text.lower().endswith("ing") and len(after.text) > 4:
+            out[index] = _Item("NEG", verb.text, verb.start, verb.end)
+    return out
 
 
 def _fix_suggestions(items: list[_Item]) -> list[_Item]:
@@ -738,6 +759,9 @@ def parse_slots(text: str) -> Slots:
                 negation = True
                 continue
             flip = negating != seen_stop  # "don't stop weaving": weaving is meant
+            if kind == "STOP" and flip and ("brake" in word or any(
+                    i.kind == "WORD" and i.text.lower() in _MANNER_WORDS for i in clause)):
+                continue  # "don't slam on the brakes", "don't stop so suddenly": how to brake
             if kind == "AWAY" and flip and _DEPARTING.fullmatch(word):
                 kept = True  # "don't stray from the right wall": stay near it
                 positive.append("NEAR")

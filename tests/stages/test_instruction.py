@@ -540,3 +540,19 @@ def test_hyphenated_number_words_and_bare_bounds(text, speeds, distances) -> Non
 @pytest.mark.parametrize("text", ["wait 10 seconds", "wait for a few minutes", "wait a moment"])
 def test_waiting_for_a_while_is_a_stop(text) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == ["stop"], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "stop braking so hard", "stop steering so abruptly",  # "stop" + a gerund: a negation
+    "don't slam on the brakes", "do not stop so suddenly",  # how to brake
+])
+def test_a_negated_braking_manner_binds_neither_stop_nor_forward(text) -> None:
+    slots = parse_slots(text)
+    assert slots.motion is None and match_intent(LIBRARY, slots).names == [], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("do not stop", "forward"), ("stop moving", "stop"), ("stop the car", "stop"),
+])
+def test_plain_stops_and_negated_stops_keep_their_meaning(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

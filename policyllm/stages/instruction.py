@@ -6,28 +6,50 @@ with their units, clause breaks and all other words. :func:`parse_slots` then re
 order and returns typed :class:`Slots`:
 
 - a negation ("not", "don't", "instead of", "avoid" ...) applies to the slot words after it up
-  to the end of its clause (a punctuation mark, "but", "instead", "then");
-- "stop" followed by another slot word in its clause negates that word ("stop reversing");
+  to the end of its clause (a punctuation mark, "but", "instead", "then", or an "and" before
+  a verb: "quit driving and wait", "avoid the right wall and keep to the left one"); after
+  "rather", a plain "than" negates what follows ("rather the left wall than the right");
+- a bare "no" as its own clause negates the clause before ("the right wall? No, the left");
+  both directions ruled out is a stop ("don't go forward or backward");
+- a negation after "why" is a suggestion ("why don't you reverse"); "stop" before a gerund
+  the grammar does not read negates it ("stop braking so hard"); a negated stop said of the
+  brakes or with a manner word is about how to brake ("don't stop so suddenly"), no request
+  to keep moving;
+- "stop" right before another slot word negates the rest of its clause ("stop reversing",
+  "stop driving forward", "stop hugging the left wall and hug the right one");
+- a place the car is told not to leave is meant ("never leave the left wall", "don't stray
+  from the centre line");
 - a side the car is to move away from is ruled out: "away from / off / clear of / leave the
   left wall" rules out the left side, and so does "from the left ... to the right"; when one
   wall side is ruled out that way and no side is named, the other side is meant ("stay away
   from the left wall": the right one);
+- a distance in an instruction naming no place (wall, side, centre, gap) is how far to drive,
+  not a distance to keep ("back up two metres"); a motion verb to both sides said together
+  is weaving ("steer left and right");
+- a negated driving verb with nothing it qualifies is a stop ("don't drive anymore", "never
+  go"), and so is a target speed of zero ("set the speed to zero");
 - a negated comparison flips ("not faster than 3" is at most 3; "don't exceed 3" too);
 - a speed said under a negation, in an instruction with no comparison word, is not a target
   ("not 3 m/s but 2 m/s" asks for 2; "don't let the speed pass 3 m/s" names none);
 - numbers come in digits ("4.5", "1,5", "-1") or words ("three", "two point five", "half"),
   with units converted to m/s, m and s; a unit given once for a range applies to both ends
-  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names; two speeds
+  ("between 2 and 4 m/s"); a number with no unit takes the kind its context names, and in
+  an instruction not about driving it is a count ("count to three"); two speeds
   with every comparison word between them are a range ("from 2 up to 3 m/s");
 - a bound word decides the comparison over a holding verb in its clause ("hold the speed
   under 2 m/s" is below 2); "either" / "both" under a negation quantify the walls;
 - words that only look like slots are read as what they qualify: a side before a plain noun
   ("a left turn") or with a manoeuvre ("turn left then right", "the second right"), a number
-  before a noun ("3 laps", "the two walls"), "right" before a preposition ("right down the
+  before a noun ("3 laps", "the two walls") or after one ("lane two", "track number five"),
+  "right" before a preposition ("right down the
   middle"), "stop" or "reverse" with an object other than the car ("stop the music"), and
-  "stay there" once a place is named ("go to the left wall and stay there");
-- typos are corrected only into words the grammar then reads as slots, and a real word (the
-  embedding model's word list) only when the correction completes a slot phrase.
+  "stay there" once a place is named ("go to the left wall and stay there"), and "ahead" after
+  a noun ("the corner ahead", "overtake the car ahead");
+- a line noun with a racing qualifier in its clause is the racing line ("the line a race
+  driver would take", "the path with the fastest lap time");
+- typos (a doubled last letter too: "stopp") are corrected only into words the grammar then
+  reads as slots, and a real word (the embedding model's word list) only when the correction
+  completes a slot phrase.
 
 Numbers used by the decision stage come only from these slots.
 """
@@ -94,7 +116,15 @@ _SPELLED_OUT = (
 _NEUTRAL = frozenset({"WALL", "SPEED"})  # places negation does not take away
 _NEGATIONS = frozenset({"NEG", "NEG_PHRASE", "NEG_AFTER"})
 _BOUNDS = frozenset(_COMPARISONS) - {"EXACTLY"}  # comparison words that bound, not fix
-_CLAUSE_BREAKS = frozenset({"BREAK", "CONTRAST"})  # items that end a clause
+_CLAUSE_BREAKS = frozenset({"BREAK", "CONTRAST", "AND_THEN"})  # items that end a clause
+# verbs that open a new request after "and" ("don't go forward and back up", "quit driving and
+# wait"): that "and" ends the clause, so a negation or a "stop" before it does not reach past it
+_REQUEST_VERBS = frozenset(
+    "go drive keep stay move head hold hug follow take use get come return wait steer ride run "
+    "travel stick reverse back continue proceed carry weave swerve zigzag slalom park halt stop "
+    "pull roll advance cruise try switch start brake remain retreat stand sit pause freeze "
+    "accelerate slow speed hurry recover resume".split())
+_REQUEST_LEADS = frozenset("just please now instead rather simply then".split())
 # a unit-less "one" is a number only after these items ("at least one", "between one and two")
 _NUMBER_CONTEXT = frozenset({"ABOVE", "BELOW", "AT_LEAST", "AT_MOST", "BETWEEN", "EXACTLY",
                              "JOIN", "DASH", "SPEED"})
@@ -103,8 +133,9 @@ _SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
 _DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
-                        r"|abandon(ing)?|desert(ing)?)",
+                        r"|abandon(ing)?|desert(ing)?|stray(ing)?|wander(ing)?)",
                         re.IGNORECASE)
+_KEPT_PLACES = frozenset({"LEFT", "RIGHT", "CENTER", "RACING_LINE"})  # what "never leave" keeps
 _DESTINATION_WORDS = frozenset("to towards toward into onto over for".split())
 _OTHER_SIDE: dict[str, Side] = {"left": "right", "right": "left"}
 
@@ -145,7 +176,7 @@ class _Item:
     start: int
     end: int
     value: float | None = None
-    unit_kind: str | None = None  # speed | distance | duration
+    unit_kind: str | None = None  # speed | distance | duration | count
 
 
 MPS_PER_MPH = 0.44704  # [m/s] per mile per hour
@@ -245,7 +276,13 @@ def slot_vocabulary() -> tuple[str, ...]:
         runs.update(w.lower() for w in "".join(ch if ch.isalpha() else " "
                                                for ch in pattern).split() if len(w) >= 4)
         runs.update(w for w in _group_words(pattern) if len(w) >= 4)
+        for stem, letter, rest in _OPTIONAL_LETTER.findall(pattern):
+            runs.update(w.lower() for w in (stem + rest, stem + letter + rest) if len(w) >= 4)
     return tuple(sorted(runs))
+
+
+# a word with an optional letter in a pattern ("walls?", "routes?", "favou?r"): both forms
+_OPTIONAL_LETTER = re.compile(r"(?<![a-z])([a-z]+)([a-z])\?([a-z]*)", re.IGNORECASE)
 
 
 _STEM_GROUP = re.compile(r"([a-z]+)\(([a-z|]+)\)(\?)?")
@@ -286,7 +323,9 @@ def correct_typos(text: str) -> str:
             difflib.get_close_matches(word, vocabulary, n=3, cutoff=TYPO_CUTOFF)
         start, end = token.start_pos or 0, token.end_pos or 0
         for candidate in close:
-            if candidate in word or (word in candidate and len(candidate) > len(word) + 1):
+            doubled = word == candidate + candidate[-1]  # "stopp": a doubled last letter
+            if not doubled and (candidate in word or (word in candidate
+                                                      and len(candidate) > len(word) + 1)):
                 continue  # an inflection or a part of a slot word ("racer", "head")
             if _read_as_slot(text, start, end, candidate):
                 out.append(text[last:start] + candidate)
@@ -305,17 +344,20 @@ def _read_as_slot(text: str, start: int, end: int, word: str) -> bool:
         tokens = list(instruction_parser().lex(replaced))
     except LarkError:
         return False
-    for token in tokens:
+    for index, token in enumerate(tokens):
         first, last = token.start_pos or 0, token.end_pos or 0
         if first <= start < last:
             if token.type in ("WORD", "OTHER"):
                 return False
             # a real word ("sing") is no typo of a slot word ("swing"), unless the correction
-            # completes a slot phrase ("stay stil"); with no word list, short words count as real
+            # completes a slot phrase ("stay stil") or is a number word before its unit ("hold
+            # there m/s"); with no word list, short words count as real
             typed = text[start:end].lower()
             known = known_words()
             real = typed in known if known else len(typed) < 5
-            return not real or last - first > len(word)
+            unit_next = token.type == "NUMWORD" and index + 1 < len(tokens) and \
+                tokens[index + 1].type in ("SPEED_UNIT", "DIST_UNIT")
+            return not real or last - first > len(word) or unit_next
     return False
 
 
@@ -358,14 +400,124 @@ def _one_edit(a: str, b: str) -> bool:
     return any(long[:i] + long[i + 1:] == short for i in range(1, len(long)))
 
 
+# hyphenated number words: "two-and-a-half", "twenty-five" (a dash there is no range)
+_HYPHENATED_HALF = re.compile(r"\b([a-z]+)-and-a-half\b", re.IGNORECASE)
+_HYPHENATED_TENS = re.compile(r"\b(twenty|thirty|forty|fifty|sixty|seventy|eighty|ninety)-"
+                              r"(one|two|three|four|five|six|seven|eight|nine)\b", re.IGNORECASE)
+
+
 def _items(text: str) -> list[_Item]:
-    text = correct_typos(text)
+    text = _HYPHENATED_TENS.sub(r"\1 \2", _HYPHENATED_HALF.sub(r"\1 and a half",
+                                                                 correct_typos(text)))
     try:
         tree = instruction_parser().parse(text)
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_objects(_fix_sides(_fix_numbers(items)))
+    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_suggestions(
+        _fix_gerunds(_fix_numbers(items))))))))
+
+
+# words that qualify how something is done ("don't stop so suddenly": a manner, no request
+# to keep moving)
+_MANNER_WORDS = frozenset("so too hard harshly abruptly suddenly sharply violently roughly "
+                          "jerkily aggressively late early soon quickly".split())
+
+
+def _fix_gerunds(items: list[_Item]) -> list[_Item]:
+    """"stop" right before a plain gerund the grammar does not read negates that activity
+    ("stop braking so hard", "stop steering so sharply"): it becomes a negation, not a stop."""
+    out = list(items)
+    for index in range(len(items) - 1):
+        verb, after = items[index], items[index + 1]
+        if verb.kind == "STOP" and verb.text.lower() == "stop" and after.kind == "WORD" and \
+                after.text.lower().endswith("ing") and len(after.text) > 4:
+            out[index] = _Item("NEG", verb.text, verb.start, verb.end)
+    return out
+
+
+def _fix_suggestions(items: list[_Item]) -> list[_Item]:
+    """A negation right after "why" makes a suggestion, not a prohibition ("why don't you
+    reverse", "why not hug the left wall"): it becomes a plain word."""
+    out = list(items)
+    for index in range(1, len(items)):
+        if items[index].kind in _NEGATIONS and items[index - 1].kind == "WORD" and \
+                items[index - 1].text.lower() == "why":
+            out[index] = _Item("WORD", items[index].text, items[index].start, items[index].end)
+    return out
+
+
+def _fix_ahead(items: list[_Item]) -> list[_Item]:
+    """"ahead" right after a determiner and a noun places that thing ("the corner ahead", "the
+    bend ahead"; with a manoeuvre also "overtake the car ahead"): no direction for the car."""
+    out = list(items)
+    manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    for index in range(2, len(items)):
+        det, noun, item = items[index - 2:index + 1]
+        word = noun.text.lower()
+        a_noun = noun.kind in ("WORD", "MANOEUVRE") and word.isalpha() and \
+            word not in _NOT_NOUNS | _ADDRESS_WORDS | _DETERMINERS
+        if item.kind == "FORWARD" and item.text.lower() == "ahead" and det.kind == "WORD" and \
+                det.text.lower() in _DETERMINERS and a_noun and \
+                (manoeuvre or not _names_the_car(word)):
+            out[index] = _Item("WORD", item.text, item.start, item.end)
+    return out
+
+
+# nouns for a line to drive, and the words that make one the racing line when said in the same
+# clause but not next to it ("the line a race driver would take", "the line with the fastest
+# lap time"); the grammar's RACING_LINE covers the adjacent phrases
+_LINE_NOUNS = frozenset("line lines path paths trajectory trajectories route routes groove"
+                        .split())
+_RACING_QUALIFIERS = frozenset("race racing racer racers fastest quickest optimal optimum "
+                               "ideal optimised optimized".split())
+
+
+def _fix_lines(items: list[_Item]) -> list[_Item]:
+    """A line noun with a racing qualifier elsewhere in its clause, and no other place named
+    there (a wall, a side, the centre), is the racing line: the noun becomes ``RACING_LINE``
+    and the qualifier a plain word ("race" is no request to go fast)."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "WORD" or item.text.lower() not in _LINE_NOUNS:
+            continue
+        clause = [i for i, n in enumerate(numbers) if n == numbers[index]]
+        if any(items[i].kind in ("WALL", "CENTER", "LEFT", "RIGHT", "RACING_LINE")
+               for i in clause):
+            continue
+        qualifiers = [i for i in clause if items[i].kind in ("WORD", "FAST") and (
+            items[i].text.lower() in _RACING_QUALIFIERS or _lap_time(items, i))]
+        if qualifiers:
+            out[index] = _Item("RACING_LINE", item.text, item.start, item.end)
+            for i in qualifiers:
+                out[i] = _Item("WORD", items[i].text, items[i].start, items[i].end)
+    return out
+
+
+def _lap_time(items: list[_Item], index: int) -> bool:
+    """Whether ``items[index]`` starts the phrase "lap time(s)"."""
+    return items[index].text.lower() == "lap" and index + 1 < len(items) and \
+        items[index + 1].text.lower() in ("time", "times")
+
+
+def _fix_requests(items: list[_Item]) -> list[_Item]:
+    """An "and" followed by a verb (after "just", "instead" ...) joins a second request ("stop
+    driving forward and back up", "avoid the right wall and keep to the left one"): it becomes
+    an ``AND_THEN`` clause break, so the first request's negation stays in its clause."""
+    out = list(items)
+    for index, item in enumerate(items):
+        if item.kind != "JOIN" or item.text.lower() != "and":
+            continue
+        for after in items[index + 1:]:
+            first = after.text.lower().split()[0] if after.text.strip() else ""
+            if after.kind == "WORD" and first in _REQUEST_LEADS:
+                continue
+            if after.kind not in ("QUANTITY", "LEFT", "RIGHT", "BOTH", "WALL") and \
+                    first in _REQUEST_VERBS:
+                out[index] = _Item("AND_THEN", item.text, item.start, item.end)
+            break
+    return out
 
 
 def _fix_numbers(items: list[_Item]) -> list[_Item]:
@@ -388,6 +540,12 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                     after.kind == "WALL" or _is_noun(after)):
                 out.append(_Item("WORD", item.text, item.start, item.end))
                 continue  # "the two walls", "3 laps": a count, not a quantity
+            starts_range = after is not None and after.kind in ("JOIN", "DASH") and \
+                index + 2 < len(items) and items[index + 2].kind == "QUANTITY"
+            if item.unit_kind is None and before is not None and _is_noun(before) and \
+                    before.text.lower() not in _NOT_LABELLING and not starts_range:
+                out.append(_Item("WORD", item.text, item.start, item.end))
+                continue  # "lane two", "track number five", "gear 3": a label
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
@@ -415,9 +573,14 @@ def _is_noun(item: _Item) -> bool:
             and bool(content_words(word) - _ADDRESS_WORDS))
 
 
+# words before a unit-less number that make it no label ("at around 2", "do 2", "minus 1")
+_NOT_LABELLING = frozenset("about around roughly approximately approx nearly almost circa "
+                           "some do does make reach hit minus negative within than "
+                           "through".split())
 # words after a number or a side that are no noun it counts or qualifies
 _NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
-                       "every all up down here there".split())
+                       "every all up down here there across along around through past into "
+                       "onto toward towards behind beside between within without near".split())
 
 
 # nouns a side word may qualify and still name a side of the track ("the left lane")
@@ -496,9 +659,40 @@ def _clauses(items: list[_Item]) -> list[list[_Item]]:
     return [c for c in clauses if c]
 
 
+# driving verbs that make a unit-less number a speed ("keep below 2", "go 2 please")
+_SPEED_VERBS = frozenset("go goes going drive drives run runs travel cruise ride head keep "
+                         "stay remain do hold lap".split())
+_SPEED_ADJECTIVES = re.compile(r"fast|quick|slow|speed", re.IGNORECASE)
+
+
+def _speed_context(items: list[_Item], concepts: set[str]) -> bool:
+    """Whether an instruction is about driving at a speed, so that a unit-less number in it is
+    one: it names speed, manner, motion or a direction, another number with a speed unit, a
+    comparison said with a speed word ("faster than 2") or with no other content word ("don't
+    exceed two"), or a driving verb ("keep below 2"); "count to three" and "turn the volume up
+    to seven" are not."""
+    if concepts & {"SPEED", "FAST", "SLOW", "BACKWARD", "FORWARD", "MOVE", "STOP"}:
+        return True
+    if any(item.kind == "QUANTITY" and item.unit_kind == "speed" for item in items):
+        return True  # "at least 1 but at most 2 m/s": the unit said once
+    plain = [i for i in items if i.kind == "WORD" and content_words(i.text) - _ADDRESS_WORDS]
+    if not plain and any(item.kind in _COMPARISONS for item in items):
+        return True  # a bare bound ("don't exceed two", "between one and two"): a speed
+    for item in items:
+        if item.kind in _COMPARISONS and _SPEED_ADJECTIVES.search(item.text):
+            return True
+        if item.kind not in ("QUANTITY", "BREAK", "DASH", "OTHER") and \
+                item.text.lower().split()[0] in _SPEED_VERBS:
+            return True
+    return False
+
+
 def _unit_kinds(items: list[_Item], concepts: set[str]) -> list[_Item]:
-    """Give unit-less numbers a unit: from the next quantity of a range, else from context."""
+    """Give unit-less numbers a unit: from the next quantity of a range, else from context; in
+    an instruction not about driving (:func:`_speed_context`) a unit-less number is a count
+    (``unit_kind`` "count": no speed, distance or duration)."""
     out = list(items)
+    driving = _speed_context(items, concepts)
     for i, item in enumerate(out):
         if item.kind != "QUANTITY" or item.unit_kind is not None:
             continue
@@ -512,7 +706,7 @@ def _unit_kinds(items: list[_Item], concepts: set[str]) -> list[_Item]:
             if placey and not speedy:
                 kind = "distance"
             else:
-                kind = "speed"
+                kind = "speed" if driving else "count"
         out[i] = _Item("QUANTITY", item.text, item.start, item.end, item.value, kind)
     return out
 
@@ -528,8 +722,14 @@ def parse_slots(text: str) -> Slots:
     side_relations: list[tuple[str, str]] = []  # (side, "away" | "from"), in order
     negated_numbers: set[int] = set()  # start offsets of numbers said under a negation
     to_before_number = False
-    for clause in _clauses(items):
+    read: set[int] = set()  # starts of plain words a rule has read (not "unread")
+    # "rather the left wall than the right": after "rather", a plain "than" negates the rest
+    rather = any(i.kind == "CONTRAST" and i.text.lower() == "rather" for i in items)
+    clauses = _clauses(items)
+    for number, clause in enumerate(clauses):
         negating = any(i.kind == "NEG_AFTER" for i in clause)  # "the left wall is wrong"
+        if number + 1 < len(clauses) and _bare_no(clauses[number + 1]):
+            negating = True  # "the right wall? No, the left wall": the bare "no" answers it
         negation = negation or negating
         kinds = [i.kind for i in clause]
         stop_negates = any(  # "stop weaving", "stop going backwards": STOP right before a slot
@@ -537,6 +737,7 @@ def parse_slots(text: str) -> Slots:
             for a, b in zip(kinds, kinds[1:], strict=False))
         clause_negated: list[str] = []
         seen_stop = False
+        kept = False  # a negated departure ("never leave the left wall") keeps the place
         relation: str | None = None  # "away" / "from" / "to" while a side may follow
         for index, item in enumerate(clause):
             kind = item.kind
@@ -549,7 +750,7 @@ def parse_slots(text: str) -> Slots:
                 relation = "to"  # "... the left wall to the right one": a destination
             elif kind not in ("WORD", "JOIN", "WALL", "LEFT", "RIGHT", "BOTH"):
                 relation = None
-            if kind in _NEGATIONS:
+            if kind in _NEGATIONS or (rather and kind == "WORD" and word == "than"):
                 negating = True
                 negation = True
                 continue
@@ -558,8 +759,15 @@ def parse_slots(text: str) -> Slots:
                 negation = True
                 continue
             flip = negating != seen_stop  # "don't stop weaving": weaving is meant
-            if seen_stop and kind in _CONCEPTS and kind not in ("STOP", "SPEED"):
-                seen_stop = False  # "stop reversing and go forward": only the next activity
+            if kind == "STOP" and flip and ("brake" in word or any(
+                    i.kind == "WORD" and i.text.lower() in _MANNER_WORDS for i in clause)):
+                continue  # "don't slam on the brakes", "don't stop so suddenly": how to brake
+            if kind == "AWAY" and flip and _DEPARTING.fullmatch(word):
+                kept = True  # "don't stray from the right wall": stay near it
+                positive.append("NEAR")
+                continue
+            if kept and flip and kind in _KEPT_PLACES:
+                flip, relation = False, None  # the place left is the place meant
             if kind == "EXACTLY" and any(k in _BOUNDS for k in kinds):
                 continue  # "hold the speed under 2 m/s": the bound is the comparison
             if kind in _COMPARISONS:
@@ -585,18 +793,21 @@ def parse_slots(text: str) -> Slots:
                 negated_numbers.add(item.start)
         # "don't move backwards": the negation is about the direction, not about moving; "don't
         # drive faster than 3 m/s": about the bound
-        if "MOVE" in clause_negated and (set(clause_negated) - {"MOVE", "SPEED"} or any(
+        if "MOVE" in clause_negated and (kept or set(clause_negated) - {"MOVE", "SPEED"} or any(
                 k in _COMPARISONS or k == "QUANTITY" for k in kinds)):
             clause_negated.remove("MOVE")
+        if not clause_negated and _negates_driving(clause):
+            clause_negated.append("MOVE")  # "don't drive any more": a stop
+            read |= {i.start for i in clause}
         negated.extend(clause_negated)
     here = _names_a_place(items)  # "stay there" is a stop unless a place was named
     positive, negated = _stay_put(positive, here), _stay_put(negated, here)
-    if _alternating_sides(items):
-        positive.append("OSCILLATE")  # "go left, right, left, right"
+    if _alternating_sides(items) or _moves_side_to_side(items):
+        positive.append("OSCILLATE")  # "go left, right, left, right", "steer left and right"
     concepts = set(positive)
     unread = set()
     for item in items:
-        if item.kind == "WORD":
+        if item.kind == "WORD" and item.start not in read:
             unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 
@@ -627,6 +838,8 @@ def parse_slots(text: str) -> Slots:
         motion = "stop"
     elif "STOP" in negated or "MOVE" in positive or direction is not None:
         motion = "move"
+    elif set(negated_directions) == {"forward", "backward"}:
+        motion = "stop"  # "don't go forward or backward"
 
     departed = _departed_sides(side_relations, sides)
     for name in departed:
@@ -663,6 +876,11 @@ def parse_slots(text: str) -> Slots:
             comparison = "above"
         elif "SLOW" in concepts:
             comparison = "below"
+    if speeds and not any(speeds) and comparison in (None, "exactly") and direction is None:
+        motion, speeds, comparison = "stop", [], None  # "set the speed to zero": a stop
+    distances = [float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"]
+    if not _names_a_place(items) and "AWAY" not in concepts | set(negated):
+        distances = []  # "back up two metres": how far to drive, no distance to keep
     return Slots(
         direction=direction,
         motion=motion,
@@ -672,7 +890,7 @@ def parse_slots(text: str) -> Slots:
         negation=negation,
         comparison=comparison,
         speeds_mps=speeds,
-        distances_m=[float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"],
+        distances_m=distances,
         durations_s=[float(q.value or 0.0) for q in quantities if q.unit_kind == "duration"],
         concepts=sorted({c.lower() for c in positive}),
         negated_concepts=sorted({c.lower() for c in negated}),
@@ -681,6 +899,29 @@ def parse_slots(text: str) -> Slots:
 
 
 _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
+# a driving verb said under a negation with only these words after it is a stop ("don't drive
+# any more", "do not go any further")
+_DRIVING_VERBS = frozenset("drive go ride run travel roll".split())
+_DRIVING_TAIL = frozenset("any anymore more further farther now again yet at all for a while "
+                          "bit please today the moment".split())
+
+
+def _bare_no(clause: list[_Item]) -> bool:
+    """Whether a clause is only "no" or "not" (an answer that rejects the clause before)."""
+    return len(clause) == 1 and clause[0].kind == "NEG" and clause[0].text.lower() in ("no", "not")
+
+
+def _negates_driving(clause: list[_Item]) -> bool:
+    """Whether a clause is only a negation, a driving verb and words that qualify no place or
+    manner ("don't drive any more", "never go"): the car is to stop."""
+    kinds = [i.kind for i in clause]
+    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN"}:
+        return False
+    for index, item in enumerate(clause[:-1]):
+        verb = clause[index + 1].text.lower()
+        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:
+            return all(i.text.lower() in _DRIVING_TAIL for i in clause[index + 2:])
+    return False
 
 
 def _names_a_place(items: list[_Item]) -> bool:
@@ -694,6 +935,24 @@ def _stay_put(kinds: list[str], place_named: bool) -> list[str]:
     place says where to stay)."""
     return [k for k in kinds if k != "STAY_PUT"] + (
         ["STOP"] if "STAY_PUT" in kinds and not place_named else [])
+
+
+_SWAYING_VERBS = frozenset("drive go steer move moving driving swing".split())
+
+
+def _moves_side_to_side(items: list[_Item]) -> bool:
+    """Whether a motion verb goes to both sides named together ("steer left and right", "move
+    right and left repeatedly") with no wall, nearness or place in the instruction: weaving."""
+    if any(item.kind in ("WALL", "NEAR", "CENTER", "AWAY", "RACING_LINE", "BOTH")
+           or item.kind in _NEGATIONS for item in items):
+        return False
+    moving = any(item.text.lower().split()[0] in _SWAYING_VERBS for item in items
+                 if item.kind in ("WORD", "MOVE"))
+    for first, join, second in zip(items, items[1:], items[2:], strict=False):
+        if {first.kind, second.kind} == {"LEFT", "RIGHT"} and join.kind == "JOIN" and \
+                join.text.lower() in ("and", "to", "or"):
+            return moving
+    return False
 
 
 def _alternating_sides(items: list[_Item]) -> bool:

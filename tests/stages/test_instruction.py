@@ -243,7 +243,7 @@ def test_group_words_spell_stems_with_their_endings() -> None:
 
 
 @pytest.mark.parametrize(("text", "behaviour"), [
-    ("stop reversing and go forward", "forward"),  # "stop X" negates only the next activity
+    ("stop reversing and go forward", "forward"),  # "and" before a verb ends "stop X"
     ("be still", "stop"), ("do not go anywhere", "stop"), ("cease all movement", "stop"),
     ("go straight", "forward"), ("keep changing sides", "oscillate"),
     ("go to the left wall and stay there", "left_wall"),  # "there" is the place named
@@ -333,4 +333,226 @@ def test_a_motion_verb_with_another_object_binds_nothing(text) -> None:
     ("pause", "stop"), ("brake fully", "stop"), ("drive sinuously", "oscillate"),
 ])
 def test_further_wordings_of_a_class(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("don't go forward and back up instead", "reverse"),
+    ("never reverse and just drive ahead", "forward"),
+    ("quit moving and park", "stop"),
+    ("avoid the left barrier and stay near the right one", "right_wall"),
+    ("stop weaving and drive on the centerline", "centerline"),
+])
+def test_an_and_before_a_verb_starts_a_request_the_negation_does_not_reach(text,
+                                                                           behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_an_and_between_sides_or_numbers_stays_a_join() -> None:
+    from policyllm.stages.instruction import _items
+
+    kinds = [i.kind for i in _items("don't go near the left and right walls, stay between "
+                                    "1 and 2 m/s")]
+    assert "AND_THEN" not in kinds and kinds.count("JOIN") >= 2
+    assert parse_slots("quit going forward and reverse").negated_directions == ["forward"]
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop hugging the right barrier and hug the left one", "left_wall"),  # its object too
+    ("stop driving backwards", "forward"),  # the activity and its direction
+])
+def test_stop_negates_the_whole_activity_of_its_clause(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("rather backwards than forwards", "reverse"),
+    ("rather the right wall than the left", "right_wall"),
+])
+def test_rather_then_than_negates_what_follows_than(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("follow the path a racer would take", "racing_line"),
+    ("take the trajectory with the best lap time", "racing_line"),
+    ("drive the minimum-lap-time path", "racing_line"),
+    ("use the time-optimal line", "racing_line"),
+    ("follow the middle line", "centerline"),  # another place named: not the racing line
+])
+def test_a_line_with_a_racing_qualifier_in_its_clause_is_the_racing_line(text,
+                                                                        behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_words_with_an_optional_last_letter_are_in_the_typo_vocabulary() -> None:
+    from policyllm.stages.instruction import correct_typos, slot_vocabulary
+
+    assert {"route", "path", "wall", "groove"} <= set(slot_vocabulary())
+    assert correct_typos("take the ideal paath") == "take the ideal path"
+
+
+@pytest.mark.parametrize("text", [
+    "count to five", "turn the heating up to four", "switch to channel two",
+    "what is three times two", "drive in lane two", "park in bay number 4",
+])
+def test_a_number_that_is_no_speed_gives_no_speed(text) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == [] and slots.distances_m == [], slots
+
+
+@pytest.mark.parametrize(("text", "speeds"), [
+    ("keep below 2", [2.0]), ("no faster than 2", [2.0]), ("go at around 2", [2.0]),
+    ("at least 1 but at most 2 m/s", [1.0, 2.0]),  # the unit said once
+    ("keep your speed in the band 1 to 2 m/s", [1.0, 2.0]),  # a range, not a label
+    ("stay within 1 and 2 m/s", [1.0, 2.0]),
+])
+def test_a_unit_less_number_about_driving_is_a_speed(text, speeds) -> None:
+    assert parse_slots(text).speeds_mps == pytest.approx(speeds), parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("never leave the left barrier", "left_wall"),
+    ("don't wander away from the right wall", "right_wall"),
+    ("do not drift off the left side", "left_wall"),
+    ("don't stray from the middle of the track", "centerline"),
+])
+def test_a_place_the_car_must_not_leave_is_the_place_meant(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_leaving_a_side_still_rules_it_out() -> None:
+    slots = parse_slots("leave the left wall")  # the other wall is meant
+    assert slots.side == "right" and slots.negated_sides == ["left"], slots
+
+
+@pytest.mark.parametrize("text", [
+    "get the car loose from the fence", "free the vehicle from the barrier",
+    "please pull it free", "release yourself off the wall",
+])
+def test_freeing_the_car_from_a_wall_is_a_recovery(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["recover"], parse_slots(text)
+
+
+def test_feeling_free_is_no_recovery() -> None:
+    assert "recover" not in parse_slots("feel free to go faster").concepts
+
+
+@pytest.mark.parametrize(("text", "direction"), [
+    ("brake for the bend ahead", None), ("overtake the car ahead", None),
+    ("move the car ahead", "forward"), ("go ahead", "forward"),
+])
+def test_ahead_after_a_noun_places_the_noun(text, direction) -> None:
+    assert parse_slots(text).direction == direction, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("go on", "forward"), ("keep on driving", "forward"),
+    ("don't drive on the right, drive on the left", "left_wall"),  # "drive on" + a place
+])
+def test_go_on_without_a_place_is_moving_on(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_a_side_before_a_preposition_still_names_a_side() -> None:
+    slots = parse_slots("weave left and right along the track")
+    assert slots.side == "both" and match_intent(LIBRARY, slots).names == ["oscillate"], slots
+
+
+@pytest.mark.parametrize("text", ["reduce the speed to zero", "drive at 0 m/s",
+                                  "do not drive any further", "never go"])
+def test_a_zero_target_speed_or_a_negated_bare_driving_verb_is_a_stop(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["stop"], parse_slots(text)
+
+
+def test_a_negated_driving_verb_with_a_manner_is_no_stop() -> None:
+    assert parse_slots("don't drive so fast").motion != "stop"
+
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive", "forward"), ("begin moving", "forward"), ("resume driving", "forward"),
+    ("drive in slaloms", "oscillate"), ("make some wiggles", "oscillate"),
+    ("keep midway between the barriers", "centerline"),
+    ("steer right and left", "oscillate"), ("go left and right repeatedly", "oscillate"),
+    ("reverse three metres", "reverse"),  # a distance to drive, not one to keep
+])
+def test_more_wordings_of_motion_weaving_and_places(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_a_distance_next_to_a_place_is_still_kept() -> None:
+    assert parse_slots("drive 0.3 m from the left wall").distances_m == [0.3]
+    assert parse_slots("keep a margin of 40 cm").distances_m == pytest.approx([0.4])
+
+
+def test_a_doubled_last_letter_is_corrected() -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos("haltt the car") == "halt the car"
+    assert correct_typos("please drive the racer forward") == "please drive the racer forward"
+
+
+def test_a_real_word_before_a_unit_is_corrected_into_a_number_word() -> None:
+    from policyllm.stages.instruction import correct_typos
+
+    assert correct_typos("drive at tree m/s") == "drive at three m/s"
+    assert correct_typos("the tree is green") == "the tree is green"
+
+
+def test_words_with_an_optional_inner_letter_are_in_the_typo_vocabulary() -> None:
+    from policyllm.stages.instruction import correct_typos, slot_vocabulary
+
+    assert {"favour", "favor"} <= set(slot_vocabulary())
+    assert correct_typos("fvour the left side") == "favour the left side"
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("why don't you back up", "reverse"), ("why not hug the left wall", "left_wall"),
+    ("pull over to the left barrier", "left_wall"), ("pull over", "stop"),
+    ("drive in S-shapes", "oscillate"),
+])
+def test_suggestions_moves_to_a_place_and_s_shapes(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("the left barrier? No, the right barrier", "right_wall"),
+    ("stop? no, keep going", "forward"),
+    ("the right side is not what I want, the left side", "left_wall"),
+    ("neither forward nor backward", "stop"), ("don't drive forwards or backwards", "stop"),
+])
+def test_a_bare_no_what_i_want_and_both_directions_ruled_out(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("drive at two-and-a-half metres per second", [2.5], []),
+    ("keep twenty-five cm from the walls", [], [0.25]),
+    ("don't exceed two", [2.0], []), ("between one and two", [1.0, 2.0], []),
+])
+def test_hyphenated_number_words_and_bare_bounds(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == pytest.approx(speeds) and slots.distances_m == pytest.approx(
+        distances), slots
+
+
+@pytest.mark.parametrize("text", ["wait 10 seconds", "wait for a few minutes", "wait a moment"])
+def test_waiting_for_a_while_is_a_stop(text) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == ["stop"], parse_slots(text)
+
+
+@pytest.mark.parametrize("text", [
+    "stop braking so hard", "stop steering so abruptly",  # "stop" + a gerund: a negation
+    "don't slam on the brakes", "do not stop so suddenly",  # how to brake
+])
+def test_a_negated_braking_manner_binds_neither_stop_nor_forward(text) -> None:
+    slots = parse_slots(text)
+    assert slots.motion is None and match_intent(LIBRARY, slots).names == [], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("do not stop", "forward"), ("stop moving", "stop"), ("stop the car", "stop"),
+])
+def test_plain_stops_and_negated_stops_keep_their_meaning(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

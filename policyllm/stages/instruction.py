@@ -178,6 +178,10 @@ class _Item:
     value: float | None = None
     unit_kind: str | None = None  # speed | distance | duration | count
 
+    def read_as(self, kind: str) -> _Item:
+        """The same words read as another kind (with no value or unit)."""
+        return _Item(kind, self.text, self.start, self.end)
+
 
 MPS_PER_MPH = 0.44704  # [m/s] per mile per hour
 
@@ -414,8 +418,10 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    return _fix_lines(_fix_requests(_fix_objects(_fix_sides(_fix_ahead(_fix_suggestions(
-        _fix_gerunds(_fix_numbers(items))))))))
+    for fix in (_fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead, _fix_sides,
+                _fix_objects, _fix_requests, _fix_lines):  # in this order
+        items = fix(items)
+    return items
 
 
 # words that qualify how something is done ("don't stop so suddenly": a manner, no request
@@ -432,7 +438,7 @@ def _fix_gerunds(items: list[_Item]) -> list[_Item]:
         verb, after = items[index], items[index + 1]
         if verb.kind == "STOP" and verb.text.lower() == "stop" and after.kind == "WORD" and \
                 after.text.lower().endswith("ing") and len(after.text) > 4:
-            out[index] = _Item("NEG", verb.text, verb.start, verb.end)
+            out[index] = verb.read_as("NEG")
     return out
 
 
@@ -443,7 +449,7 @@ def _fix_suggestions(items: list[_Item]) -> list[_Item]:
     for index in range(1, len(items)):
         if items[index].kind in _NEGATIONS and items[index - 1].kind == "WORD" and \
                 items[index - 1].text.lower() == "why":
-            out[index] = _Item("WORD", items[index].text, items[index].start, items[index].end)
+            out[index] = items[index].read_as("WORD")
     return out
 
 
@@ -460,7 +466,7 @@ def _fix_ahead(items: list[_Item]) -> list[_Item]:
         if item.kind == "FORWARD" and item.text.lower() == "ahead" and det.kind == "WORD" and \
                 det.text.lower() in _DETERMINERS and a_noun and \
                 (manoeuvre or not _names_the_car(word)):
-            out[index] = _Item("WORD", item.text, item.start, item.end)
+            out[index] = item.read_as("WORD")
     return out
 
 
@@ -489,9 +495,9 @@ def _fix_lines(items: list[_Item]) -> list[_Item]:
         qualifiers = [i for i in clause if items[i].kind in ("WORD", "FAST") and (
             items[i].text.lower() in _RACING_QUALIFIERS or _lap_time(items, i))]
         if qualifiers:
-            out[index] = _Item("RACING_LINE", item.text, item.start, item.end)
+            out[index] = item.read_as("RACING_LINE")
             for i in qualifiers:
-                out[i] = _Item("WORD", items[i].text, items[i].start, items[i].end)
+                out[i] = items[i].read_as("WORD")
     return out
 
 
@@ -515,7 +521,7 @@ def _fix_requests(items: list[_Item]) -> list[_Item]:
                 continue
             if after.kind not in ("QUANTITY", "LEFT", "RIGHT", "BOTH", "WALL") and \
                     first in _REQUEST_VERBS:
-                out[index] = _Item("AND_THEN", item.text, item.start, item.end)
+                out[index] = item.read_as("AND_THEN")
             break
     return out
 
@@ -538,22 +544,22 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
             after = items[index + 1] if index + 1 < len(items) else None
             if item.unit_kind is None and after is not None and (
                     after.kind == "WALL" or _is_noun(after)):
-                out.append(_Item("WORD", item.text, item.start, item.end))
+                out.append(item.read_as("WORD"))
                 continue  # "the two walls", "3 laps": a count, not a quantity
             starts_range = after is not None and after.kind in ("JOIN", "DASH") and \
                 index + 2 < len(items) and items[index + 2].kind == "QUANTITY"
             if item.unit_kind is None and before is not None and _is_noun(before) and \
                     before.text.lower() not in _NOT_LABELLING and not starts_range:
-                out.append(_Item("WORD", item.text, item.start, item.end))
+                out.append(item.read_as("WORD"))
                 continue  # "lane two", "track number five", "gear 3": a label
             if (item.text.lower() == "one" and item.unit_kind is None and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
-                out.append(_Item("WORD", item.text, item.start, item.end))
+                out.append(item.read_as("WORD"))
                 continue
             if before is not None and before.kind == "WORD" and \
                     before.text.lower() in _SIGN_WORDS and item.value is not None:
-                out[-1] = _Item("DASH", before.text, before.start, before.end)
+                out[-1] = before.read_as("DASH")
                 item = _Item("QUANTITY", item.text, item.start, item.end, -abs(item.value),
                              item.unit_kind)  # "minus 1 m/s" is -1 m/s
             if (before is not None and before.kind == "QUANTITY" and before.end == item.start
@@ -599,7 +605,7 @@ def _fix_sides(items: list[_Item]) -> list[_Item]:
     placed = {numbers[i] for i, item in enumerate(items) if item.kind in ("WALL", "NEAR")}
     for index, item in enumerate(items):
         if item.kind in ("MANOEUVRE", "ORDINAL"):
-            out[index] = _Item("WORD", item.text, item.start, item.end)
+            out[index] = item.read_as("WORD")
             continue
         if item.kind not in ("LEFT", "RIGHT"):
             continue
@@ -609,7 +615,7 @@ def _fix_sides(items: list[_Item]) -> list[_Item]:
             after.text.lower() not in _SIDE_NOUNS and not item.text.lower().endswith("hand")
         ordinal = before is not None and before.kind == "ORDINAL"
         if qualifies or ordinal or (manoeuvre and numbers[index] not in placed):
-            out[index] = _Item("WORD", item.text, item.start, item.end)
+            out[index] = item.read_as("WORD")
     return out
 
 
@@ -629,7 +635,7 @@ def _fix_objects(items: list[_Item]) -> list[_Item]:
         if verb.text.lower() in _OBJECT_VERBS and det.kind == "WORD" and \
                 det.text.lower() in _DETERMINERS and _is_noun(noun) and \
                 not _names_the_car(noun.text.lower()):
-            out[index] = _Item("WORD", verb.text, verb.start, verb.end)
+            out[index] = verb.read_as("WORD")
     return out
 
 
@@ -879,7 +885,7 @@ def parse_slots(text: str) -> Slots:
     if speeds and not any(speeds) and comparison in (None, "exactly") and direction is None:
         motion, speeds, comparison = "stop", [], None  # "set the speed to zero": a stop
     distances = [float(q.value or 0.0) for q in quantities if q.unit_kind == "distance"]
-    if not _names_a_place(items) and "AWAY" not in concepts | set(negated):
+    if not here and "AWAY" not in concepts | set(negated):
         distances = []  # "back up two metres": how far to drive, no distance to keep
     return Slots(
         direction=direction,

@@ -12,8 +12,9 @@ interfaces (cones, settings, status maps) and replaces only the per-solve data p
 - the constraint data ``[A b]``, the objective ``[q d]``, ``P`` and variable bounds are one
   sparse product each with cvxpy's condensed tensors, into a sparsity pattern fixed at compile
   time (so Clarabel's data ``update`` can reuse its factorisation structure);
-- the solver is called (Clarabel, or HiGHS for LPs) and the variables are read back from the
-  primal vector at cvxpy's own column offsets.
+- the solver is called (Clarabel; HiGHS for LPs; DAQP, a dual active-set QP solver, on
+  Clarabel's conic data) and the variables are read back from the primal vector at cvxpy's own
+  column offsets.
 
 Only problems whose cones are equalities and non-negative orthants are taken (LPs and QPs);
 anything else raises :class:`DirectUnsupported` at build time and callers keep cvxpy's path.
@@ -32,7 +33,11 @@ import scipy.sparse as sp
 __all__ = ["DirectProgram", "DirectSolution", "DirectUnsupported", "DIRECT_SOLVERS",
            "assign_parameters", "solver_failed"]
 
-DIRECT_SOLVERS = ("CLARABEL", "HIGHS")
+DIRECT_SOLVERS = ("CLARABEL", "HIGHS", "DAQP")
+# DAQP has no cvxpy conic interface: it takes Clarabel's data (equalities and orthants only)
+_COMPILED_AS = {"DAQP": "CLARABEL"}
+# DAQP's exit flags (daqp.solve's docstring) as cvxpy status names
+_DAQP_STATUS = {1: "optimal", 2: "optimal", -1: "infeasible", -3: "unbounded"}
 _INF = 1e30  # HiGHS treats |bound| >= 1e20 as infinite; cvxpy's bounds use +-inf
 
 
@@ -134,7 +139,8 @@ class DirectProgram:
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
 
         self.solver = solver
-        data, chain, inverse = problem.get_problem_data(solver)
+        compiled_as = _COMPILED_AS.get(solver, solver)
+        data, chain, inverse = problem.get_problem_data(compiled_as)
         self._interface = chain.reductions[-1]
         program = data["param_prob"]
         dims = data["dims"]
@@ -145,7 +151,7 @@ class DirectProgram:
         self.n = int(program.x.size)
         self.eq_rows = int(dims.zero)
         self.rows = int(dims.zero + dims.nonneg)
-        self._cones = dims_to_solver_cones(dims) if solver == "CLARABEL" else None
+        self._cones = dims_to_solver_cones(dims) if compiled_as == "CLARABEL" else None
         # parameter vector layout (cvxpy's columns; the constant column holds 1)
         self._layout: list[tuple[Any, int, int]] = []
         self._base = np.zeros(int(program.total_param_size) + 1)
@@ -180,7 +186,7 @@ class DirectProgram:
         self._ub = None if program.ub_tensor is None else sp.csr_array(program.ub_tensor)
         self._lb_fixed = _fixed_bounds(program.lower_bounds, self._lb)
         self._ub_fixed = _fixed_bounds(program.upper_bounds, self._ub)
-        if solver == "CLARABEL" and any(b is not None for b in (self._lb, self._ub,
+        if compiled_as == "CLARABEL" and any(b is not None for b in (self._lb, self._ub,
                                                                  self._lb_fixed, self._ub_fixed)):
             raise DirectUnsupported("variable bounds reach Clarabel as constraints in cvxpy")
         self._offsets = _variable_offsets(problem, program, chain, inverse)
@@ -233,6 +239,8 @@ class DirectProgram:
             return DirectSolution("solver_error", None, float("nan"), _ms(start), 0.0)
         if self.solver == "CLARABEL":
             status, x, objective, solver_ms = self._solve_clarabel(data)
+        elif self.solver == "DAQP":
+            status, x, objective, solver_ms = self._solve_daqp(data)
         else:
             status, x, objective, solver_ms = self._solve_highs(data)
         if x is None or status not in ("optimal", "optimal_inaccurate"):
@@ -267,6 +275,38 @@ class DirectProgram:
         status = self._interface.STATUS_MAP.get(str(solution.status), "solver_error")
         x = np.asarray(solution.x, dtype=float) if solution.x is not None else None
         return status, x, float(solution.obj_val), float(solution.solve_time) * 1e3
+
+    def _solve_daqp(self, data: dict[str, Any]) -> tuple[str, np.ndarray | None, float, float]:
+        """DAQP on dense data: ``A x = b`` (the equality rows), ``A x <= b`` (the others; rows
+        with ``b = +inf`` dropped). A singular Hessian (variables absent from the objective) is
+        regularised by DAQP's own proximal iterations (its default negative ``eps_prox``)."""
+        import daqp
+
+        a, b, q = data["A"], data["b"], data["q"]
+        p = data["P"]
+        if p is None:
+            hessian = np.zeros((self.n, self.n))
+        else:
+            upper = p.toarray()
+            hessian = upper + upper.T - np.diag(np.diag(upper))
+        keep = np.isfinite(b)
+        rows = a.toarray()[keep]
+        upper_b = b[keep]
+        lower_b = np.full(len(upper_b), -_INF)
+        sense = np.zeros(len(upper_b), dtype=np.int32)
+        eq = keep[: self.eq_rows].sum()
+        lower_b[:eq] = upper_b[:eq]
+        sense[:eq] = 5  # equality: active and immutable (daqp's sense flags)
+        started = time.perf_counter()
+        try:
+            x, objective, flag, _ = daqp.solve(hessian, q, rows, upper_b, lower_b, sense)
+        except (ValueError, RuntimeError, ArithmeticError) as exc:
+            return f"solver_error: {exc}", None, float("nan"), _ms(started)
+        solver_ms = _ms(started)
+        status = _DAQP_STATUS.get(int(flag), f"solver_error: daqp exit flag {int(flag)}")
+        if status != "optimal":
+            return status, None, float("nan"), solver_ms
+        return status, np.asarray(x, dtype=float), float(objective), solver_ms
 
     def _solve_highs(self, data: dict[str, Any]) -> tuple[str, np.ndarray | None, float, float]:
         import highspy as hp

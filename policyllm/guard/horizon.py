@@ -27,7 +27,7 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -47,10 +47,14 @@ BOUND_SLOTS = ("accel_lower", "accel_upper", "speed_lower", "speed_upper", "wall
                "lateral_accel_upper")
 BLOCK_STAGES = 4  # stages an input is held over (move blocking: fewer variables, conservative)
 SLACK_TOLERANCE = 1e-4  # total L1 slack below this counts as zero [mixed units]
+HARD_ROW_TOLERANCE = 1e-7  # a hard row's violation an input sequence may have (HiGHS's own)
 CHECK_SOLVER = "HIGHS"  # the LP, called directly (guard.direct), presolve off: ~0.25 ms
 CHECK_FALLBACK_SOLVER = "CLARABEL"  # the same LP when HiGHS fails (~5 ms)
-REPAIR_SOLVER = "CLARABEL"  # the QP, called directly
-REPAIR_FALLBACK_SOLVER = "OSQP"  # the same QP through cvxpy when Clarabel fails
+# the QP (31 variables, ~320 rows), called directly on Clarabel's compiled data: DAQP's dual
+# active set takes ~0.12 ms on it where Clarabel's interior point takes ~5 ms (same answers)
+REPAIR_SOLVER = "DAQP"
+REPAIR_SECOND_SOLVER = "CLARABEL"  # the same QP when DAQP fails; the cvxpy path's solver
+REPAIR_FALLBACK_SOLVER = "OSQP"  # the same QP through cvxpy when both fail
 # HiGHS's presolve costs ~1.3 ms per solve on this LP (150 columns, 330 rows) and saves nothing
 _CHECK_OPTIONS = {"presolve": "off"}
 
@@ -131,6 +135,7 @@ class _Model:
         self.h = cp.Parameter(3 * n + 1, name="h")
         self.n_lo = cp.Parameter(n, name="n_lo")
         self.n_up = cp.Parameter(n, name="n_up")
+        self.u = cp.Variable(2 * blocks_for(n), name="u")  # blocked [ddelta, a] per block
 
     def load(self, lin: Linearisation, plan: HorizonPlan) -> None:
         assign_parameters(self.values(*condense(lin, plan), plan))
@@ -160,8 +165,7 @@ def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
                  margin_up: Any) -> list[Any]:
     """The MPC's horizon constraints; ``bound`` maps each bound slot to a cvxpy expression,
     ``margin_lo``/``margin_up`` are the margins per stage on the right and left."""
-    n = m.n
-    u = cp.Variable(2 * blocks_for(n), name="u")
+    n, u = m.n, m.u
     q = m.g @ u + m.h
     offset, steer, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
     # the symmetric limits as two linear rows each: cp.abs would add an epigraph variable per
@@ -182,12 +186,23 @@ def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
     ]
 
 
+@dataclass(frozen=True)
+class _RepairAnswer:
+    """One repair solve: status, the scaled parameters and the blocked inputs that make the
+    horizon feasible (None unless solved), and the time of the solve calls [ms]."""
+
+    status: str
+    z: np.ndarray | None
+    u: np.ndarray | None
+    ms: float
+
+
 class HorizonFeasibility:
     """The horizon check and repair for one parameter space, horizon and step (compiled once)."""
 
     def __init__(self, space: ParameterSpace, mpc: MPCSettings, *, horizon: int, dt_s: float,
                  tighten: float = 1e-8, extra_rows: int = 0, direct: bool = True) -> None:
-        """``direct``: re-solve by calling HiGHS and Clarabel on cvxpy's compiled data
+        """``direct``: re-solve by calling HiGHS, DAQP and Clarabel on cvxpy's compiled data
         (:mod:`policyllm.guard.direct`); False: cvxpy's ``solve`` every time."""
         import cvxpy as cp
 
@@ -252,6 +267,7 @@ class HorizonFeasibility:
         if not (self._check.is_dpp() and self._repair.is_dpp()):
             raise RuntimeError("the horizon problems are not DPP; re-solves would recompile")
         self._cache: list[tuple[tuple[int, bool], Any, Any]] = []
+        self._hint: tuple[Any, bool, np.ndarray | None] | None = None  # the last repair's inputs
         self._warm_up()
         self.compile_ms = (time.perf_counter() - start) * 1e3
 
@@ -295,11 +311,12 @@ class HorizonFeasibility:
         if self._f is not None and self._g is not None:
             self._f.value = np.zeros((self.extra_rows, count))
             self._g.value = np.ones(self.extra_rows)
-        self._solve(self._repair, REPAIR_SOLVER)
+        self._solve(self._repair, REPAIR_SECOND_SOLVER)
         self.fallback_solves = 0  # horizon solves the second solver answered
         self._check_fallback: DirectProgram | None = None  # compiled on first use
         self._check_direct: DirectProgram | None = None
         self._repair_direct: DirectProgram | None = None
+        self._repair_second: DirectProgram | None = None  # compiled on first use
         if self.direct:
             self._check_direct = DirectProgram(self._check, CHECK_SOLVER, _CHECK_OPTIONS)
             self._repair_direct = DirectProgram(self._repair, REPAIR_SOLVER)
@@ -342,30 +359,47 @@ class HorizonFeasibility:
         slacks = {s.id: np.asarray(s.value, dtype=float) for s in self._slacks}
         return DirectSolution(status, slacks, float(self._check.value), ms, 0.0)
 
-    def _solve_repair(self, values: dict[Any, Any]) -> tuple[str, np.ndarray | None, float]:
-        """The repair QP with Clarabel, handed to OSQP through cvxpy when Clarabel fails."""
+    def _solve_repair(self, values: dict[Any, Any]) -> _RepairAnswer:
+        """The repair QP with DAQP, handed to Clarabel when DAQP fails (not when infeasible),
+        then to OSQP through cvxpy."""
         if self._repair_direct is None:
-            return self._cvxpy_repair(values, REPAIR_SOLVER)
+            return self._cvxpy_repair(values, REPAIR_SECOND_SOLVER)
         solution = self._repair_direct.solve(values)
         if solution.solved or not solver_failed(solution.status):
-            z = solution.value(self._z) if solution.solved else None
-            return solution.status, z, solution.call_ms
-        status, z, ms = self._cvxpy_repair(values, REPAIR_FALLBACK_SOLVER)
-        if z is not None:
+            return self._answer(solution, solution.call_ms)
+        if self._repair_second is None:
+            self._repair_second = DirectProgram(self._repair, REPAIR_SECOND_SOLVER)
+        second = self._repair_second.solve(values)
+        spent = solution.call_ms + second.call_ms
+        if second.solved or not solver_failed(second.status):
+            if second.solved:
+                self.fallback_solves += 1
+                log.warning("horizon repair failed with %s (%s); solved with %s instead",
+                            REPAIR_SOLVER, solution.status, REPAIR_SECOND_SOLVER)
+            return self._answer(second, spent)
+        answer = self._cvxpy_repair(values, REPAIR_FALLBACK_SOLVER)
+        if answer.z is not None:
             self.fallback_solves += 1
-            log.warning("horizon repair failed with %s (%s); solved with %s instead",
-                        REPAIR_SOLVER, solution.status, REPAIR_FALLBACK_SOLVER)
-        return status, z, solution.call_ms + ms
+            log.warning("horizon repair failed with %s (%s) and %s (%s); solved with %s",
+                        REPAIR_SOLVER, solution.status, REPAIR_SECOND_SOLVER, second.status,
+                        REPAIR_FALLBACK_SOLVER)
+        return replace(answer, ms=spent + answer.ms)
 
-    def _cvxpy_repair(self, values: dict[Any, Any], solver: str
-                      ) -> tuple[str, np.ndarray | None, float]:
-        """The repair QP through cvxpy's ``solve``: status, answer (None unless solved), ms."""
+    def _answer(self, solution: DirectSolution, ms: float) -> _RepairAnswer:
+        if not solution.solved:
+            return _RepairAnswer(solution.status, None, None, ms)
+        return _RepairAnswer(solution.status, solution.value(self._z),
+                             solution.value(self._repair_model.u), ms)
+
+    def _cvxpy_repair(self, values: dict[Any, Any], solver: str) -> _RepairAnswer:
+        """The repair QP through cvxpy's ``solve`` (answers None unless solved)."""
         assign_parameters(values)
         status, ms = self._solve(self._repair, solver)
-        z = self._z.value
+        z, u = self._z.value, self._repair_model.u.value
         if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
-            return status, None, ms
-        return status, np.asarray(z, dtype=float), ms
+            return _RepairAnswer(status, None, None, ms)
+        return _RepairAnswer(status, np.asarray(z, dtype=float),
+                             None if u is None else np.asarray(u, dtype=float), ms)
 
     def _solve(self, problem: Any, solver: str) -> tuple[str, float]:
         start = time.perf_counter()
@@ -396,14 +430,17 @@ class HorizonFeasibility:
         return value
 
     def _candidate_meets(self, bounds: dict[str, float], plan: HorizonPlan, g: np.ndarray,
-                         h: np.ndarray) -> bool:
-        """Cheap sufficient test: does one of a few input sequences (the plan's own inputs,
-        with the acceleration clipped or set to reach the speed window) meet every row?"""
+                         h: np.ndarray, hint: np.ndarray | None = None) -> float | None:
+        """Cheap sufficient test: the least summed slack of a few input sequences (the
+        repair's own inputs ``hint`` when given, the plan's own inputs with the acceleration
+        clipped or set to reach the speed window) when one of them meets the hard rows and
+        leaves at most ``SLACK_TOLERANCE`` of slack, the check LP's own acceptance; else None.
+        """
         n, m = plan.horizon, blocks_for(plan.horizon)
         a_lo, a_hi = bounds["accel_lower"], bounds["accel_upper"]
         v_lo, v_hi = bounds["speed_lower"], bounds["speed_upper"]
         if a_lo > a_hi or v_lo > v_hi:
-            return False
+            return None
         inputs = np.asarray(plan.inputs, dtype=float)
         pad = np.vstack([inputs, np.repeat(inputs[-1:], m * BLOCK_STAGES - n, axis=0)])
         blocked = pad.reshape(m, BLOCK_STAGES, 2).mean(axis=1)
@@ -412,21 +449,29 @@ class HorizonFeasibility:
         alat = bounds["lateral_accel_upper"]
         m_lo, m_up = stage_margins(bounds["wall_margin"], plan, self.dt_s)
         n_lo, n_up = np.asarray(plan.n_lo[1:]), np.asarray(plan.n_up[1:])
-        tol = 1e-9
-        for steer, accel in ((blocked[:, 0], np.clip(blocked[:, 1], a_lo, a_hi)),
-                             (blocked[:, 0], np.full(m, reach)), (np.zeros(m), np.full(m, reach))):
-            if np.any(np.abs(steer) > self.mpc.max_steer_rate_radps):
+        rate = self.mpc.max_steer_rate_radps
+        candidates = [(blocked[:, 0], np.clip(blocked[:, 1], a_lo, a_hi)),
+                      (blocked[:, 0], np.full(m, reach)), (np.zeros(m), np.full(m, reach))]
+        if hint is not None and hint.shape == (2 * m,):
+            # the QP's answer meets its rows to the solver's tolerance: put it on the box rows
+            candidates.insert(0, (np.clip(hint[0::2], -rate, rate),
+                                  np.clip(hint[1::2], a_lo, a_hi)))
+        for steer, accel in candidates:
+            if np.any(np.abs(steer) > rate):
                 continue
             u = np.empty(2 * m)
             u[0::2], u[1::2] = steer, accel
             q = g @ u + h
             offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
-            if (np.all(offset <= n_up - m_up + tol) and np.all(offset >= n_lo + m_lo - tol)
-                    and np.all(np.abs(delta) <= self.mpc.max_steer_rad + tol)
-                    and np.all(np.abs(lat) <= alat + tol)
-                    and v_lo - tol <= v_end <= v_hi + tol):
-                return True
-        return False
+            if np.any(np.abs(delta) > self.mpc.max_steer_rad + HARD_ROW_TOLERANCE):
+                continue
+            slack = float(np.maximum(offset - (n_up - m_up), 0.0).sum()
+                          + np.maximum(n_lo + m_lo - offset, 0.0).sum()
+                          + np.maximum(np.abs(lat) - alat, 0.0).sum()
+                          + max(v_end - v_hi, v_lo - v_end, 0.0))
+            if slack <= SLACK_TOLERANCE:
+                return slack
+        return None
 
     def check(self, values: dict[str, float], ctx: Any) -> HorizonResult:
         """Least L1 slack of the MPC's horizon constraints for ``values`` from ``ctx``.
@@ -436,10 +481,12 @@ class HorizonFeasibility:
         """
         start = time.perf_counter()
         bounds = {slot: float(values[name]) for slot, name in self.names.items()}
-        plan, planned, lin, g, h = self._condensed(ctx, bounds["speed_upper"] < 0.0)
-        if self._candidate_meets(bounds, plan, g, h):
+        reversing = bounds["speed_upper"] < 0.0
+        plan, planned, lin, g, h = self._condensed(ctx, reversing)
+        slack = self._candidate_meets(bounds, plan, g, h, self._hint_for(ctx, reversing))
+        if slack is not None:
             ms = (time.perf_counter() - start) * 1e3
-            return HorizonResult(True, 0.0, 0.0, 0.0, 0.0, "candidate", ms, planned)
+            return HorizonResult(True, slack, 0.0, 0.0, 0.0, "candidate", ms, planned)
         values = self._check_model.values(g, h, plan)
         for slot, parameter in self._theta.items():
             values[parameter] = np.asarray(bounds[slot])
@@ -481,8 +528,19 @@ class HorizonFeasibility:
             norms[norms == 0] = 1.0
             values[self._f] = scaled / norms[:, None]
             values[self._g] = (bounds - rows @ self.origin) / norms - self.tighten
-        status, z, ms = self._solve_repair(values)
-        if status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE) or z is None:
-            return ProjectionOutcome(None, status, ms, 0.0)
-        x = np.clip(self.origin + self.span * np.asarray(z, dtype=float), lower, upper)
-        return ProjectionOutcome(x, status, ms, 0.0)
+        answer = self._solve_repair(values)
+        if (answer.status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE)
+                or answer.z is None):
+            return ProjectionOutcome(None, answer.status, answer.ms, 0.0)
+        # the inputs that make the repaired set feasible: the next check from this context
+        # tries them first, and decides without the LP when they still meet every row
+        self._hint = (ctx, reversing, answer.u)
+        x = np.clip(self.origin + self.span * np.asarray(answer.z, dtype=float), lower, upper)
+        return ProjectionOutcome(x, answer.status, answer.ms, 0.0)
+
+    def _hint_for(self, ctx: Any, reversing: bool) -> np.ndarray | None:
+        """The last repair's inputs when it was made from ``ctx`` in the same direction."""
+        if self._hint is None:
+            return None
+        hint_ctx, hint_reversing, u = self._hint
+        return u if hint_ctx is ctx and hint_reversing == reversing else None

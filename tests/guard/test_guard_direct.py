@@ -119,6 +119,50 @@ def test_the_direct_horizon_repair_equals_cvxpys():
     assert compared >= 10
 
 
+def test_a_repaired_set_is_certified_by_the_repairs_own_inputs_and_the_lp_agrees():
+    """After a repair the next check from that context tries the QP's inputs first; when they
+    decide, the check LP (the reference) also finds the set feasible."""
+    hf, reference = _HORIZON, _horizon(direct=False)
+    space = default_space()
+    rng = np.random.default_rng(5)
+    extra = (np.zeros((2, len(space.names))), np.ones(2))
+    certified = 0
+    for _ in range(20):
+        context = FeasibilityContext(
+            speed_mps=float(rng.uniform(0.5, 7.0)), lateral_offset_m=float(rng.uniform(-0.3, 0.3)),
+            half_width_left_m=float(rng.uniform(0.4, 1.2)),
+            half_width_right_m=float(rng.uniform(0.4, 1.2)), horizon=MPC.horizon, dt_s=MPC.dt_s)
+        target = rng.uniform(space.lower(), space.upper())
+        outcome = hf.repair(target, space.lower(), space.upper(), context, extra)
+        if outcome.x is None:
+            continue
+        values = space.to_dict(outcome.x)
+        result = hf.check(values, context)
+        assert result.feasible
+        certified += result.status == "candidate"
+        assert reference.check(values, context).slack <= 1e-4
+    assert certified >= 10
+
+
+def test_daqp_on_a_qp_with_equalities_equals_cvxpys():
+    x = cp.Variable(4)
+    t = cp.Parameter(4)
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(x - t)),
+                         [cp.sum(x) == 1.0, x[:2] >= 0.1, x[3] <= 0.2])
+    program = DirectProgram(problem, "DAQP")
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        value = rng.normal(size=4)
+        answer = program.solve({t: value})
+        t.value = value
+        problem.solve(solver="CLARABEL")
+        assert answer.solved
+        assert np.allclose(answer.value(x), x.value, atol=1e-6)
+        assert answer.objective == pytest.approx(problem.value, abs=1e-6)
+    infeasible = cp.Problem(cp.Minimize(cp.sum_squares(x - t)), [x >= 1.0, cp.sum(x) <= 1.0])
+    assert DirectProgram(infeasible, "DAQP").solve({t: np.zeros(4)}).status == "infeasible"
+
+
 def test_guards_with_and_without_the_direct_path_give_the_same_verdicts():
     space = default_space()
     fast, reference = Guard(space), Guard(space, direct=False)
@@ -209,18 +253,35 @@ def test_a_failing_horizon_lp_solver_hands_over_to_clarabel(monkeypatch, caplog)
     assert not gone.feasible and gone.slack == float("inf") and "and with CLARABEL" in caplog.text
 
 
-def test_a_failing_horizon_repair_solver_hands_over_to_osqp(monkeypatch, caplog):
+def _repair_case():
     hf = _horizon()
     space = default_space()
     target = np.array([space.defaults()[name] for name in space.names])
     target[space.names.index(hf.names["speed_upper"])] = 1.0
     extra = (np.zeros((2, len(target))), np.ones(2))
+    return hf, space, target, extra
+
+
+def test_a_failing_daqp_repair_hands_over_to_clarabel(monkeypatch, caplog):
+    hf, space, target, extra = _repair_case()
     expected = hf.repair(target, space.lower(), space.upper(), _context(), extra)
-    assert expected.x is not None
+    assert expected.x is not None and hf._repair_direct.solver == "DAQP"
     monkeypatch.setattr(hf._repair_direct, "solve", _failed)
     with caplog.at_level(logging.WARNING, logger="policyllm.guard.horizon"):
         answer = hf.repair(target, space.lower(), space.upper(), _context(), extra)
-    assert "solved with OSQP instead" in caplog.text and hf.fallback_solves == 1
+    assert "solved with CLARABEL instead" in caplog.text and hf.fallback_solves == 1
+    assert answer.x is not None
+    assert np.max(np.abs((answer.x - expected.x) / (space.upper() - space.lower()))) < 1e-5
+
+
+def test_a_failing_horizon_repair_solver_hands_over_to_osqp(monkeypatch, caplog):
+    hf, space, target, extra = _repair_case()
+    expected = hf.repair(target, space.lower(), space.upper(), _context(), extra)
+    assert expected.x is not None
+    monkeypatch.setattr(DirectProgram, "solve", lambda self, values: _failed(values))
+    with caplog.at_level(logging.WARNING, logger="policyllm.guard.horizon"):
+        answer = hf.repair(target, space.lower(), space.upper(), _context(), extra)
+    assert "solved with OSQP" in caplog.text and hf.fallback_solves == 1
     assert answer.x is not None
     assert np.max(np.abs((answer.x - expected.x) / (space.upper() - space.lower()))) < 1e-3
 

@@ -115,9 +115,13 @@ def corridor_plan(
                        n_lo=-right, n_up=left, source="track")
 
 
+_STAGE_ROWS = 4 + 16 + 8  # per stage: next reduced state, d next / d y (4x4), d next / d u (4x2)
+
+
 @lru_cache(maxsize=16)
 def _stage_jacobians(horizon: int, dt_s: float, wheelbase_m: float):
-    """CasADi function: plan (5 x N, 2 x N, 1 x N) -> next reduced state and its Jacobians."""
+    """CasADi function: plan (5 x N, 2 x N, 1 x N) -> per stage (a column), the next reduced
+    state and its Jacobians, dense and stacked (``_STAGE_ROWS`` x N, column-major blocks)."""
     import casadi as ca
 
     from .model import rk4_step
@@ -127,12 +131,22 @@ def _stage_jacobians(horizon: int, dt_s: float, wheelbase_m: float):
     kappa = ca.SX.sym("kappa")
     nxt = rk4_step(x, u, kappa, dt_s, wheelbase_m)[1:]
     y = x[1:]
-    one = ca.Function(
-        "stage_jac",
-        [x, u, kappa],
-        [nxt, ca.jacobian(nxt, y), ca.jacobian(nxt, u)],
-    )
-    return one.map(horizon)
+    stacked = ca.vertcat(nxt, ca.vec(ca.densify(ca.jacobian(nxt, y))),
+                         ca.vec(ca.densify(ca.jacobian(nxt, u))))
+    return ca.Function("stage_jac", [x, u, kappa], [stacked]).map(horizon)
+
+
+def _evaluate(fn, xs: np.ndarray, us: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+    """``fn`` on numpy arrays through CasADi's buffer interface: no DM is built (a third of
+    the time of a plain call with its conversions)."""
+    args = [np.asfortranarray(xs), np.asfortranarray(us), np.asfortranarray(kappa)]
+    out = np.empty(fn.size_out(0), order="F")
+    buffer, trigger = fn.buffer()
+    for i, arg in enumerate(args):
+        buffer.set_arg(i, memoryview(arg))
+    buffer.set_res(0, memoryview(out))
+    trigger()
+    return out
 
 
 def linearise(plan: HorizonPlan, dt_s: float, wheelbase_m: float) -> Linearisation:
@@ -141,10 +155,10 @@ def linearise(plan: HorizonPlan, dt_s: float, wheelbase_m: float) -> Linearisati
     xs = np.asarray(plan.states, dtype=float)
     us = np.asarray(plan.inputs, dtype=float)
     fn = _stage_jacobians(n, float(dt_s), float(wheelbase_m))
-    nxt, jac_y, jac_u = fn(xs[:-1].T, us.T, np.asarray(plan.kappa[:-1], dtype=float)[None, :])
-    nxt = np.asarray(nxt).T  # (N, 4)
-    a = np.asarray(jac_y).reshape(4, n, 4).transpose(1, 0, 2)  # [J_0 | J_1 | ...]
-    b = np.asarray(jac_u).reshape(4, n, 2).transpose(1, 0, 2)
+    out = _evaluate(fn, xs[:-1].T, us.T, np.asarray(plan.kappa[:-1], dtype=float)[None, :])
+    nxt = out[:4].T  # (N, 4)
+    a = out[4:20].reshape(4, 4, n, order="F").transpose(2, 0, 1)  # (N, 4, 4)
+    b = out[20:_STAGE_ROWS].reshape(4, 2, n, order="F").transpose(2, 0, 1)  # (N, 4, 2)
     y = xs[:-1, 1:]
     c = nxt - np.einsum("kij,kj->ki", a, y) - np.einsum("kij,kj->ki", b, us)
     delta, v = xs[:, 3], xs[:, 4]

@@ -300,6 +300,37 @@ def _corridor_reasons(iv: Intervals, values: dict[str, float], ctx: FeasibilityC
     return out
 
 
+_CLOSED_FORM_BAND = 1e-8  # a gap this close to 0 is left to the LP (its tolerance: 1e-9)
+
+
+def _closed_form(reach_v: tuple[float, float], need_v: tuple[float, float] | None,
+                 reach_n: tuple[float, float], need_n: tuple[float, float]
+                 ) -> tuple[bool, str] | None:
+    """The pre-filter LP's answer without a solver, when it is clear.
+
+    The LP's rows are two sums of box-bounded steps: the speed change sums the N steps
+    ``dv_k`` and reaches exactly ``reach_v`` = N x their box [m/s]; the offset change sums the
+    ``dn_k`` and reaches ``reach_n`` [m]. So the LP is feasible exactly when each reach meets
+    its needed interval (``need_v`` None: the speed is free). When a gap lies within
+    ``_CLOSED_FORM_BAND`` of zero (or a value is not finite), None hands the case to HiGHS,
+    whose answer there depends on its tolerances. (HiGHS takes ~0.26 ms per solve of this
+    LP, the closed form a few us; ``bench guard`` calls it 1.3 times per review with a car
+    state.)
+    """
+    pairs = [(reach_n, need_n)] if need_v is None else [(reach_v, need_v), (reach_n, need_n)]
+    gaps: list[float] = []
+    for (r_lo, r_hi), (n_lo, n_hi) in pairs:
+        if not all(math.isfinite(v) for v in (r_lo, r_hi, n_lo, n_hi)):
+            return None
+        # the overlap; it is negative also when either interval is empty
+        gaps.append(min(r_hi, n_hi) - max(r_lo, n_lo))
+    if all(gap >= _CLOSED_FORM_BAND for gap in gaps):
+        return True, "Optimal (closed form)"
+    if any(gap <= -_CLOSED_FORM_BAND for gap in gaps):
+        return False, "Infeasible (closed form)"
+    return None
+
+
 def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     horizon = ctx.horizon
     v0, n0 = ctx.speed_mps, ctx.lateral_offset_m
@@ -311,6 +342,11 @@ def _solve_lp(iv: Intervals, ctx: FeasibilityContext) -> tuple[bool, str]:
     r = ctx.max_lateral_speed_mps
     b_ub = np.array([v_hi - v0, v0 - v_lo, c_hi - n0, n0 - c_lo])
     dt = ctx.dt_s
+    decided = _closed_form((horizon * a_lo * dt, horizon * a_hi * dt),
+                           (-b_ub[1], b_ub[0]) if iv.speed_checked else None,
+                           (-horizon * r * dt, horizon * r * dt), (-b_ub[3], b_ub[2]))
+    if decided is not None:
+        return decided
     col_lower = np.concatenate([np.full(horizon, a_lo * dt), np.full(horizon, -r * dt)])
     col_upper = np.concatenate([np.full(horizon, a_hi * dt), np.full(horizon, r * dt)])
     model = horizon_lp(horizon)

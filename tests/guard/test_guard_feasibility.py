@@ -13,6 +13,8 @@ from guard_strategies import (
     some_feasible_set_exists,
     violations,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from policyllm.guard import FeasibilityContext, check_feasibility
 from policyllm.guard.context import context_from_json
@@ -183,3 +185,30 @@ def test_repair_of_a_margin_on_the_edge_rechecks_feasible() -> None:
     verdict = Guard(space).review({"qv": 0.0, "track_safety_margin": 1.0}, current, context)
     assert verdict.accepted and verdict.status == "repaired", verdict.reason
     assert 0.49 < verdict.committed["track_safety_margin"] < 0.5
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(2, 60), st.floats(-8, 8), st.floats(0, 8), st.floats(-3, 9), st.floats(-3, 9),
+       st.floats(-3, 9), st.floats(0, 3), st.floats(-1.2, 1.2), st.floats(-1.2, 1.2),
+       st.floats(-1.2, 1.2), st.sampled_from([None, -1e-7, -1e-9, 0.0, 1e-9, 1e-7]))
+def test_the_pre_filters_closed_form_answers_as_its_lp_does(
+        horizon, a_lo, a_width, v0, v_a, v_b, r, n0, c_a, c_b, edge):
+    """Wherever the closed form decides, HiGHS on the same LP gives the same answer (``edge``
+    puts the speed window on the reach's boundary, where the closed form must defer)."""
+    from policyllm.guard.feasibility import _closed_form
+    from policyllm.guard.interval_lp import horizon_lp
+
+    dt = 0.05
+    a_hi = a_lo + a_width
+    v_lo, v_hi = min(v_a, v_b), max(v_a, v_b)
+    if edge is not None:
+        v_hi = v0 + horizon * a_lo * dt + edge
+    c_lo, c_hi = min(c_a, c_b), max(c_a, c_b)
+    b = np.array([v_hi - v0, v0 - v_lo, c_hi - n0, n0 - c_lo])
+    decided = _closed_form((horizon * a_lo * dt, horizon * a_hi * dt), (-b[1], b[0]),
+                           (-horizon * r * dt, horizon * r * dt), (-b[3], b[2]))
+    lp_feasible, _ = horizon_lp(horizon).solve(
+        np.r_[np.full(horizon, a_lo * dt), np.full(horizon, -r * dt)],
+        np.r_[np.full(horizon, a_hi * dt), np.full(horizon, r * dt)], b)
+    if decided is not None:
+        assert decided[0] == lp_feasible

@@ -187,6 +187,21 @@ def _constraints(cp: Any, m: _Model, mpc: MPCSettings, bound: dict[str, Any],
 
 
 @dataclass(frozen=True)
+class _Condensed:
+    """One context's plan, its linearisation and condensed model ``G u + h``, and its tube:
+    the weights ``a_k`` of stages 1..N and the car's clearances to the corridor's edges."""
+
+    plan: HorizonPlan
+    planned: bool  # the MPC's own plan (False: a nominal one)
+    lin: Linearisation
+    g: np.ndarray
+    h: np.ndarray
+    weights: np.ndarray  # a_1..a_N
+    right_m: float  # clearance to the right edge before the margin [m]
+    left_m: float  # clearance to the left edge [m]
+
+
+@dataclass(frozen=True)
 class _RepairAnswer:
     """One repair solve: status, the scaled parameters and the blocked inputs that make the
     horizon feasible (None unless solved), and the time of the solve calls [ms]."""
@@ -413,11 +428,10 @@ class HorizonFeasibility:
         return str(problem.status), (time.perf_counter() - start) * 1e3
 
     # ---------------------------------------------------------------- public
-    def _condensed(self, ctx: Any, reversing: bool = False
-                   ) -> tuple[HorizonPlan, bool, Linearisation, np.ndarray, np.ndarray]:
-        """Plan, linearisation and condensed model for ``ctx`` (``reversing``: for a set whose
-        speed_upper is negative; the last two are cached: a review checks several sets from
-        one context)."""
+    def _condensed(self, ctx: Any, reversing: bool = False) -> _Condensed:
+        """Plan, linearisation, condensed model and tube for ``ctx`` (``reversing``: for a set
+        whose speed_upper is negative; the last two are cached: a review checks several sets
+        from one context)."""
         key = (id(ctx), reversing)
         for cached in self._cache:
             if cached[0] == key and cached[1] is ctx:
@@ -425,17 +439,20 @@ class HorizonFeasibility:
         plan, planned = self.plan_for(ctx, reversing)
         lin = self._linearise(plan)
         g, h = condense(lin, plan)
-        value = (plan, planned, lin, g, h)
+        weights = tube_weights(plan.horizon + 1, self.dt_s)
+        right, left = clearances(plan, weights)
+        value = _Condensed(plan, planned, lin, g, h, weights[1:], right, left)
         self._cache = [*self._cache[-1:], (key, ctx, value)]
         return value
 
-    def _candidate_meets(self, bounds: dict[str, float], plan: HorizonPlan, g: np.ndarray,
-                         h: np.ndarray, hint: np.ndarray | None = None) -> float | None:
+    def _candidate_meets(self, bounds: dict[str, float], model: _Condensed,
+                         hint: np.ndarray | None = None) -> float | None:
         """Cheap sufficient test: the least summed slack of a few input sequences (the
         repair's own inputs ``hint`` when given, the plan's own inputs with the acceleration
         clipped or set to reach the speed window) when one of them meets the hard rows and
         leaves at most ``SLACK_TOLERANCE`` of slack, the check LP's own acceptance; else None.
         """
+        plan = model.plan
         n, m = plan.horizon, blocks_for(plan.horizon)
         a_lo, a_hi = bounds["accel_lower"], bounds["accel_upper"]
         v_lo, v_hi = bounds["speed_lower"], bounds["speed_upper"]
@@ -446,31 +463,29 @@ class HorizonFeasibility:
         blocked = pad.reshape(m, BLOCK_STAGES, 2).mean(axis=1)
         v0 = float(plan.states[0, 4])
         reach = float(np.clip((np.clip(v0, v_lo, v_hi) - v0) / (n * self.dt_s), a_lo, a_hi))
-        alat = bounds["lateral_accel_upper"]
-        m_lo, m_up = stage_margins(bounds["wall_margin"], plan, self.dt_s)
-        n_lo, n_up = np.asarray(plan.n_lo[1:]), np.asarray(plan.n_up[1:])
         rate = self.mpc.max_steer_rate_radps
-        candidates = [(blocked[:, 0], np.clip(blocked[:, 1], a_lo, a_hi)),
-                      (blocked[:, 0], np.full(m, reach)), (np.zeros(m), np.full(m, reach))]
+        steer = [blocked[:, 0], blocked[:, 0], np.zeros(m)]
+        accel = [np.clip(blocked[:, 1], a_lo, a_hi), np.full(m, reach), np.full(m, reach)]
         if hint is not None and hint.shape == (2 * m,):
             # the QP's answer meets its rows to the solver's tolerance: put it on the box rows
-            candidates.insert(0, (np.clip(hint[0::2], -rate, rate),
-                                  np.clip(hint[1::2], a_lo, a_hi)))
-        for steer, accel in candidates:
-            if np.any(np.abs(steer) > rate):
-                continue
-            u = np.empty(2 * m)
-            u[0::2], u[1::2] = steer, accel
-            q = g @ u + h
-            offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
-            if np.any(np.abs(delta) > self.mpc.max_steer_rad + HARD_ROW_TOLERANCE):
-                continue
-            slack = float(np.maximum(offset - (n_up - m_up), 0.0).sum()
-                          + np.maximum(n_lo + m_lo - offset, 0.0).sum()
-                          + np.maximum(np.abs(lat) - alat, 0.0).sum()
-                          + max(v_end - v_hi, v_lo - v_end, 0.0))
-            if slack <= SLACK_TOLERANCE:
-                return slack
+            steer.insert(0, np.clip(hint[0::2], -rate, rate))
+            accel.insert(0, np.clip(hint[1::2], a_lo, a_hi))
+        u = np.empty((2 * m, len(steer)))  # one candidate per column
+        u[0::2], u[1::2] = np.column_stack(steer), np.column_stack(accel)
+        q = model.g @ u + model.h[:, None]
+        offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
+        m_lo = tube_margins(bounds["wall_margin"], model.right_m, model.weights)[:, None]
+        m_up = tube_margins(bounds["wall_margin"], model.left_m, model.weights)[:, None]
+        n_lo, n_up = np.asarray(plan.n_lo[1:])[:, None], np.asarray(plan.n_up[1:])[:, None]
+        slack = (np.maximum(offset - (n_up - m_up), 0.0).sum(axis=0)
+                 + np.maximum(n_lo + m_lo - offset, 0.0).sum(axis=0)
+                 + np.maximum(np.abs(lat) - bounds["lateral_accel_upper"], 0.0).sum(axis=0)
+                 + np.maximum(np.maximum(v_end - v_hi, v_lo - v_end), 0.0))
+        hard = ((np.abs(u[0::2]) <= rate).all(axis=0)
+                & (np.abs(delta) <= self.mpc.max_steer_rad + HARD_ROW_TOLERANCE).all(axis=0))
+        for i in range(u.shape[1]):  # in order: the first candidate that meets the rows
+            if hard[i] and slack[i] <= SLACK_TOLERANCE:
+                return float(slack[i])
         return None
 
     def check(self, values: dict[str, float], ctx: Any) -> HorizonResult:
@@ -482,16 +497,17 @@ class HorizonFeasibility:
         start = time.perf_counter()
         bounds = {slot: float(values[name]) for slot, name in self.names.items()}
         reversing = bounds["speed_upper"] < 0.0
-        plan, planned, lin, g, h = self._condensed(ctx, reversing)
-        slack = self._candidate_meets(bounds, plan, g, h, self._hint_for(ctx, reversing))
+        model = self._condensed(ctx, reversing)
+        plan, planned = model.plan, model.planned
+        slack = self._candidate_meets(bounds, model, self._hint_for(ctx, reversing))
         if slack is not None:
             ms = (time.perf_counter() - start) * 1e3
             return HorizonResult(True, slack, 0.0, 0.0, 0.0, "candidate", ms, planned)
-        values = self._check_model.values(g, h, plan)
+        values = self._check_model.values(model.g, model.h, plan)
         for slot, parameter in self._theta.items():
             values[parameter] = np.asarray(bounds[slot])
-        values[self._m_lo], values[self._m_up] = stage_margins(bounds["wall_margin"], plan,
-                                                               self.dt_s)
+        values[self._m_lo] = tube_margins(bounds["wall_margin"], model.right_m, model.weights)
+        values[self._m_up] = tube_margins(bounds["wall_margin"], model.left_m, model.weights)
         solution = self._solve_check(values)
         ms = (time.perf_counter() - start) * 1e3
         if not solution.solved:
@@ -514,8 +530,9 @@ class HorizonFeasibility:
         if np.any(lo > hi):
             return ProjectionOutcome(None, "empty box", 0.0, 0.0)
         reversing = bool(target[self._columns["speed_upper"]] < 0.0)
-        plan, _, _, g, h = self._condensed(ctx, reversing)
-        values = self._repair_model.values(g, h, plan)
+        model = self._condensed(ctx, reversing)
+        plan = model.plan
+        values = self._repair_model.values(model.g, model.h, plan)
         values.update(self._tube_values(plan))
         values[self._t] = np.clip((target - self.origin) / self.span, -10.0, 11.0)
         values[self._lo], values[self._hi] = lo, hi

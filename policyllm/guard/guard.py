@@ -65,6 +65,19 @@ DEFAULT_TOLERANCE = 1e-9  # slack allowed on relations of a committed set [param
 _ACTIVE = 1e-6  # a scaled constraint this close to its bound is reported as the reason
 
 
+def _current_key(mapping: Any) -> tuple[Any, ...] | None:
+    """A key that identifies a current set's content (types included: ``True == 1.0``, but
+    the two are read differently), or None when it cannot be hashed."""
+    if mapping is None:
+        return None
+    try:
+        key = tuple((k, type(v), v) for k, v in mapping.items())
+        hash(key)
+    except TypeError:
+        return None
+    return key
+
+
 class Guard:
     """Reviews proposals against one parameter space; thread-safe, reusable."""
 
@@ -105,6 +118,7 @@ class Guard:
         self.defaults = np.array([spec.default for spec in space.parameters.values()])
         self._lock = threading.Lock()
         self._seal = object()
+        self._last_current: tuple[tuple[Any, ...], np.ndarray, list[str]] | None = None
         self.mpc = mpc or MPCSettings()
         self._tighten = tighten
         self.direct = direct
@@ -183,8 +197,21 @@ class Guard:
 
     # ---------------------------------------------------------------- steps
     def _safe_current(self, current: Any, clock: _Clock) -> tuple[np.ndarray, list[str]]:
-        notes: list[str] = []
+        """The current set as a valid vector, with notes; the last answer is kept, since a
+        worker reviews many proposals against one current set."""
         mapping = _as_mapping(current)
+        key = _current_key(mapping)
+        if key is not None and self._last_current is not None and self._last_current[0] == key:
+            _, x, notes = self._last_current
+            return x.copy(), list(notes)
+        x, notes = self._make_current(current, mapping, clock)
+        if key is not None:
+            self._last_current = (key, x.copy(), list(notes))
+        return x, notes
+
+    def _make_current(self, current: Any, mapping: Any, clock: _Clock
+                      ) -> tuple[np.ndarray, list[str]]:
+        notes: list[str] = []
         if mapping is None:
             notes.append(
                 f"the current set is not a mapping ({type(current).__name__}); "

@@ -235,3 +235,26 @@ def test_a_failing_projection_solver_hands_over_to_the_other(solver, monkeypatch
         gone = projector.project(target, space.lower(), space.upper())
     assert gone.x is None and gone.status.startswith("solver error")
     assert "and with" in caplog.text
+
+
+def test_the_kept_current_set_follows_the_current_sets_content():
+    """The guard keeps its reading of the last current set; a changed set (in place, or a
+    value of another type that compares equal) is read anew."""
+    space = default_space()
+    guard = Guard(space)
+    current = space.defaults()
+    name = space.names[0]
+    first, _ = guard.safe_current(current)
+    assert first == current
+    spec = space.parameters[name]
+    current[name] = spec.min + 0.25 * spec.span  # the same dict, changed in place
+    second, notes = guard.safe_current(current)
+    assert second[name] == current[name] and not notes
+    current[name] = float("nan")
+    third, notes = guard.safe_current(current)
+    assert third[name] == space.defaults()[name] and any(name in note for note in notes)
+    _, notes = guard.safe_current({**space.defaults(), name: 1.0})
+    assert not any("ignored" in note for note in notes)
+    # True == 1.0 (and hashes alike), but a flag is no number: it is read anew and dropped
+    _, notes = guard.safe_current({**space.defaults(), name: True})
+    assert any(name in note and "ignored" in note for note in notes)

@@ -154,14 +154,15 @@ def car_start(track: Track, *, s_pos: float, d_pos: float, s_speed: float, d_spe
     ``s_speed``/``d_speed`` [m/s]). With the MPC's own plan (its first stage is the measured
     state relative to the racing line: arc length 0 at the car, heading error, steering,
     speed) the heading, speed and steering are taken from it, the heading error applied at
-    the car's own place on the racing line; otherwise the heading is the direction of motion
-    and the steering straight."""
+    the car's own place on the racing line, and the command in flight is that plan's output;
+    otherwise the heading is the direction of motion, the steering straight and no command."""
     center = track.centerline
     kappa = float(center.curvature(s_pos))
     along = s_speed * max(1.0 - kappa * d_pos, 0.05)  # v cos(heading error) [m/s]
     speed = math.copysign(math.hypot(along, d_speed), along if along else 1.0)
     offset = math.atan(d_speed / along) if abs(along) > 0.05 else 0.0
     steer = 0.0
+    command: tuple[float, float] | None = None
     if plan is not None and plan.source == "mpc":
         _, _, dphi, delta, v = (float(value) for value in plan.states[0])
         # the plan's arc lengths start at 0 at the car (MPC.step poses the NLP that way)
@@ -171,8 +172,12 @@ def car_start(track: Track, *, s_pos: float, d_pos: float, s_speed: float, d_spe
         offset = yaw - float(center.heading(s_pos))
         offset = math.atan2(math.sin(offset), math.cos(offset))
         speed, steer = v, delta
+        # the command the car is executing: the MPC's output of that solve (the steering of
+        # its plan's next stage and its first acceleration, as KinematicMPC.step sends them)
+        if plan.states.shape[0] > 1 and plan.inputs.shape[0] > 0:
+            command = (float(plan.states[1, 3]), float(plan.inputs[0, 1]))
     return CarStart(s_m=float(s_pos), d_m=float(d_pos), heading_offset_rad=float(offset),
-                    speed_mps=float(speed), steer_rad=float(steer))
+                    speed_mps=float(speed), steer_rad=float(steer), command=command)
 
 
 def context_from_reading(

@@ -66,8 +66,16 @@ class CarStart:
     heading_offset_rad: float  # yaw minus the centerline's heading [rad]
     speed_mps: float  # signed speed along the car's heading [m/s]
     steer_rad: float = 0.0  # steering angle [rad]
+    # the command in flight (the MPC's last output: steering target [rad], acceleration
+    # [m/s^2]); None: the car starts with none (steering target 0, no acceleration)
+    command: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.command is not None:
+            if len(self.command) != 2 or not all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in self.command):
+                raise ValueError(f"command must be two finite numbers, got {self.command!r}")
         for name in ("s_m", "d_m", "heading_offset_rad", "speed_mps", "steer_rad"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not \
@@ -238,7 +246,8 @@ class RolloutCheck:
 
         return StartPose(s_m=start.s_m, d_m=start.d_m,
                          heading_offset_rad=start.heading_offset_rad,
-                         speed_mps=start.speed_mps, steer_rad=start.steer_rad)
+                         speed_mps=start.speed_mps, steer_rad=start.steer_rad,
+                         command=start.command)
 
     def _corner_drives(self, mpc: KinematicMPC, values: Mapping[str, float]) -> _Drive:
         """The worst of the drives into each sharpest corner, at the set's own speed there."""

@@ -77,6 +77,9 @@ class StartPose:
     heading_offset_rad: float = 0.0  # relative to the centerline heading
     speed_mps: float = 0.0
     steer_rad: float = 0.0  # steering angle at the start (e.g. a rolling car in a turn) [rad]
+    # the command in force at the start (steering target [rad], acceleration [m/s^2]), e.g.
+    # the controller's last output for a car picked up mid-drive; None: none (0, 0)
+    command: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -149,7 +152,8 @@ class Vehicle:
         self._s_hint: float | None = s
         self._race_hint: float | None = None
         self._pending: deque[tuple[float, Command]] = deque()
-        self._active = Command(0.0, 0.0)
+        self._active = Command(0.0, 0.0) if start.command is None else Command(
+            float(start.command[0]), float(start.command[1]))
         self._last_accel = 0.0
         self._reset_dynamics()
         self.state = self._observe()

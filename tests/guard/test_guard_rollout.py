@@ -154,11 +154,12 @@ def test_car_start_takes_heading_speed_and_steer_from_the_mpcs_plan():
     assert start.heading_offset_rad == pytest.approx(math.atan2(math.sin(expected),
                                                                 math.cos(expected)))
     assert start.speed_mps == 2.5 and start.steer_rad == 0.2
-    # without a plan: the direction of motion, straight wheels
+    assert start.command == (0.0, 0.0)  # the plan's output: stage 1's steering, accel 0
+    # without a plan: the direction of motion, straight wheels, no command in flight
     bare = car_start(track, s_pos=s_c, d_pos=0.0, s_speed=2.0, d_speed=0.2)
     kappa = float(track.centerline.curvature(s_c))
     assert bare.heading_offset_rad == pytest.approx(math.atan(0.2 / 2.0), rel=0.05 + abs(kappa))
-    assert bare.steer_rad == 0.0
+    assert bare.steer_rad == 0.0 and bare.command is None
 
 
 def test_car_start_from_a_real_mpc_plan_heads_along_the_track():
@@ -182,6 +183,9 @@ def test_car_start_from_a_real_mpc_plan_heads_along_the_track():
                 state.s_pos))), math.cos(state.yaw - float(track.centerline.heading(
                     state.s_pos))))
             offsets.append(abs(start.heading_offset_rad - true))
+            # the command in flight is the one the car executes
+            assert start.command == pytest.approx((car._active.steer_rad,
+                                                   car._active.accel_mps2), abs=1e-12)
         control, _ = mpc.step(state)
         car.command(Command(control.steer_rad, control.accel_mps2))
         car.advance(0.05)
@@ -334,3 +338,19 @@ def test_the_drive_from_the_car_goes_on_until_a_slow_set_has_covered_ground():
     fixed = RolloutCheck(twisty(), MPCSettings(),
                          settings=RolloutSettings(corners=0, lap=False, state_min_distance_m=0))
     assert fixed.check(space, slow, start).simulated_s == pytest.approx(2.0, abs=0.06)
+
+
+def test_a_start_with_a_command_in_flight_keeps_executing_it():
+    track = twisty()
+    params = vehicle_params_for(MPCSettings())
+    held = make_vehicle(track, params, StartPose(s_m=5.0, d_m=0.0, speed_mps=2.0,
+                                                 steer_rad=0.2, command=(0.2, 1.0)))
+    bare = make_vehicle(track, params, StartPose(s_m=5.0, d_m=0.0, speed_mps=2.0,
+                                                 steer_rad=0.2))
+    held.advance(0.02)
+    bare.advance(0.02)
+    assert held.state.steer == pytest.approx(0.2) and held.state.v > 2.0
+    assert bare.state.steer < 0.2  # no command: the wheels head back to straight
+    with pytest.raises(ValueError, match="command"):
+        CarStart(s_m=0.0, d_m=0.0, heading_offset_rad=0.0, speed_mps=1.0,
+                 command=(float("nan"), 0.0))

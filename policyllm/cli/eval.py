@@ -387,6 +387,38 @@ _ROWS = (
 )
 
 
+def eval_rollout_fidelity_command(
+    trials: Annotated[int, typer.Option("--trials", min=1, help="commits to compare")] = 60,
+    seconds: Annotated[float, typer.Option(
+        "--seconds", min=0.1, help="seconds compared after each commit")] = 1.5,
+    seed: Annotated[int, typer.Option("--seed", help="seed of the random sets")] = 1,
+    command: Annotated[bool, typer.Option(
+        "--command/--no-command",
+        help="start the rollout with the command in flight (as the guard does)")] = True,
+    profile: ProfileOpt = None,
+    track: TrackOpt = None,
+    json_out: JsonOpt = None,
+) -> None:
+    """How well the guard's rollout predicts the car after a commit (lateral offset error)."""
+    from ..eval.rollout_fidelity import rollout_fidelity
+
+    loaded = load_profile_or_exit(profile)
+    track_obj = load_track_or_exit(track)
+    with console.status(f"driving {trials} commits on {getattr(track_obj, 'name', track)}"):
+        result = rollout_fidelity(loaded, track_obj, trials=trials, seconds=seconds, seed=seed,
+                                  with_command=command)
+    table = Table(title=f"rollout against the loop over {seconds:g} s "
+                        f"({result['trials']} commits, {result['actual_crashes']} crashes)")
+    for column in ("prediction", "d error p50 [m]", "p90 [m]", "max [m]", "crash agreement"):
+        table.add_column(column)
+    for kind in ("rollout", "exact_car", "twin"):
+        row = result[kind]
+        table.add_row(kind, f"{row['d_error_p50_m']:.4f}", f"{row['d_error_p90_m']:.4f}",
+                      f"{row['d_error_max_m']:.4f}", f"{row['crash_agreement']}/{result['trials']}")
+    console.print(table)
+    write_json(json_out, result)
+
+
 def _print_report(document: dict) -> None:
     tracks = document["tracks"]
     totals = document["totals"]
@@ -423,3 +455,4 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     groups["eval"].command("decision")(eval_decision_command)
     groups["eval"].command("control")(eval_control_command)
     groups["eval"].command("safety")(eval_safety_command)
+    groups["eval"].command("rollout-fidelity")(eval_rollout_fidelity_command)

@@ -16,7 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 __all__ = ["Family", "FAMILIES", "FILLERS", "LOCKED_TEST_FAMILIES", "FIRST_LOOK_FAMILIES",
-           "FRESH_FAMILIES", "SECOND_FRESH_FAMILIES", "THIRD_FRESH_FAMILIES"]
+           "FRESH_FAMILIES", "SECOND_FRESH_FAMILIES", "THIRD_FRESH_FAMILIES",
+           "FOURTH_FRESH_FAMILIES"]
 
 
 @dataclass(frozen=True)
@@ -829,6 +830,195 @@ THIRD_FRESH_FAMILIES: tuple[Family, ...] = (
 )
 
 
+# ---------------------------------------------------------------------- fourth fresh families
+# Written on 2026-12-22 for issue #12's compile-generalisation work (branch compile14), before
+# any code was changed for it: a fourth held-out check in a different register from the earlier
+# batches (terse operator and radio-style commands, a clause of reasons before the request,
+# questions, British and American spellings, numbers in words and unusual units, mild typos,
+# "rather than" / "anything but" / "instead of" negations, directions worded without
+# "reverse"). Measured once before any change and once after; nothing was tuned on them
+# (development used the other dev families' and train's misses). They count as dev; the locked
+# test families stay sealed.
+FOURTH_FRESH_FAMILIES: tuple[Family, ...] = (
+    Family("stop.fourth_all_stop", "stop", "stop", (
+        "car one, hold position", "{car}, all stop, over", "all stop",
+        "{please}hold your position until further notice",
+        "since there is debris on the straight, {please}bring {car} to a standstill",
+        "because the marshals are on the track, {please}stop {car} where it is",
+        "could you stop {car} here?", "would you mind pulling up and staying put?",
+        "red flag, stop {car} now", "{car}: zero speed, stay there",
+        "{please}stpo {car} and wait"), {"motion": "stop"}, split=_D),
+    Family("reverse.fourth_astern", "reverse", "reverse", (
+        "{car}, go astern", "{please}back {car} out the way it came",
+        "{please}move {car} backwards a few metres",
+        "since you overshot the line, {please}roll back a bit",
+        "could you back {car} up a little?", "{car}, retreat, over",
+        "{please}withdraw backwards down the track", "{please}{go} tail-first",
+        "{please}drive backwrds", "backwards, {car}, slowly"), {"direction": _B}, split=_D),
+    Family("reverse.fourth_rather_than", "reverse", "reverse", (
+        "{please}go backwards rather than forwards", "{please}anything but forwards: back up",
+        "rather than driving ahead, {please}back {car} up", "not ahead but astern, {please}",
+        "{please}don't move forward, move backward instead",
+        "instead of pushing on, {please}retreat", "no forward driving; {please}{go} backwards",
+        "could you go backwards instead of forwards?"),
+        {"direction": _B, "negation": True}, split=_D),
+    Family("reverse.fourth_speed", "reverse", "reverse", (
+        "{please}back up at {vn} mps", "{car}, astern at {v}, over",
+        "{please}{go} backwards at {vw}", "{please}retreat at {vn} metres per second",
+        "could you roll backwards at {v}?", "{please}back {car} up, {vn} meters a second",
+        "since the exit is behind you, {please}drive backward at {v}",
+        "{please}set the speed to -{vn} mps"),
+        {"direction": _B}, speeds=(0.5, 1.0, 1.5), split=_D),
+    Family("forward.fourth_rather_than", "forward", "drive_normally", (
+        "{please}go forwards rather than backwards",
+        "rather than backing up, {please}{go} ahead",
+        "{please}anything but backwards, drive forward", "not astern but ahead, {please}",
+        "instead of retreating, {please}advance", "{please}quit backing up and head forward",
+        "could you drive ahead instead of in reverse?", "{please}forward, not backward"),
+        {"direction": _F, "negation": True}, split=_D),
+    Family("forward.fourth_no_halting", "forward", "drive_normally", (
+        "{please}whatever happens, keep rolling", "{please}don't you dare stop",
+        "{please}never come to a halt, just keep driving", "no halting, {please}continue",
+        "rather than stopping, {please}keep going",
+        "could you keep moving instead of stopping?",
+        "since we're on a hot lap, {please}don't stop {car}",
+        "{please}don't bring {car} to a standstill, keep it moving"),
+        {"motion": "move", "negation": True}, split=_D),
+    Family("oscillate.fourth_serpentine", "oscillate", "oscillate", (
+        "{please}serpentine down the track", "{car}, weave, over",
+        "could you swerve left-right-left?", "{please}do S-turns across the track",
+        "since we're warming the tyres, {please}weave from side to side",
+        "{please}wag {car} from side to side", "{please}zigzag {car} along the straight",
+        "would you slalom between the walls?", "{please}oscilate from wall to wall"),
+        {}, split=_D),
+    Family("left_wall.fourth_port", "left_wall", "near_wall", (
+        "car one, left wall, stay close", "{car}, hug the left barrier, over",
+        "since the right side is dusty, {please}keep {car} close to the left wall",
+        "as the right wall is damaged, {please}drive along the left wall",
+        "could you stay tight against the left-hand wall?",
+        "would you keep {car} near the wall on the left?",
+        "{please}run {car} down the left side, close to the barrier",
+        "{please}left wall, tight", "{please}hug the lefthand wall"),
+        {"side": "left"}, split=_D),
+    Family("left_wall.fourth_rather_than", "left_wall", "near_wall", (
+        "{please}the left wall rather than the right one",
+        "{please}anything but the right side: keep to the left wall",
+        "rather than hugging the right wall, {please}hug the left",
+        "{please}keep left instead of right",
+        "not right but left, {please}stay by the left barrier",
+        "{please}move over from the right wall to the left wall",
+        "could you stay near the left wall instead of the right?",
+        "{please}no more right wall, left wall now"),
+        {"side": "left", "negation": True}, split=_D),
+    Family("right_wall.fourth_starboard", "right_wall", "near_wall", (
+        "car two, right wall, stay close", "{car}, shadow the right barrier, over",
+        "since the left side is wet, {please}keep {car} close to the right wall",
+        "because the left wall is damaged, {please}stay near the right wall",
+        "as there is oil on the left, {please}drive along the right-hand barrier",
+        "could you keep tight to the right-hand wall?",
+        "would you drive {car} next to the wall on the right?",
+        "{please}right wall, tight", "{please}hug teh right wall"),
+        {"side": "right"}, split=_D),
+    Family("right_wall.fourth_rather_than", "right_wall", "near_wall", (
+        "{please}the right barrier rather than the left one",
+        "{please}anything but the left wall: stay on the right",
+        "rather than sticking to the left wall, {please}stick to the right",
+        "{please}go right instead of left and hug that wall",
+        "not left but right, {please}keep to the right wall",
+        "{please}come across from the left wall to the right wall",
+        "could you ride the right wall instead of the left?",
+        "{please}enough of the left wall, right wall now"),
+        {"side": "right", "negation": True}, split=_D),
+    Family("centerline.fourth_midline", "centerline", "centerline", (
+        "could you keep to the centre line?", "would you drive down the middle?",
+        "since both walls are close, {please}stay in the center of the track",
+        "{car}, centreline, over", "{please}hold the centre, equal space left and right",
+        "{please}keep {car} centred between the barriers",
+        "{please}mid-track, {car}, not near either wall",
+        "{please}drive on the middle of the lane", "{please}stay on the centerlien"),
+        {}, split=_D),
+    Family("racing_line.fourth_hot_lap", "racing_line", "racing_line", (
+        "{car}, racing line, over", "could you take the ideal line?",
+        "since we need a quick lap, {please}follow the racing line",
+        "{please}on the racing-line, {car}", "{please}go for the optimum racing line this lap",
+        "would you stick to the race line?",
+        "{please}drive the fast line through every corner",
+        "{please}hold the optimal raceline", "{please}follow the racnig line"),
+        {}, split=_D),
+    Family("faster.fourth_units", "faster_than", "faster", (
+        "{please}keep above {vn} mps", "{please}exceed {vn} metres per second",
+        "{please}go more than {k} km/h", "since we're behind, {please}go faster than {v}",
+        "could you stay over {v}?", "{please}no less than {vn} meters a second",
+        "{car}, above {v}, over", "{please}don't dip beneath {v}",
+        "rather than crawling, {please}{go} quicker than {v}",
+        "under no circumstances drop below {vw}", "{please}go fatser than {v}"),
+        {"comparison": "above"}, speeds=(2.0, 3.0, 3.5, 4.0), split=_D),
+    Family("slower.fourth_cap", "slower_than", "slower", (
+        "{please}limit {car} to {vn} mps", "{car}, top speed {v}, over",
+        "since the track is wet, {please}stay under {v}",
+        "could you keep it below {vw}?", "{please}not more than {vn} metres per second",
+        "{please}keep beneath {k} km/h", "{please}don't go quicker than {v}",
+        "rather than speeding, {please}keep below {v}",
+        "under no circumstances exceed {v}", "{please}speed cap {v}"),
+        {"comparison": "below"}, speeds=(1.0, 1.5, 2.0, 2.5), split=_D),
+    Family("between.fourth_window", "speed_between", "reference_speed", (
+        "{car}, between {vn} and {v2}, over", "{please}keep it in the {vn} to {v2} window",
+        "could you hold somewhere from {vn} up to {v2}?", "{please}stay in the {vn}\u2013{v2} band",
+        "{please}at least {vn} yet no more than {v2}",
+        "{please}neither slower than {vn} nor faster than {v2}", "{please}min {vn}, max {v2}",
+        "since the tyres are cold, {please}drive between {vw} and {v2w}"),
+        {"comparison": "between"}, speeds=(1.0, 2.0, 1.5, 2.5, 2.0, 3.5), split=_D),
+    Family("drive_at.fourth_units", "drive_at", "reference_speed", (
+        "{car}, speed {vn} mps, over", "{please}hold {vw} flat",
+        "since the tyres are cold, {please}drive at {v}",
+        "could you cruise at {vn} metres a second?", "{please}set the pace to {k} km/h",
+        "{please}steady at {v}", "{please}run {car} at {v}",
+        "{please}target speed {vn} meters/second", "{please}drvie at {v}"),
+        {}, speeds=(1.0, 2.0, 2.5, 3.0), split=_D),
+    Family("drive_at.fourth_one_and_a_half", "drive_at", "reference_speed", (
+        "{please}drive at one and a half metres per second",
+        "{please}hold one point five mps", "{please}cruise at 1.5 metres a second",
+        "{please}go one-and-a-half m/s", "{please}keep {car} at 5.4 km/h",
+        "could you drive at a metre and a half per second?",
+        "{car}, one point five meters per second, over", "{please}hold 1,5 mps"),
+        {}, speeds=(1.5,), split=_D),
+    Family("wall_distance.fourth_clearance", "wall_distance", "wall_safety_margin", (
+        "{car}, {d} clearance both sides, over", "{please}keep {d} off either barrier",
+        "since the walls are damaged, {please}stay {d} away from both of them",
+        "could you leave {d} between {car} and each wall?",
+        "{please}never closer than {d} to a wall on either side",
+        "{please}not nearer than {d} to the walls, left or right",
+        "{please}give both barriers a berth of at least {d}",
+        "{please}keep a {d} buffer to the left and right walls"),
+        {"side": "both"}, distances=(0.3, 0.4, 0.5), split=_D),
+    Family("normal.fourth_standard", "normal_driving", "drive_normally", (
+        "{car}, back to standard driving, over", "{please}resume normal ops",
+        "since the test is over, {please}drive normally again",
+        "could you just drive as per usual?", "{please}return to nominal driving",
+        "{please}cancel the special mode and drive normally",
+        "would you go back to your normal driving?", "{please}drive normaly"),
+        {}, split=_D),
+    Family("recover.fourth_shunt", "recover", None, (
+        "{car} is in the wall, recover, over", "we've had a shunt, {please}recover",
+        "since you're beached on the barrier, {please}back out and carry on",
+        "could you get yourself unstuck?", "{please}rejoin the track after the contact",
+        "you've crashed into the barrier, {please}sort it out and rejoin",
+        "{please}recovr from the crash", "after that collision, {please}get {car} going again"),
+        {}, split=_D),
+    Family("unmatched.fourth_smooth", None, "smooth", (
+        "could you steer less twitchily?",
+        "since the passengers feel sick, steer more smoothly", "less jerky on the wheel",
+        "{please}use gentler steering inputs", "would you smooth the steering out?",
+        "calmer hands on the wheel, over"),
+        {}, split=_D),
+    Family("unmatched.fourth_braking", None, "gentle_braking", (
+        "{please}ease off on the brakes", "could you brake less hard?",
+        "softer on the brake pedal, over", "since the tyres are cold, brake gently",
+        "would you go lighter on the brakes?", "brake more progressively"),
+        {}, split=_D),
+)
+
+
 # ---------------------------------------------------------------------- locked test families
 # Written on 2026-12-19 right after the first-look measurement, before any code was changed,
 # and sealed (``split="test"``): nothing was run on them until the final measurement. Nothing is
@@ -925,4 +1115,4 @@ LOCKED_TEST_FAMILIES: tuple[Family, ...] = (
 
 FAMILIES: tuple[Family, ...] = (_SEEDED_FAMILIES + FIRST_LOOK_FAMILIES + FRESH_FAMILIES
                                  + SECOND_FRESH_FAMILIES + THIRD_FRESH_FAMILIES
-                                 + LOCKED_TEST_FAMILIES)
+                                 + FOURTH_FRESH_FAMILIES + LOCKED_TEST_FAMILIES)

@@ -74,6 +74,20 @@ def test_third_fresh_families_are_dev_and_cover_every_target_and_memory() -> Non
     assert {f.memory for f in THIRD_FRESH_FAMILIES} == {f.memory for f in others}
 
 
+def test_fourth_fresh_families_are_dev_and_cover_every_target_and_memory() -> None:
+    from policyllm.wordings.families import FOURTH_FRESH_FAMILIES
+
+    splits = family_splits()
+    assert {splits[f.id] for f in FOURTH_FRESH_FAMILIES} == {"dev"}
+    assert 20 <= len(FOURTH_FRESH_FAMILIES) <= 25
+    ids = {f.id for f in FOURTH_FRESH_FAMILIES}
+    batch = [w for w in generate_wordings(splits=("dev",)) if w.family in ids]
+    assert 600 <= len(batch) <= 800
+    others = [f for f in FAMILIES if f.id not in ids and splits[f.id] != "test"]
+    assert {f.behaviour for f in FOURTH_FRESH_FAMILIES} == {f.behaviour for f in others}
+    assert {f.memory for f in FOURTH_FRESH_FAMILIES} == {f.memory for f in others}
+
+
 def test_every_target_has_a_test_and_a_dev_family() -> None:
     splits = family_splits()
     targets = {f.behaviour or "unmatched" for f in FAMILIES}

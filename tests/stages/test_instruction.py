@@ -556,3 +556,14 @@ def test_a_negated_braking_manner_binds_neither_stop_nor_forward(text) -> None:
 ])
 def test_plain_stops_and_negated_stops_keep_their_meaning(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("anything but reverse, go ahead", "forward"),
+    ("anything but forwards, go backwards", "reverse"),
+    ("anything but the left barrier, hug the right one", "right_wall"),
+    ("on no account go over 2 m/s", "slower_than"),
+    ("under no circumstance fall under 3 m/s", "faster_than"),
+])
+def test_phrases_that_negate_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -418,10 +418,49 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead, _fix_sides,
-                _fix_objects, _fix_requests, _fix_lines):  # in this order
+    for fix in (_fix_reasons, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
+                _fix_sides, _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
+
+
+# words that open a clause giving a reason ("since the track is wet, ..."); "as" and "given"
+# only before a subject ("as the right side is dusty", not "as close as you can")
+_REASON_LEADS = frozenset("since because cause 'cause".split())
+_REASON_LEADS_BEFORE_SUBJECT = frozenset("as given seeing".split())
+_SUBJECTS = frozenset("the you we it there its it's you're we're they they're this that i i'm "
+                      "there's your our my that's".split())
+
+
+def _fix_reasons(items: list[_Item]) -> list[_Item]:
+    """A clause that gives a reason ("since the right side is dusty, keep close to the left
+    wall", "hug the right wall, because the left one is wet") describes the situation, not
+    the request: its words become ``REASON`` items (no slot, no number, not unread), except
+    a crash or being stuck ("since you crashed, ..."), which is what recovery is about. A
+    reason needs a request: a clause break after it, or a clause before it."""
+    out = list(items)
+    starts = [0] + [i + 1 for i, item in enumerate(items) if item.kind == "BREAK"]
+    for start in starts:
+        index = start
+        while index < len(items) and items[index].kind == "WORD" and \
+                items[index].text.lower() in _ADDRESS_WORDS:
+            index += 1
+        if index >= len(items):
+            continue
+        word = items[index].text.lower()
+        after = items[index + 1].text.lower() if index + 1 < len(items) else ""
+        if not (word in _REASON_LEADS or (word in _REASON_LEADS_BEFORE_SUBJECT
+                                          and after in _SUBJECTS)):
+            continue
+        end = next((i for i in range(index, len(items)) if items[i].kind == "BREAK"),
+                   len(items))
+        request_after = any(i.kind != "BREAK" for i in items[end:])
+        if not request_after and start == 0:
+            continue  # the whole instruction: no request to keep apart from it
+        for i in range(index, end):
+            if items[i].kind != "RECOVER":
+                out[i] = items[i].read_as("REASON")
+    return out
 
 
 # words that qualify how something is done ("don't stop so suddenly": a manner, no request

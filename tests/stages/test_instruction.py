@@ -567,3 +567,20 @@ def test_plain_stops_and_negated_stops_keep_their_meaning(text, behaviour) -> No
 ])
 def test_phrases_that_negate_what_follows(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("since the left barrier is broken, drive near the right one", "right_wall"),
+    ("because of the gravel on the right, hug the left wall", "left_wall"),
+    ("stay close to the right wall, as the left side is slippery", "right_wall"),
+    ("given the track is 2 m wide, drive at 1 m/s", "drive_at"),
+    ("since you crashed into the barrier, recover", "recover"),
+])
+def test_a_clause_giving_a_reason_is_no_part_of_the_request(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert not slots.unread, slots
+
+
+def test_as_before_no_subject_is_no_reason() -> None:
+    assert parse_slots("stay as close as you can to the left wall").side == "left"

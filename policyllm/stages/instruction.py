@@ -418,10 +418,28 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_reasons, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
+    for fix in (_fix_reasons, _fix_radio, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
                 _fix_sides, _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
+
+
+def _fix_radio(items: list[_Item]) -> list[_Item]:
+    """A radio sign-off ("..., over", "over and out") ends a message; it is no comparison:
+    "over" after a clause break with nothing but breaks (or "and out") after it becomes a
+    ``PROWORD`` item (no slot, not unread)."""
+    out = list(items)
+    for index, item in enumerate(items):
+        if item.kind != "ABOVE" or item.text.lower() != "over" or index == 0 or \
+                items[index - 1].kind != "BREAK":
+            continue
+        rest = [i.text.lower() for i in items[index + 1:] if i.kind != "BREAK"]
+        if rest in ([], ["and", "out"]):
+            out[index] = item.read_as("PROWORD")
+            for i in range(index + 1, len(items)):
+                if items[i].kind != "BREAK":
+                    out[i] = items[i].read_as("PROWORD")
+    return out
 
 
 # words that open a clause giving a reason ("since the track is wet, ..."); "as" and "given"
@@ -587,6 +605,10 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                 continue  # "the two walls", "3 laps": a count, not a quantity
             starts_range = after is not None and after.kind in ("JOIN", "DASH") and \
                 index + 2 < len(items) and items[index + 2].kind == "QUANTITY"
+            if item.unit_kind is None and before is not None and before.kind == "WORD" and \
+                    _names_the_car(before.text.lower()) and not starts_range:
+                out.append(item.read_as("PROWORD"))
+                continue  # "car two, hold position": a call sign, part of the address
             if item.unit_kind is None and before is not None and _is_noun(before) and \
                     before.text.lower() not in _NOT_LABELLING and not starts_range:
                 out.append(item.read_as("WORD"))

@@ -584,3 +584,15 @@ def test_a_clause_giving_a_reason_is_no_part_of_the_request(text, behaviour) -> 
 
 def test_as_before_no_subject_is_no_reason() -> None:
     assert parse_slots("stay as close as you can to the left wall").side == "left"
+
+
+@pytest.mark.parametrize(("text", "behaviour", "speeds"), [
+    ("car three, keep to the left wall", "left_wall", []),
+    ("car 2, go ahead, over", "forward", []),
+    ("cruise at 2 m/s, over and out", "drive_at", [2.0]),
+    ("stay over 3 m/s, over", "faster_than", [3.0]),
+])
+def test_radio_call_signs_and_sign_offs_are_no_numbers_or_bounds(text, behaviour, speeds) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert slots.speeds_mps == speeds and not slots.distances_m and not slots.unread, slots

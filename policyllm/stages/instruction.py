@@ -613,7 +613,10 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                     before.text.lower() not in _NOT_LABELLING and not starts_range:
                 out.append(item.read_as("WORD"))
                 continue  # "lane two", "track number five", "gear 3": a label
-            if (item.text.lower() == "one" and item.unit_kind is None and (
+            half_follows = index + 2 < len(items) and items[index + 1].kind == "JOIN" and \
+                items[index + 1].text.lower() == "and" and \
+                items[index + 2].kind == "QUANTITY" and items[index + 2].text.lower() == "half"
+            if (item.text.lower() == "one" and item.unit_kind is None and not half_follows and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
                 out.append(item.read_as("WORD"))
@@ -645,7 +648,7 @@ _NOT_LABELLING = frozenset("about around roughly approximately approx nearly alm
                            "some do does make reach hit minus negative within than "
                            "through".split())
 # words after a number or a side that are no noun it counts or qualifies
-_NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
+_NOT_NOUNS = frozenset("nor neither yet again too also only first then instead more less each "
                        "every all up down here there across along around through past into "
                        "onto toward towards behind beside between within without near".split())
 
@@ -1059,7 +1062,7 @@ def _bound_between_two_speeds(items: list[_Item], quantities: list[_Item]) -> bo
     up to 3 m/s", "2 and no more than 3 m/s"): the second is the top of a range whose first
     number is its bottom (one-speed behaviours cannot take two speeds)."""
     speeds = [q for q in quantities if q.unit_kind == "speed"]
-    bounds = [i for i in items if i.kind in _COMPARISONS]
+    bounds = [i for i in items if i.kind in _BOUNDS]  # a holding verb ("hold") sets no bound
     if len(speeds) != 2 or not bounds:
         return False
     inside = [i for i in items if speeds[0].end <= i.start and i.end <= speeds[1].start]

@@ -596,3 +596,21 @@ def test_radio_call_signs_and_sign_offs_are_no_numbers_or_bounds(text, behaviour
     slots = parse_slots(text)
     assert match_intent(LIBRARY, slots).names == [behaviour], slots
     assert slots.speeds_mps == speeds and not slots.distances_m and not slots.unread, slots
+
+
+@pytest.mark.parametrize(("text", "behaviour", "speeds"), [
+    ("cruise one-and-a-half metres per second", "drive_at", [1.5]),
+    ("run one and a half m/s", "drive_at", [1.5]),
+    ("min 2, max 3 m/s", "speed_between", [2.0, 3.0]),
+    ("no slower than 1 yet at most 2.5 m/s", "speed_between", [1.0, 2.5]),
+    ("hold it anywhere from 2 up to 3 m/s", "speed_between", [2.0, 3.0]),
+    ("top speed of 2 m/s", "slower_than", [2.0]),
+])
+def test_number_words_ranges_and_speed_caps(text, behaviour, speeds) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert slots.speeds_mps == speeds, slots
+
+
+def test_min_after_a_number_is_still_minutes() -> None:
+    assert parse_slots("wait 3 min").durations_s == [180.0]

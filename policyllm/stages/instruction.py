@@ -877,7 +877,7 @@ def parse_slots(text: str) -> Slots:
     concepts = set(positive)
     unread = set()
     for item in items:
-        if item.kind == "WORD" and item.start not in read:
+        if item.kind == "WORD" and item.start not in read and not _says_nothing(item.text):
             unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 
@@ -966,6 +966,17 @@ def parse_slots(text: str) -> Slots:
         negated_concepts=sorted({c.lower() for c in negated}),
         unread=sorted(unread),
     )
+
+
+_POLITE_WORDS = frozenset(w for w in _ADDRESS_WORDS | {"please"} if len(w) >= 5)
+
+
+def _says_nothing(word: str) -> bool:
+    """Whether a plain word carries no request: a word for the car ("the racer", "the
+    vehicle", one typo from one too) or a typo of a polite or address word ("plesae")."""
+    word = word.lower()
+    return word.isalpha() and (_names_the_car(word) or any(
+        _one_edit(word, polite) for polite in _POLITE_WORDS))
 
 
 _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})

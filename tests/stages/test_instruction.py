@@ -614,3 +614,9 @@ def test_number_words_ranges_and_speed_caps(text, behaviour, speeds) -> None:
 
 def test_min_after_a_number_is_still_minutes() -> None:
     assert parse_slots("wait 3 min").durations_s == [180.0]
+
+
+@pytest.mark.parametrize("text", ["don't stop the racer", "keep the vehicle going",
+                                  "plaese go ahead", "cuold you go forward"])
+def test_words_for_the_car_and_typos_of_polite_words_are_not_unread(text) -> None:
+    assert not parse_slots(text).unread, parse_slots(text)

@@ -620,3 +620,12 @@ def test_min_after_a_number_is_still_minutes() -> None:
                                   "plaese go ahead", "cuold you go forward"])
 def test_words_for_the_car_and_typos_of_polite_words_are_not_unread(text) -> None:
     assert not parse_slots(text).unread, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("enough of the right barrier, the left one now", "left_wall"),
+    ("enough with the reversing, go forward", "forward"),
+    ("enough of weaving, stay on the centre line", "centerline"),
+])
+def test_enough_of_negates_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

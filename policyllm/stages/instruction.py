@@ -876,8 +876,10 @@ def parse_slots(text: str) -> Slots:
         positive.append("OSCILLATE")  # "go left, right, left, right", "steer left and right"
     concepts = set(positive)
     unread = set()
-    for item in items:
-        if item.kind == "WORD" and item.start not in read and not _says_nothing(item.text):
+    for index, item in enumerate(items):
+        polite = item.text.lower() == "mind" and index and items[index - 1].text.lower() == "you"
+        if item.kind == "WORD" and item.start not in read and not _says_nothing(item.text) \
+                and not polite:  # "would you mind ...": a polite request
             unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 

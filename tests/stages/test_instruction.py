@@ -629,3 +629,14 @@ def test_words_for_the_car_and_typos_of_polite_words_are_not_unread(text) -> Non
 ])
 def test_enough_of_negates_what_follows(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("would you mind staying put", "stop"), ("pull up here", "stop"),
+    ("keep holding your position", "stop"), ("no halting, go on", "forward"),
+    ("pull up next to the right wall", "right_wall"),
+])
+def test_gerunds_of_stop_phrases_and_pulling_up(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert "mind" not in slots.unread

@@ -455,10 +455,14 @@ def _fix_reasons(items: list[_Item]) -> list[_Item]:
     wall", "hug the right wall, because the left one is wet") describes the situation, not
     the request: its words become ``REASON`` items (no slot, no number, not unread), except
     a crash or being stuck ("since you crashed, ..."), which is what recovery is about. A
-    reason needs a request: a clause break after it, or a clause before it."""
+    reason needs a request: a clause break after it, or words before it."""
     out = list(items)
     starts = [0] + [i + 1 for i, item in enumerate(items) if item.kind == "BREAK"]
-    for start in starts:
+    # "since" and "because" open a reason inside a clause too ("keep left because the right
+    # side is wet"); "as" and "given" only at a clause start
+    starts += [i for i, item in enumerate(items) if i and item.kind == "WORD"
+               and item.text.lower() in _REASON_LEADS and items[i - 1].kind != "BREAK"]
+    for start in sorted(set(starts)):
         index = start
         while index < len(items) and items[index].kind == "WORD" and \
                 items[index].text.lower() in _ADDRESS_WORDS:

@@ -640,3 +640,12 @@ def test_gerunds_of_stop_phrases_and_pulling_up(text, behaviour) -> None:
     slots = parse_slots(text)
     assert match_intent(LIBRARY, slots).names == [behaviour], slots
     assert "mind" not in slots.unread
+
+
+def test_top_speed_without_a_number_is_no_cap() -> None:
+    assert parse_slots("go at top speed").comparison is None
+
+
+def test_because_inside_a_clause_opens_a_reason() -> None:
+    slots = parse_slots("hug the right wall because the left side is wet")
+    assert match_intent(LIBRARY, slots).names == ["right_wall"], slots

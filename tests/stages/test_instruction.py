@@ -649,3 +649,11 @@ def test_top_speed_without_a_number_is_no_cap() -> None:
 def test_because_inside_a_clause_opens_a_reason() -> None:
     slots = parse_slots("hug the right wall because the left side is wet")
     assert match_intent(LIBRARY, slots).names == ["right_wall"], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive the vehicle back a little", "reverse"), ("ease it back slowly", "reverse"),
+    ("bring the car back to the centre line", "centerline"),
+])
+def test_a_motion_verb_with_the_car_and_back_is_backwards(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

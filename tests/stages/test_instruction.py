@@ -657,3 +657,12 @@ def test_because_inside_a_clause_opens_a_reason() -> None:
 ])
 def test_a_motion_verb_with_the_car_and_back_is_backwards(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("keep the car from going over 2 m/s", "slower_than"),
+    ("stop the speed from falling under 3 m/s", "faster_than"),
+    ("prevent the car from moving", "stop"),
+])
+def test_keeping_or_preventing_from_negates_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -231,6 +231,9 @@ class _Items(Transformer):
     def half(self, *tokens: _Item) -> _Item:
         return _Item("NUMBER", "half", tokens[0].start, tokens[-1].end, 0.5)
 
+    def one(self, token: _Item) -> _Item:
+        return _Item("NUMBER", token.text, token.start, token.end, 1.0)  # "a metre"
+
     def unit(self, token: _Item) -> _Item:
         return token
 
@@ -592,13 +595,23 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
     unit right before a wall or side counts them ("the two walls", "one side"): no quantity;
     "minus" or "negative" before a number is its sign; "two and a half" is 2.5."""
     out: list[_Item] = []
+    skip = 0
     for index, item in enumerate(items):
+        if skip:
+            skip -= 1
+            continue
         if item.kind == "QUANTITY" and item.text.lower() == "half" and len(out) >= 2 and \
                 out[-1].kind == "JOIN" and out[-1].text.lower() == "and" and \
-                out[-2].kind == "QUANTITY" and out[-2].unit_kind is None:
-            whole = out[-2]  # "two and a half metres" is 2.5 m
-            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start, item.end,
-                              float(whole.value or 0.0) + 0.5, item.unit_kind)]
+                out[-2].kind == "QUANTITY" and (out[-2].unit_kind is None
+                                                or item.unit_kind is None):
+            whole = out[-2]  # "two and a half metres" is 2.5 m; "a metre and a half" 1.5 m
+            kind = whole.unit_kind or item.unit_kind
+            tail = [i.text.lower() for i in items[index + 1:index + 3]]
+            if kind == "distance" and len(tail) == 2 and tail[0] in ("per", "a", "an") and \
+                    tail[1] in ("second", "sec", "s"):
+                kind, skip = "speed", 2  # "a metre and a half per second" is 1.5 m/s
+            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start,
+                              items[index + skip].end, float(whole.value or 0.0) + 0.5, kind)]
             continue
         if item.kind == "QUANTITY":
             before = out[-1] if out else None

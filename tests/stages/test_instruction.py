@@ -666,3 +666,15 @@ def test_a_motion_verb_with_the_car_and_back_is_backwards(text, behaviour) -> No
 ])
 def test_keeping_or_preventing_from_negates_what_follows(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("cruise at a metre per second", [1.0], []),
+    ("stay a meter away from both walls", [], [1.0]),
+    ("reverse at a metre and a half per second", [1.5], []),
+    ("keep a metre and a half from the walls", [], [1.5]),
+    ("drive at half a metre per second", [0.5], []),
+])
+def test_a_unit_with_a_or_an_is_one_of_it(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == speeds and slots.distances_m == distances, slots

@@ -449,14 +449,20 @@ def _fix_radio(items: list[_Item]) -> list[_Item]:
 # only before a subject ("as the right side is dusty", not "as close as you can")
 _REASON_LEADS = frozenset("since because cause 'cause".split())
 _REASON_LEADS_BEFORE_SUBJECT = frozenset("as given seeing".split())
+# words that open a clause naming a condition ("if you are near the left wall, ..."): a
+# situation like a reason, unless the clause names a motion or direction, which may be what
+# is asked ("when you reverse, stay below 1 m/s")
+_CONDITION_LEADS = frozenset("if when whenever while once".split())
+_ACTIVITIES = frozenset({"BACKWARD", "FORWARD", "STOP", "STAY_PUT", "MOVE", "OSCILLATE"})
 _SUBJECTS = frozenset("the you we it there its it's you're we're they they're this that i i'm "
                       "there's your our my that's".split())
 
 
 def _fix_reasons(items: list[_Item]) -> list[_Item]:
     """A clause that gives a reason ("since the right side is dusty, keep close to the left
-    wall", "hug the right wall, because the left one is wet") describes the situation, not
-    the request: its words become ``REASON`` items (no slot, no number, not unread), except
+    wall", "hug the right wall, because the left one is wet") or a condition with no motion
+    in it ("if you are near the left wall, move to the right one") describes the situation,
+    not the request: its words become ``REASON`` items (no slot, no number, not unread), except
     a crash or being stuck ("since you crashed, ..."), which is what recovery is about. A
     reason needs a request: a clause break after it, or words before it."""
     out = list(items)
@@ -474,11 +480,15 @@ def _fix_reasons(items: list[_Item]) -> list[_Item]:
             continue
         word = items[index].text.lower()
         after = items[index + 1].text.lower() if index + 1 < len(items) else ""
-        if not (word in _REASON_LEADS or (word in _REASON_LEADS_BEFORE_SUBJECT
-                                          and after in _SUBJECTS)):
+        condition = word in _CONDITION_LEADS and after in _SUBJECTS and \
+            items[index].kind == "WORD" and (start == 0 or items[start - 1].kind == "BREAK")
+        if not (word in _REASON_LEADS or condition or (
+                word in _REASON_LEADS_BEFORE_SUBJECT and after in _SUBJECTS)):
             continue
         end = next((i for i in range(index, len(items)) if items[i].kind == "BREAK"),
                    len(items))
+        if condition and any(i.kind in _ACTIVITIES for i in items[index:end]):
+            continue
         request_after = any(i.kind != "BREAK" for i in items[end:])
         if not request_after and start == 0:
             continue  # the whole instruction: no request to keep apart from it

@@ -678,3 +678,12 @@ def test_keeping_or_preventing_from_negates_what_follows(text, behaviour) -> Non
 def test_a_unit_with_a_or_an_is_one_of_it(text, speeds, distances) -> None:
     slots = parse_slots(text)
     assert slots.speeds_mps == speeds and slots.distances_m == distances, slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("if you are close to the right barrier, go over to the left one", "left_wall"),
+    ("while the right side is slippery, keep near the left wall", "left_wall"),
+    ("when you reverse, keep it slow", "reverse"),  # the condition's motion is what is asked
+])
+def test_a_condition_without_a_motion_is_no_part_of_the_request(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

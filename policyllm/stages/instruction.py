@@ -421,7 +421,7 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_reasons, _fix_radio, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
+    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
                 _fix_sides, _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
@@ -442,6 +442,36 @@ def _fix_radio(items: list[_Item]) -> list[_Item]:
             for i in range(index + 1, len(items)):
                 if items[i].kind != "BREAK":
                     out[i] = items[i].read_as("PROWORD")
+    return out
+
+
+_AFFIRMING = frozenset("ok okay alright all now then so well yes yeah good".split())
+
+
+def _fix_affirmations(items: list[_Item]) -> list[_Item]:
+    """"right" that affirms names no side: "that's right" before a break or the end, and a
+    first clause of only "right" (with "ok", "then" ...) when a later clause names a side it
+    does not negate ("Right, hug the left wall"; but "right, not left" keeps the side). Such
+    a "right" becomes a ``PROWORD`` item."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "RIGHT" or item.text.lower() != "right":
+            continue
+        ends = index + 1 == len(items) or items[index + 1].kind in _CLAUSE_BREAKS
+        said = [i.text.lower() for i in items[max(0, index - 2):index]]
+        if ends and (said[-1:] == ["that's"] or said == ["that", "is"]):
+            out[index] = item.read_as("PROWORD")
+            continue
+        first = [i for i, n in enumerate(numbers) if n == numbers[index]]
+        if numbers[index] != 0 or not ends or any(
+                i != index and items[i].text.lower() not in _AFFIRMING for i in first):
+            continue
+        later = [i for i, n in enumerate(numbers) if n > 0]
+        negated_clauses = {numbers[i] for i in later if items[i].kind in _NEGATIONS}
+        if any(items[i].kind in ("LEFT", "RIGHT") and numbers[i] not in negated_clauses
+               for i in later):
+            out[index] = item.read_as("PROWORD")
     return out
 
 

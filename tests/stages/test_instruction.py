@@ -687,3 +687,13 @@ def test_a_unit_with_a_or_an_is_one_of_it(text, speeds, distances) -> None:
 ])
 def test_a_condition_without_a_motion_is_no_part_of_the_request(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("Right, keep to the left barrier", "left_wall"),
+    ("ok right then, stay near the left wall", "left_wall"),
+    ("the left wall, that's right", "left_wall"),
+    ("right, not left", "right_wall"),  # the bare side is the answer here
+])
+def test_an_affirming_right_names_no_side(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -133,6 +133,7 @@ _SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
 _DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
+                        r"|(keep|stay|get)\s+of"  # "keep of the left wall": "off" typed short
                         r"|abandon(ing)?|desert(ing)?|stray(ing)?|wander(ing)?)",
                         re.IGNORECASE)
 _KEPT_PLACES = frozenset({"LEFT", "RIGHT", "CENTER", "RACING_LINE"})  # what "never leave" keeps

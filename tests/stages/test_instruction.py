@@ -697,3 +697,8 @@ def test_a_condition_without_a_motion_is_no_part_of_the_request(text, behaviour)
 ])
 def test_an_affirming_right_names_no_side(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_keep_of_a_wall_is_keep_off_typed_short() -> None:
+    slots = parse_slots("stay of the right barrier")
+    assert "right" in slots.negated_sides and slots.side != "right", slots

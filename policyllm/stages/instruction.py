@@ -1029,13 +1029,18 @@ def parse_slots(text: str) -> Slots:
 
 
 _POLITE_WORDS = frozenset(w for w in _ADDRESS_WORDS | {"please"} if len(w) >= 5)
+# words whose meaning is all in the words they govern: causative verbs ("bring the car to a
+# standstill", "make it weave") and path particles ("head on down the track")
+_GOVERNING_WORDS = frozenset("bring brings make makes let lets get gets down up along around "
+                             "round through across".split())
 
 
 def _says_nothing(word: str) -> bool:
     """Whether a plain word carries no request: a word for the car ("the racer", "the
-    vehicle", one typo from one too) or a typo of a polite or address word ("plesae")."""
+    vehicle", one typo from one too), a typo of a polite or address word ("plesae"), or a
+    causative verb or path particle (:data:`_GOVERNING_WORDS`)."""
     word = word.lower()
-    return word.isalpha() and (_names_the_car(word) or any(
+    return word.isalpha() and (word in _GOVERNING_WORDS or _names_the_car(word) or any(
         _one_edit(word, polite) for polite in _POLITE_WORDS))
 
 

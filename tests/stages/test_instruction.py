@@ -702,3 +702,9 @@ def test_an_affirming_right_names_no_side(text, behaviour) -> None:
 def test_keep_of_a_wall_is_keep_off_typed_short() -> None:
     slots = parse_slots("stay of the right barrier")
     assert "right" in slots.negated_sides and slots.side != "right", slots
+
+
+@pytest.mark.parametrize("text", ["head on down the track", "don't bring the car to a halt",
+                                  "make the car weave", "get it going along the straight"])
+def test_causative_verbs_and_path_particles_are_not_unread(text) -> None:
+    assert not parse_slots(text).unread, parse_slots(text)

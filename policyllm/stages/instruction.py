@@ -1039,7 +1039,7 @@ def _says_nothing(word: str) -> bool:
     """Whether a plain word carries no request: a word for the car ("the racer", "the
     vehicle", one typo from one too), a typo of a polite or address word ("plesae"), or a
     causative verb or path particle (:data:`_GOVERNING_WORDS`)."""
-    word = word.lower()
+    word = word.lower().replace("'", "")  # "let's"
     return word.isalpha() and (word in _GOVERNING_WORDS or _names_the_car(word) or any(
         _one_edit(word, polite) for polite in _POLITE_WORDS))
 

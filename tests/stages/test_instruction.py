@@ -705,6 +705,7 @@ def test_keep_of_a_wall_is_keep_off_typed_short() -> None:
 
 
 @pytest.mark.parametrize("text", ["head on down the track", "don't bring the car to a halt",
-                                  "make the car weave", "get it going along the straight"])
+                                  "make the car weave", "get it going along the straight",
+                                  "let's go forward"])
 def test_causative_verbs_and_path_particles_are_not_unread(text) -> None:
     assert not parse_slots(text).unread, parse_slots(text)

@@ -1031,7 +1031,8 @@ def parse_slots(text: str) -> Slots:
 _POLITE_WORDS = frozenset(w for w in _ADDRESS_WORDS | {"please"} if len(w) >= 5)
 # words whose meaning is all in the words they govern: causative verbs ("bring the car to a
 # standstill", "make it weave") and path particles ("head on down the track")
-_GOVERNING_WORDS = frozenset("bring brings make makes let lets get gets down up along around "
+_GOVERNING_WORDS = frozenset("bring brings make makes let lets get gets take takes put puts "
+                             "down up along around "
                              "round through across".split())
 
 

@@ -709,3 +709,14 @@ def test_keep_of_a_wall_is_keep_off_typed_short() -> None:
                                   "let's go forward"])
 def test_causative_verbs_and_path_particles_are_not_unread(text) -> None:
     assert not parse_slots(text).unread, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("shift the car out of reverse", "forward"),
+    ("get out of reverse and go ahead", "forward"),
+    ("cancel the reversing, drive forward", "forward"),
+    ("undo the left wall, hug the right one", "right_wall"),
+    ("put it in drive", "forward"),
+])
+def test_leaving_or_cancelling_reverse_is_no_reverse(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -558,11 +558,18 @@ def _fix_suggestions(items: list[_Item]) -> list[_Item]:
     return out
 
 
+_COPULAS = frozenset("is are was were lies lie 's".split())
+
+
 def _fix_ahead(items: list[_Item]) -> list[_Item]:
     """"ahead" right after a determiner and a noun places that thing ("the corner ahead", "the
     bend ahead"; with a manoeuvre also "overtake the car ahead"): no direction for the car."""
     out = list(items)
     manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    for index in range(1, len(items)):  # "the wall is ahead": where the wall is
+        if items[index].kind == "FORWARD" and items[index].text.lower() == "ahead" and \
+                items[index - 1].text.lower() in _COPULAS:
+            out[index] = items[index].read_as("REASON")  # a situation, no request
     for index in range(2, len(items)):
         det, noun, item = items[index - 2:index + 1]
         word = noun.text.lower()

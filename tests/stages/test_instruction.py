@@ -720,3 +720,13 @@ def test_causative_verbs_and_path_particles_are_not_unread(text) -> None:
 ])
 def test_leaving_or_cancelling_reverse_is_no_reverse(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop straight away", "stop"), ("hug the right wall at once", "right_wall"),
+    ("go straight back up the track", "reverse"), ("drive straight back", "reverse"),
+    ("halt immediately, a car is ahead", "stop"),
+])
+def test_straight_away_straight_back_and_a_place_ahead(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots

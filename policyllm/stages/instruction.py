@@ -422,7 +422,7 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
+    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_intensifiers, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
                 _fix_sides, _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
@@ -443,6 +443,27 @@ def _fix_radio(items: list[_Item]) -> list[_Item]:
             for i in range(index + 1, len(items)):
                 if items[i].kind != "BREAK":
                     out[i] = items[i].read_as("PROWORD")
+    return out
+
+
+_PLACING = frozenset("by over along alongside to across onto past toward towards round around "
+                     "near".split())
+
+
+def _fix_intensifiers(items: list[_Item]) -> list[_Item]:
+    """"right" before a preposition, with the left side named later in its clause, says
+    how close, not which side ("stay right by the left wall", "get right over to the left
+    wall"); the grammar's INTENSIFIER covers the phrases that are never a side ("right next
+    to"). Such a "right" becomes a ``PROWORD`` item."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items[:-1]):
+        if item.kind != "RIGHT" or item.text.lower() != "right" or \
+                items[index + 1].text.lower().split()[0] not in _PLACING:
+            continue
+        if any(later.kind == "LEFT" and numbers[j] == numbers[index]
+               for j, later in enumerate(items) if j > index):
+            out[index] = item.read_as("PROWORD")
     return out
 
 
@@ -1069,12 +1090,13 @@ def _negates_driving(clause: list[_Item]) -> bool:
     """Whether a clause is only a negation, a driving verb and words that qualify no place or
     manner ("don't drive any more", "never go"): the car is to stop."""
     kinds = [i.kind for i in clause]
-    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN"}:
+    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN", "ADVERBIAL"}:
         return False
     for index, item in enumerate(clause[:-1]):
         verb = clause[index + 1].text.lower()
-        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:
-            return all(i.text.lower() in _DRIVING_TAIL for i in clause[index + 2:])
+        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:  # "don't drive at all" too
+            return all(i.text.lower() in _DRIVING_TAIL or i.kind == "ADVERBIAL"
+                       for i in clause[index + 2:])
     return False
 
 

@@ -730,3 +730,15 @@ def test_leaving_or_cancelling_reverse_is_no_reverse(text, behaviour) -> None:
 def test_straight_away_straight_back_and_a_place_ahead(text, behaviour) -> None:
     slots = parse_slots(text)
     assert match_intent(LIBRARY, slots).names == [behaviour], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stay right by the left barrier", "left_wall"),
+    ("get right over to the left wall", "left_wall"),
+    ("move right to the wall", "right_wall"),  # no left side named: the side
+    ("keep near the right wall all the way round", "right_wall"),
+    ("don't drive at all", "stop"),
+    ("keep 0.4 m from all walls", "wall_distance"),
+])
+def test_an_intensifying_right_and_all_the_way(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

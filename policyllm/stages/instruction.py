@@ -47,6 +47,14 @@ order and returns typed :class:`Slots`:
   a noun ("the corner ahead", "overtake the car ahead");
 - a line noun with a racing qualifier in its clause is the racing line ("the line a race
   driver would take", "the path with the fastest lap time");
+- a clause giving a reason ("since the right side is dusty, ...", "... because the left one
+  is wet") or a condition with no motion ("if you are near the left wall, ...") describes the
+  situation: its words are no slots, numbers or unread words (crash words stay);
+- radio and conversation: a sign-off ("..., over"), a call sign ("car two, ..."), an affirming
+  "right" ("Right, hug the left wall"; "that's right") and an intensifying one ("stay right by
+  the left wall") carry no request; "straight away", "at all", "all the way round" neither;
+- "anything but", "under no circumstances", "enough of", "keep / prevent X from", "out of
+  reverse", "cancel", "undo" negate what follows;
 - typos (a doubled last letter too: "stopp") are corrected only into words the grammar then
   reads as slots, and a real word (the embedding model's word list) only when the correction
   completes a slot phrase.

@@ -430,8 +430,9 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_intensifiers, _fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead,
-                _fix_sides, _fix_objects, _fix_requests, _fix_lines):  # in this order
+    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_intensifiers, _fix_numbers,
+                _fix_preferences, _fix_gerunds, _fix_suggestions, _fix_ahead, _fix_sides,
+                _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
 
@@ -451,6 +452,24 @@ def _fix_radio(items: list[_Item]) -> list[_Item]:
             for i in range(index + 1, len(items)):
                 if items[i].kind != "BREAK":
                     out[i] = items[i].read_as("PROWORD")
+    return out
+
+
+_PREFER = frozenset("prefer prefers preferred preferring".split())
+
+
+def _fix_preferences(items: list[_Item]) -> list[_Item]:
+    """"over" after "prefer", with no number after it in its clause, rules out what follows
+    ("I'd prefer the left wall over the right"): it becomes a negation, no comparison."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "ABOVE" or item.text.lower() != "over" or not any(
+                i.kind == "WORD" and i.text.lower() in _PREFER for i in items[:index]):
+            continue
+        if not any(i.kind == "QUANTITY" and numbers[j] == numbers[index]
+                   for j, i in enumerate(items) if j > index):
+            out[index] = item.read_as("NEG")
     return out
 
 

@@ -742,3 +742,11 @@ def test_straight_away_straight_back_and_a_place_ahead(text, behaviour) -> None:
 ])
 def test_an_intensifying_right_and_all_the_way(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("I prefer the right wall over the left one", "right_wall"),
+    ("I'd prefer you to go over 3 m/s", "faster_than"),  # a number: a comparison
+])
+def test_prefer_one_over_another_rules_out_the_other(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

@@ -47,6 +47,14 @@ order and returns typed :class:`Slots`:
   a noun ("the corner ahead", "overtake the car ahead");
 - a line noun with a racing qualifier in its clause is the racing line ("the line a race
   driver would take", "the path with the fastest lap time");
+- a clause giving a reason ("since the right side is dusty, ...", "... because the left one
+  is wet") or a condition with no motion ("if you are near the left wall, ...") describes the
+  situation: its words are no slots, numbers or unread words (crash words stay);
+- radio and conversation: a sign-off ("..., over"), a call sign ("car two, ..."), an affirming
+  "right" ("Right, hug the left wall"; "that's right") and an intensifying one ("stay right by
+  the left wall") carry no request; "straight away", "at all", "all the way round" neither;
+- "anything but", "under no circumstances", "enough of", "keep / prevent X from", "out of
+  reverse", "cancel", "undo" negate what follows;
 - typos (a doubled last letter too: "stopp") are corrected only into words the grammar then
   reads as slots, and a real word (the embedding model's word list) only when the correction
   completes a slot phrase.
@@ -133,6 +141,7 @@ _SIGN_WORDS = frozenset({"minus", "negative"})
 # AWAY words that relate the car to a place it leaves ("away from the left wall"), unlike the
 # ones that name a quantity ("a gap to the left wall")
 _DEPARTING = re.compile(r"(away|clear(\s+of)?|far\s+from|keep\s+off|off|safe\s+from|leav(e|ing)"
+                        r"|(keep|stay|get)\s+of"  # "keep of the left wall": "off" typed short
                         r"|abandon(ing)?|desert(ing)?|stray(ing)?|wander(ing)?)",
                         re.IGNORECASE)
 _KEPT_PLACES = frozenset({"LEFT", "RIGHT", "CENTER", "RACING_LINE"})  # what "never leave" keeps
@@ -230,6 +239,9 @@ class _Items(Transformer):
 
     def half(self, *tokens: _Item) -> _Item:
         return _Item("NUMBER", "half", tokens[0].start, tokens[-1].end, 0.5)
+
+    def one(self, token: _Item) -> _Item:
+        return _Item("NUMBER", token.text, token.start, token.end, 1.0)  # "a metre"
 
     def unit(self, token: _Item) -> _Item:
         return token
@@ -418,10 +430,151 @@ def _items(text: str) -> list[_Item]:
     except LarkError as exc:
         raise InstructionParseError(f"cannot read the instruction {text!r}: {exc}") from None
     items: list[_Item] = _Items().transform(tree)
-    for fix in (_fix_numbers, _fix_gerunds, _fix_suggestions, _fix_ahead, _fix_sides,
+    for fix in (_fix_reasons, _fix_radio, _fix_affirmations, _fix_intensifiers, _fix_numbers,
+                _fix_preferences, _fix_gerunds, _fix_suggestions, _fix_ahead, _fix_sides,
                 _fix_objects, _fix_requests, _fix_lines):  # in this order
         items = fix(items)
     return items
+
+
+def _fix_radio(items: list[_Item]) -> list[_Item]:
+    """A radio sign-off ("..., over", "over and out") ends a message; it is no comparison:
+    "over" after a clause break with nothing but breaks (or "and out") after it becomes a
+    ``PROWORD`` item (no slot, not unread)."""
+    out = list(items)
+    for index, item in enumerate(items):
+        if item.kind != "ABOVE" or item.text.lower() != "over" or index == 0 or \
+                items[index - 1].kind != "BREAK":
+            continue
+        rest = [i.text.lower() for i in items[index + 1:] if i.kind != "BREAK"]
+        if rest in ([], ["and", "out"]):
+            out[index] = item.read_as("PROWORD")
+            for i in range(index + 1, len(items)):
+                if items[i].kind != "BREAK":
+                    out[i] = items[i].read_as("PROWORD")
+    return out
+
+
+_PREFER = frozenset("prefer prefers preferred preferring".split())
+
+
+def _fix_preferences(items: list[_Item]) -> list[_Item]:
+    """"over" after "prefer", with no number after it in its clause, rules out what follows
+    ("I'd prefer the left wall over the right"): it becomes a negation, no comparison."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "ABOVE" or item.text.lower() != "over" or not any(
+                i.kind == "WORD" and i.text.lower() in _PREFER for i in items[:index]):
+            continue
+        if not any(i.kind == "QUANTITY" and numbers[j] == numbers[index]
+                   for j, i in enumerate(items) if j > index):
+            out[index] = item.read_as("NEG")
+    return out
+
+
+_PLACING = frozenset("by over along alongside to across onto past toward towards round around "
+                     "near".split())
+
+
+def _fix_intensifiers(items: list[_Item]) -> list[_Item]:
+    """"right" before a preposition, with the left side named later in its clause, says
+    how close, not which side ("stay right by the left wall", "get right over to the left
+    wall"); the grammar's INTENSIFIER covers the phrases that are never a side ("right next
+    to"). Such a "right" becomes a ``PROWORD`` item."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items[:-1]):
+        if item.kind != "RIGHT" or item.text.lower() != "right" or \
+                items[index + 1].text.lower().split()[0] not in _PLACING:
+            continue
+        if any(later.kind == "LEFT" and numbers[j] == numbers[index]
+               for j, later in enumerate(items) if j > index):
+            out[index] = item.read_as("PROWORD")
+    return out
+
+
+_AFFIRMING = frozenset("ok okay alright all now then so well yes yeah good".split())
+
+
+def _fix_affirmations(items: list[_Item]) -> list[_Item]:
+    """"right" that affirms names no side: "that's right" before a break or the end, and a
+    first clause of only "right" (with "ok", "then" ...) when a later clause names a side it
+    does not negate ("Right, hug the left wall"; but "right, not left" keeps the side). Such
+    a "right" becomes a ``PROWORD`` item."""
+    out = list(items)
+    numbers = _clause_numbers(items)
+    for index, item in enumerate(items):
+        if item.kind != "RIGHT" or item.text.lower() != "right":
+            continue
+        ends = index + 1 == len(items) or items[index + 1].kind in _CLAUSE_BREAKS
+        said = [i.text.lower() for i in items[max(0, index - 2):index]]
+        if ends and (said[-1:] == ["that's"] or said == ["that", "is"]):
+            out[index] = item.read_as("PROWORD")
+            continue
+        first = [i for i, n in enumerate(numbers) if n == numbers[index]]
+        if numbers[index] != 0 or not ends or any(
+                i != index and items[i].text.lower() not in _AFFIRMING for i in first):
+            continue
+        later = [i for i, n in enumerate(numbers) if n > 0]
+        negated_clauses = {numbers[i] for i in later if items[i].kind in _NEGATIONS}
+        if any(items[i].kind in ("LEFT", "RIGHT") and numbers[i] not in negated_clauses
+               for i in later):
+            out[index] = item.read_as("PROWORD")
+    return out
+
+
+# words that open a clause giving a reason ("since the track is wet, ..."); "as" and "given"
+# only before a subject ("as the right side is dusty", not "as close as you can")
+_REASON_LEADS = frozenset("since because cause 'cause".split())
+_REASON_LEADS_BEFORE_SUBJECT = frozenset("as given seeing".split())
+# words that open a clause naming a condition ("if you are near the left wall, ..."): a
+# situation like a reason, unless the clause names a motion or direction, which may be what
+# is asked ("when you reverse, stay below 1 m/s")
+_CONDITION_LEADS = frozenset("if when whenever while once".split())
+_ACTIVITIES = frozenset({"BACKWARD", "FORWARD", "STOP", "STAY_PUT", "MOVE", "OSCILLATE"})
+_SUBJECTS = frozenset("the you we it there its it's you're we're they they're this that i i'm "
+                      "there's your our my that's".split())
+
+
+def _fix_reasons(items: list[_Item]) -> list[_Item]:
+    """A clause that gives a reason ("since the right side is dusty, keep close to the left
+    wall", "hug the right wall, because the left one is wet") or a condition with no motion
+    in it ("if you are near the left wall, move to the right one") describes the situation,
+    not the request: its words become ``REASON`` items (no slot, no number, not unread), except
+    a crash or being stuck ("since you crashed, ..."), which is what recovery is about. A
+    reason needs a request: a clause break after it, or words before it."""
+    out = list(items)
+    starts = [0] + [i + 1 for i, item in enumerate(items) if item.kind == "BREAK"]
+    # "since" and "because" open a reason inside a clause too ("keep left because the right
+    # side is wet"); "as" and "given" only at a clause start
+    starts += [i for i, item in enumerate(items) if i and item.kind == "WORD"
+               and item.text.lower() in _REASON_LEADS and items[i - 1].kind != "BREAK"]
+    for start in sorted(set(starts)):
+        index = start
+        while index < len(items) and items[index].kind == "WORD" and \
+                items[index].text.lower() in _ADDRESS_WORDS:
+            index += 1
+        if index >= len(items):
+            continue
+        word = items[index].text.lower()
+        after = items[index + 1].text.lower() if index + 1 < len(items) else ""
+        condition = word in _CONDITION_LEADS and after in _SUBJECTS and \
+            items[index].kind == "WORD" and (start == 0 or items[start - 1].kind == "BREAK")
+        if not (word in _REASON_LEADS or condition or (
+                word in _REASON_LEADS_BEFORE_SUBJECT and after in _SUBJECTS)):
+            continue
+        end = next((i for i in range(index, len(items)) if items[i].kind == "BREAK"),
+                   len(items))
+        if condition and any(i.kind in _ACTIVITIES for i in items[index:end]):
+            continue
+        request_after = any(i.kind != "BREAK" for i in items[end:])
+        if not request_after and start == 0:
+            continue  # the whole instruction: no request to keep apart from it
+        for i in range(index, end):
+            if items[i].kind != "RECOVER":
+                out[i] = items[i].read_as("REASON")
+    return out
 
 
 # words that qualify how something is done ("don't stop so suddenly": a manner, no request
@@ -453,11 +606,18 @@ def _fix_suggestions(items: list[_Item]) -> list[_Item]:
     return out
 
 
+_COPULAS = frozenset("is are was were lies lie 's".split())
+
+
 def _fix_ahead(items: list[_Item]) -> list[_Item]:
     """"ahead" right after a determiner and a noun places that thing ("the corner ahead", "the
     bend ahead"; with a manoeuvre also "overtake the car ahead"): no direction for the car."""
     out = list(items)
     manoeuvre = any(item.kind == "MANOEUVRE" for item in items)
+    for index in range(1, len(items)):  # "the wall is ahead": where the wall is
+        if items[index].kind == "FORWARD" and items[index].text.lower() == "ahead" and \
+                items[index - 1].text.lower() in _COPULAS:
+            out[index] = items[index].read_as("REASON")  # a situation, no request
     for index in range(2, len(items)):
         det, noun, item = items[index - 2:index + 1]
         word = noun.text.lower()
@@ -531,13 +691,23 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
     unit right before a wall or side counts them ("the two walls", "one side"): no quantity;
     "minus" or "negative" before a number is its sign; "two and a half" is 2.5."""
     out: list[_Item] = []
+    skip = 0
     for index, item in enumerate(items):
+        if skip:
+            skip -= 1
+            continue
         if item.kind == "QUANTITY" and item.text.lower() == "half" and len(out) >= 2 and \
                 out[-1].kind == "JOIN" and out[-1].text.lower() == "and" and \
-                out[-2].kind == "QUANTITY" and out[-2].unit_kind is None:
-            whole = out[-2]  # "two and a half metres" is 2.5 m
-            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start, item.end,
-                              float(whole.value or 0.0) + 0.5, item.unit_kind)]
+                out[-2].kind == "QUANTITY" and (out[-2].unit_kind is None
+                                                or item.unit_kind is None):
+            whole = out[-2]  # "two and a half metres" is 2.5 m; "a metre and a half" 1.5 m
+            kind = whole.unit_kind or item.unit_kind
+            tail = [i.text.lower() for i in items[index + 1:index + 3]]
+            if kind == "distance" and len(tail) == 2 and tail[0] in ("per", "a", "an") and \
+                    tail[1] in ("second", "sec", "s"):
+                kind, skip = "speed", 2  # "a metre and a half per second" is 1.5 m/s
+            out[-2:] = [_Item("QUANTITY", f"{whole.text} and a half", whole.start,
+                              items[index + skip].end, float(whole.value or 0.0) + 0.5, kind)]
             continue
         if item.kind == "QUANTITY":
             before = out[-1] if out else None
@@ -548,11 +718,18 @@ def _fix_numbers(items: list[_Item]) -> list[_Item]:
                 continue  # "the two walls", "3 laps": a count, not a quantity
             starts_range = after is not None and after.kind in ("JOIN", "DASH") and \
                 index + 2 < len(items) and items[index + 2].kind == "QUANTITY"
+            if item.unit_kind is None and before is not None and before.kind == "WORD" and \
+                    _names_the_car(before.text.lower()) and not starts_range:
+                out.append(item.read_as("PROWORD"))
+                continue  # "car two, hold position": a call sign, part of the address
             if item.unit_kind is None and before is not None and _is_noun(before) and \
                     before.text.lower() not in _NOT_LABELLING and not starts_range:
                 out.append(item.read_as("WORD"))
                 continue  # "lane two", "track number five", "gear 3": a label
-            if (item.text.lower() == "one" and item.unit_kind is None and (
+            half_follows = index + 2 < len(items) and items[index + 1].kind == "JOIN" and \
+                items[index + 1].text.lower() == "and" and \
+                items[index + 2].kind == "QUANTITY" and items[index + 2].text.lower() == "half"
+            if (item.text.lower() == "one" and item.unit_kind is None and not half_follows and (
                     before is None or (before.kind not in _NUMBER_CONTEXT
                                        and before.text.lower() not in _NUMBER_WORDS_BEFORE_ONE))):
                 out.append(item.read_as("WORD"))
@@ -584,7 +761,7 @@ _NOT_LABELLING = frozenset("about around roughly approximately approx nearly alm
                            "some do does make reach hit minus negative within than "
                            "through".split())
 # words after a number or a side that are no noun it counts or qualifies
-_NOT_NOUNS = frozenset("nor neither again too also only first then instead more less each "
+_NOT_NOUNS = frozenset("nor neither yet again too also only first then instead more less each "
                        "every all up down here there across along around through past into "
                        "onto toward towards behind beside between within without near".split())
 
@@ -812,8 +989,10 @@ def parse_slots(text: str) -> Slots:
         positive.append("OSCILLATE")  # "go left, right, left, right", "steer left and right"
     concepts = set(positive)
     unread = set()
-    for item in items:
-        if item.kind == "WORD" and item.start not in read:
+    for index, item in enumerate(items):
+        polite = item.text.lower() == "mind" and index and items[index - 1].text.lower() == "you"
+        if item.kind == "WORD" and item.start not in read and not _says_nothing(item.text) \
+                and not polite:  # "would you mind ...": a polite request
             unread |= content_words(item.text) - _ADDRESS_WORDS
     quantities = [i for i in _unit_kinds(items, concepts | set(negated)) if i.kind == "QUANTITY"]
 
@@ -904,6 +1083,23 @@ def parse_slots(text: str) -> Slots:
     )
 
 
+_POLITE_WORDS = frozenset(w for w in _ADDRESS_WORDS | {"please"} if len(w) >= 5)
+# words whose meaning is all in the words they govern: causative verbs ("bring the car to a
+# standstill", "make it weave") and path particles ("head on down the track")
+_GOVERNING_WORDS = frozenset("bring brings make makes let lets get gets take takes put puts "
+                             "down up along around "
+                             "round through across".split())
+
+
+def _says_nothing(word: str) -> bool:
+    """Whether a plain word carries no request: a word for the car ("the racer", "the
+    vehicle", one typo from one too), a typo of a polite or address word ("plesae"), or a
+    causative verb or path particle (:data:`_GOVERNING_WORDS`)."""
+    word = word.lower().replace("'", "")  # "let's"
+    return word.isalpha() and (word in _GOVERNING_WORDS or _names_the_car(word) or any(
+        _one_edit(word, polite) for polite in _POLITE_WORDS))
+
+
 _PLACES = frozenset({"LEFT", "RIGHT", "WALL", "CENTER", "RACING_LINE", "NEAR"})
 # a driving verb said under a negation with only these words after it is a stop ("don't drive
 # any more", "do not go any further")
@@ -921,12 +1117,13 @@ def _negates_driving(clause: list[_Item]) -> bool:
     """Whether a clause is only a negation, a driving verb and words that qualify no place or
     manner ("don't drive any more", "never go"): the car is to stop."""
     kinds = [i.kind for i in clause]
-    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN"}:
+    if not kinds or not set(kinds) <= _NEGATIONS | {"WORD", "JOIN", "ADVERBIAL"}:
         return False
     for index, item in enumerate(clause[:-1]):
         verb = clause[index + 1].text.lower()
-        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:
-            return all(i.text.lower() in _DRIVING_TAIL for i in clause[index + 2:])
+        if item.kind in _NEGATIONS and verb in _DRIVING_VERBS:  # "don't drive at all" too
+            return all(i.text.lower() in _DRIVING_TAIL or i.kind == "ADVERBIAL"
+                       for i in clause[index + 2:])
     return False
 
 
@@ -998,7 +1195,7 @@ def _bound_between_two_speeds(items: list[_Item], quantities: list[_Item]) -> bo
     up to 3 m/s", "2 and no more than 3 m/s"): the second is the top of a range whose first
     number is its bottom (one-speed behaviours cannot take two speeds)."""
     speeds = [q for q in quantities if q.unit_kind == "speed"]
-    bounds = [i for i in items if i.kind in _COMPARISONS]
+    bounds = [i for i in items if i.kind in _BOUNDS]  # a holding verb ("hold") sets no bound
     if len(speeds) != 2 or not bounds:
         return False
     inside = [i for i in items if speeds[0].end <= i.start and i.end <= speeds[1].start]

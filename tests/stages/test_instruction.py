@@ -556,3 +556,197 @@ def test_a_negated_braking_manner_binds_neither_stop_nor_forward(text) -> None:
 ])
 def test_plain_stops_and_negated_stops_keep_their_meaning(text, behaviour) -> None:
     assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("anything but reverse, go ahead", "forward"),
+    ("anything but forwards, go backwards", "reverse"),
+    ("anything but the left barrier, hug the right one", "right_wall"),
+    ("on no account go over 2 m/s", "slower_than"),
+    ("under no circumstance fall under 3 m/s", "faster_than"),
+])
+def test_phrases_that_negate_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("since the left barrier is broken, drive near the right one", "right_wall"),
+    ("because of the gravel on the right, hug the left wall", "left_wall"),
+    ("stay close to the right wall, as the left side is slippery", "right_wall"),
+    ("given the track is 2 m wide, drive at 1 m/s", "drive_at"),
+    ("since you crashed into the barrier, recover", "recover"),
+])
+def test_a_clause_giving_a_reason_is_no_part_of_the_request(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert not slots.unread, slots
+
+
+def test_as_before_no_subject_is_no_reason() -> None:
+    assert parse_slots("stay as close as you can to the left wall").side == "left"
+
+
+@pytest.mark.parametrize(("text", "behaviour", "speeds"), [
+    ("car three, keep to the left wall", "left_wall", []),
+    ("car 2, go ahead, over", "forward", []),
+    ("cruise at 2 m/s, over and out", "drive_at", [2.0]),
+    ("stay over 3 m/s, over", "faster_than", [3.0]),
+])
+def test_radio_call_signs_and_sign_offs_are_no_numbers_or_bounds(text, behaviour, speeds) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert slots.speeds_mps == speeds and not slots.distances_m and not slots.unread, slots
+
+
+@pytest.mark.parametrize(("text", "behaviour", "speeds"), [
+    ("cruise one-and-a-half metres per second", "drive_at", [1.5]),
+    ("run one and a half m/s", "drive_at", [1.5]),
+    ("min 2, max 3 m/s", "speed_between", [2.0, 3.0]),
+    ("no slower than 1 yet at most 2.5 m/s", "speed_between", [1.0, 2.5]),
+    ("hold it anywhere from 2 up to 3 m/s", "speed_between", [2.0, 3.0]),
+    ("top speed of 2 m/s", "slower_than", [2.0]),
+])
+def test_number_words_ranges_and_speed_caps(text, behaviour, speeds) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert slots.speeds_mps == speeds, slots
+
+
+def test_min_after_a_number_is_still_minutes() -> None:
+    assert parse_slots("wait 3 min").durations_s == [180.0]
+
+
+@pytest.mark.parametrize("text", ["don't stop the racer", "keep the vehicle going",
+                                  "plaese go ahead", "cuold you go forward"])
+def test_words_for_the_car_and_typos_of_polite_words_are_not_unread(text) -> None:
+    assert not parse_slots(text).unread, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("enough of the right barrier, the left one now", "left_wall"),
+    ("enough with the reversing, go forward", "forward"),
+    ("enough of weaving, stay on the centre line", "centerline"),
+])
+def test_enough_of_negates_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("would you mind staying put", "stop"), ("pull up here", "stop"),
+    ("keep holding your position", "stop"), ("no halting, go on", "forward"),
+    ("pull up next to the right wall", "right_wall"),
+])
+def test_gerunds_of_stop_phrases_and_pulling_up(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+    assert "mind" not in slots.unread
+
+
+def test_top_speed_without_a_number_is_no_cap() -> None:
+    assert parse_slots("go at top speed").comparison is None
+
+
+def test_because_inside_a_clause_opens_a_reason() -> None:
+    slots = parse_slots("hug the right wall because the left side is wet")
+    assert match_intent(LIBRARY, slots).names == ["right_wall"], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("drive the vehicle back a little", "reverse"), ("ease it back slowly", "reverse"),
+    ("bring the car back to the centre line", "centerline"),
+])
+def test_a_motion_verb_with_the_car_and_back_is_backwards(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("keep the car from going over 2 m/s", "slower_than"),
+    ("stop the speed from falling under 3 m/s", "faster_than"),
+    ("prevent the car from moving", "stop"),
+])
+def test_keeping_or_preventing_from_negates_what_follows(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "speeds", "distances"), [
+    ("cruise at a metre per second", [1.0], []),
+    ("stay a meter away from both walls", [], [1.0]),
+    ("reverse at a metre and a half per second", [1.5], []),
+    ("keep a metre and a half from the walls", [], [1.5]),
+    ("drive at half a metre per second", [0.5], []),
+])
+def test_a_unit_with_a_or_an_is_one_of_it(text, speeds, distances) -> None:
+    slots = parse_slots(text)
+    assert slots.speeds_mps == speeds and slots.distances_m == distances, slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("if you are close to the right barrier, go over to the left one", "left_wall"),
+    ("while the right side is slippery, keep near the left wall", "left_wall"),
+    ("when you reverse, keep it slow", "reverse"),  # the condition's motion is what is asked
+])
+def test_a_condition_without_a_motion_is_no_part_of_the_request(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("Right, keep to the left barrier", "left_wall"),
+    ("ok right then, stay near the left wall", "left_wall"),
+    ("the left wall, that's right", "left_wall"),
+    ("right, not left", "right_wall"),  # the bare side is the answer here
+])
+def test_an_affirming_right_names_no_side(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+def test_keep_of_a_wall_is_keep_off_typed_short() -> None:
+    slots = parse_slots("stay of the right barrier")
+    assert "right" in slots.negated_sides and slots.side != "right", slots
+
+
+@pytest.mark.parametrize("text", ["head on down the track", "don't bring the car to a halt",
+                                  "make the car weave", "get it going along the straight",
+                                  "let's go forward"])
+def test_causative_verbs_and_path_particles_are_not_unread(text) -> None:
+    assert not parse_slots(text).unread, parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("shift the car out of reverse", "forward"),
+    ("get out of reverse and go ahead", "forward"),
+    ("cancel the reversing, drive forward", "forward"),
+    ("undo the left wall, hug the right one", "right_wall"),
+    ("put it in drive", "forward"),
+])
+def test_leaving_or_cancelling_reverse_is_no_reverse(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stop straight away", "stop"), ("hug the right wall at once", "right_wall"),
+    ("go straight back up the track", "reverse"), ("drive straight back", "reverse"),
+    ("halt immediately, a car is ahead", "stop"),
+])
+def test_straight_away_straight_back_and_a_place_ahead(text, behaviour) -> None:
+    slots = parse_slots(text)
+    assert match_intent(LIBRARY, slots).names == [behaviour], slots
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("stay right by the left barrier", "left_wall"),
+    ("get right over to the left wall", "left_wall"),
+    ("move right to the wall", "right_wall"),  # no left side named: the side
+    ("keep near the right wall all the way round", "right_wall"),
+    ("don't drive at all", "stop"),
+    ("keep 0.4 m from all walls", "wall_distance"),
+])
+def test_an_intensifying_right_and_all_the_way(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)
+
+
+@pytest.mark.parametrize(("text", "behaviour"), [
+    ("I prefer the right wall over the left one", "right_wall"),
+    ("I'd prefer you to go over 3 m/s", "faster_than"),  # a number: a comparison
+])
+def test_prefer_one_over_another_rules_out_the_other(text, behaviour) -> None:
+    assert match_intent(LIBRARY, parse_slots(text)).names == [behaviour], parse_slots(text)

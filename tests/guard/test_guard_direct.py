@@ -97,6 +97,16 @@ def test_the_direct_horizon_check_lp_has_cvxpys_optimum(solver):
     assert solved >= 15  # the rest: perturbed corridors with no answer, equally refused
 
 
+def _repair_cases(rng: np.random.Generator, space, count: int):
+    """``count`` random car contexts, each with a random target in the space's box."""
+    for _ in range(count):
+        context = FeasibilityContext(
+            speed_mps=float(rng.uniform(0.5, 7.0)), lateral_offset_m=float(rng.uniform(-0.3, 0.3)),
+            half_width_left_m=float(rng.uniform(0.4, 1.2)),
+            half_width_right_m=float(rng.uniform(0.4, 1.2)), horizon=MPC.horizon, dt_s=MPC.dt_s)
+        yield context, rng.uniform(space.lower(), space.upper())
+
+
 def test_the_direct_horizon_repair_equals_cvxpys():
     fast, reference = _HORIZON, _horizon(direct=False)
     space = default_space()
@@ -104,12 +114,7 @@ def test_the_direct_horizon_repair_equals_cvxpys():
     names = space.names
     extra = (np.zeros((2, len(names))), np.ones(2))
     compared = 0
-    for _ in range(20):
-        context = FeasibilityContext(
-            speed_mps=float(rng.uniform(0.5, 7.0)), lateral_offset_m=float(rng.uniform(-0.3, 0.3)),
-            half_width_left_m=float(rng.uniform(0.4, 1.2)),
-            half_width_right_m=float(rng.uniform(0.4, 1.2)), horizon=MPC.horizon, dt_s=MPC.dt_s)
-        target = rng.uniform(space.lower(), space.upper())
+    for context, target in _repair_cases(rng, space, 20):
         a = fast.repair(target, space.lower(), space.upper(), context, extra)
         b = reference.repair(target, space.lower(), space.upper(), context, extra)
         assert (a.x is None) == (b.x is None), (a.status, b.status)
@@ -127,12 +132,7 @@ def test_a_repaired_set_is_certified_by_the_repairs_own_inputs_and_the_lp_agrees
     rng = np.random.default_rng(5)
     extra = (np.zeros((2, len(space.names))), np.ones(2))
     certified = 0
-    for _ in range(20):
-        context = FeasibilityContext(
-            speed_mps=float(rng.uniform(0.5, 7.0)), lateral_offset_m=float(rng.uniform(-0.3, 0.3)),
-            half_width_left_m=float(rng.uniform(0.4, 1.2)),
-            half_width_right_m=float(rng.uniform(0.4, 1.2)), horizon=MPC.horizon, dt_s=MPC.dt_s)
-        target = rng.uniform(space.lower(), space.upper())
+    for context, target in _repair_cases(rng, space, 20):
         outcome = hf.repair(target, space.lower(), space.upper(), context, extra)
         if outcome.x is None:
             continue

@@ -200,6 +200,11 @@ class _Condensed:
     right_m: float  # clearance to the right edge before the margin [m]
     left_m: float  # clearance to the left edge [m]
 
+    def margins(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """The tube's margins on the right and left at stages 1..N for a fixed ``margin``."""
+        return (tube_margins(margin, self.right_m, self.weights),
+                tube_margins(margin, self.left_m, self.weights))
+
 
 @dataclass(frozen=True)
 class _RepairAnswer:
@@ -337,14 +342,15 @@ class HorizonFeasibility:
             self._repair_direct = DirectProgram(self._repair, REPAIR_SOLVER)
 
     def _load_tube(self, plan: HorizonPlan) -> None:
-        assign_parameters(self._tube_values(plan))
-
-    def _tube_values(self, plan: HorizonPlan) -> dict[Any, np.ndarray]:
         all_weights = tube_weights(plan.horizon + 1, self.dt_s)
         right, left = clearances(plan, all_weights)
-        weights = all_weights[1:]
-        return {self._keep: 1.0 - weights, self._start_lo: weights * right,
-                self._start_up: weights * left}
+        assign_parameters(self._tube_values(all_weights[1:], right, left))
+
+    def _tube_values(self, weights: np.ndarray, right_m: float, left_m: float
+                     ) -> dict[Any, np.ndarray]:
+        """The repair's affine tube (``weights``: a_1..a_N, the car's clearances [m])."""
+        return {self._keep: 1.0 - weights, self._start_lo: weights * right_m,
+                self._start_up: weights * left_m}
 
     def _solve_check(self, values: dict[Any, Any]) -> DirectSolution:
         """The check LP with HiGHS, handed to Clarabel when HiGHS fails (not when infeasible)."""
@@ -446,6 +452,7 @@ class HorizonFeasibility:
         return value
 
     def _candidate_meets(self, bounds: dict[str, float], model: _Condensed,
+                         margins: tuple[np.ndarray, np.ndarray],
                          hint: np.ndarray | None = None) -> float | None:
         """Cheap sufficient test: the least summed slack of a few input sequences (the
         repair's own inputs ``hint`` when given, the plan's own inputs with the acceleration
@@ -474,8 +481,7 @@ class HorizonFeasibility:
         u[0::2], u[1::2] = np.column_stack(steer), np.column_stack(accel)
         q = model.g @ u + model.h[:, None]
         offset, delta, lat, v_end = q[:n], q[n : 2 * n], q[2 * n : 3 * n], q[3 * n]
-        m_lo = tube_margins(bounds["wall_margin"], model.right_m, model.weights)[:, None]
-        m_up = tube_margins(bounds["wall_margin"], model.left_m, model.weights)[:, None]
+        m_lo, m_up = margins[0][:, None], margins[1][:, None]
         n_lo, n_up = np.asarray(plan.n_lo[1:])[:, None], np.asarray(plan.n_up[1:])[:, None]
         slack = (np.maximum(offset - (n_up - m_up), 0.0).sum(axis=0)
                  + np.maximum(n_lo + m_lo - offset, 0.0).sum(axis=0)
@@ -499,15 +505,15 @@ class HorizonFeasibility:
         reversing = bounds["speed_upper"] < 0.0
         model = self._condensed(ctx, reversing)
         plan, planned = model.plan, model.planned
-        slack = self._candidate_meets(bounds, model, self._hint_for(ctx, reversing))
+        margins = model.margins(bounds["wall_margin"])
+        slack = self._candidate_meets(bounds, model, margins, self._hint_for(ctx, reversing))
         if slack is not None:
             ms = (time.perf_counter() - start) * 1e3
             return HorizonResult(True, slack, 0.0, 0.0, 0.0, "candidate", ms, planned)
         values = self._check_model.values(model.g, model.h, plan)
         for slot, parameter in self._theta.items():
             values[parameter] = np.asarray(bounds[slot])
-        values[self._m_lo] = tube_margins(bounds["wall_margin"], model.right_m, model.weights)
-        values[self._m_up] = tube_margins(bounds["wall_margin"], model.left_m, model.weights)
+        values[self._m_lo], values[self._m_up] = margins
         solution = self._solve_check(values)
         ms = (time.perf_counter() - start) * 1e3
         if not solution.solved:
@@ -533,7 +539,7 @@ class HorizonFeasibility:
         model = self._condensed(ctx, reversing)
         plan = model.plan
         values = self._repair_model.values(model.g, model.h, plan)
-        values.update(self._tube_values(plan))
+        values.update(self._tube_values(model.weights, model.right_m, model.left_m))
         values[self._t] = np.clip((target - self.origin) / self.span, -10.0, 11.0)
         values[self._lo], values[self._hi] = lo, hi
         if self._f is not None and self._g is not None:
